@@ -1,0 +1,1 @@
+"""The sago web app: a thin viser front end over sago_core."""

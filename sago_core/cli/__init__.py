@@ -1,0 +1,1 @@
+"""The ``sago`` command line."""

@@ -1,0 +1,5 @@
+"""Subcommands (filled in by its owner)."""
+
+
+def register(sub) -> None:
+    pass

@@ -1,0 +1,41 @@
+"""``sago`` entry point: each module below adds its own subcommands with ``register(subparsers)``."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ..errors import SagoError
+
+# Each module owns its subcommands: scene (info, render, convert), bench, segment, eval, serve.
+_COMMAND_MODULES = (
+    "sago_core.cli.scene_cmds",
+    "sago_core.cli.bench_cmds",
+    "sago_core.cli.segment_cmds",
+    "sago_core.cli.eval_cmds",
+    "app.cli",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sago", description="Segment Any Gaussians Online")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in _COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SagoError as e:
+        print(f"sago: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
