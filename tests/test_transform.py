@@ -99,6 +99,8 @@ def test_pose_compose_and_validation():
     b = Pose.from_matrix(random_rotation(rng), rng.normal(size=3), 0.5)
     pts = rng.normal(size=(10, 3))
     np.testing.assert_allclose(a.compose(b).apply(pts), a.apply(b.apply(pts)), atol=1e-9)
+    np.testing.assert_allclose(a.inverse().apply(a.apply(pts)), pts, atol=1e-9)
+    assert a.inverse().compose(a).is_identity
     assert Pose().is_identity and not a.is_identity
     with pytest.raises(ValueError, match="positive scale"):
         Pose(scale=0.0)
@@ -152,6 +154,8 @@ def test_rotated_sh3_real_tile_renders_like_rotated_original():
     load_scene = pytest.importorskip("sago_core.scene.io").load_scene
     scene = load_scene(SHARED / "tile_sh3_1971.ply")
     assert scene.sh_degree == 3
+    # The shared crops store all-zero higher bands; give the real geometry view-dependent colour.
+    scene.sh[:, 1:] = np.random.default_rng(6).normal(scale=0.3, size=scene.sh[:, 1:].shape)
     center = np.median(scene.means, axis=0)
     radius = 2.5 * float(np.percentile(np.linalg.norm(scene.means - center, axis=1), 90))
     assert _check_rotated_render(scene, center, radius) < 0.02

@@ -136,6 +136,11 @@ class Pose:
         check_shape(points, ["N", 3], "points")
         return self.scale * (np.asarray(points, dtype=np.float64) @ self.rotation.T) + self.translation
 
+    def inverse(self) -> "Pose":
+        """The pose undoing this one."""
+        r_t = self.rotation.T
+        return Pose(self.wxyz * np.array([1.0, -1.0, -1.0, -1.0]), -(r_t @ self.translation) / self.scale, 1.0 / self.scale)
+
     def compose(self, inner: "Pose") -> "Pose":
         """The pose ``self(inner(x))``."""
         return Pose(
