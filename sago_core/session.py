@@ -1,0 +1,666 @@
+"""The app's logic without a browser: prompt -> 3D segmentation -> object -> edits -> undo -> export.
+
+Shared and per-client state (the app documents the same in docs/app.md):
+
+* one ``EditState`` per session, shared by every browser tab: the background Gaussians and the list of
+  objects. Every change goes through ``Session._commit`` under one lock and is undoable; undo/redo act
+  on the shared history (the last edit, whoever made it).
+* per client (``ClientState``): its settings and its running segmentation. A new prompt from a client
+  cancels that client's running job only; jobs of different clients run side by side and commit under
+  the lock against whatever the shared state is by then.
+
+Storage: Gaussians live in an append-only *pool* (a ``GaussianScene``). The background and each object
+hold row numbers into it, and an object has a ``Pose`` (pool coordinates -> world). Duplicating an
+object shares its rows; moving one changes its pose only. Rows are re-written (baked) into new pool rows
+only when Gaussians change owner across poses (cutting from a moved object, merging moved objects), so
+an undo step costs 8 bytes per Gaussian, never a copy of the scene.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from .cameras import Camera
+from .errors import PromptError, SagoError
+from .plan.types import Segmentation, Step
+from .prompts import Prompt
+from .scene.model import GaussianScene
+from .scene.transform import Pose, transform_scene
+
+log = logging.getLogger(__name__)
+
+RefineMode = Literal["new", "add", "subtract"]
+MAX_UNDO = 200
+BUILTIN = "built-in"
+
+
+class EditError(SagoError):
+    """An edit that cannot be applied (unknown object, bad name, nothing to undo...)."""
+
+
+@dataclass(frozen=True, eq=False)
+class SceneObject:
+    """A cut-out object.
+
+    Attributes:
+        id: unique within the session.
+        name: shown in the panel.
+        rows: ``[M]`` int64 sorted unique rows of the session's pool.
+        pose: pool coordinates -> world.
+        pivot: ``[3]`` centre of its Gaussians in pool coordinates (where the gizmo sits).
+        visible: hidden objects are not drawn, not segmented and not exported with the scene.
+    """
+
+    id: int
+    name: str
+    rows: np.ndarray
+    pose: Pose
+    pivot: np.ndarray
+    visible: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class EditState:
+    """One point of the undo history. ``scene_version`` changes only when a new scene is loaded.
+
+    Attributes:
+        background: ``[B]`` int64 sorted rows of the pool not cut out (world coordinates = pool).
+        objects: the objects, in creation order.
+    """
+
+    background: np.ndarray
+    objects: tuple[SceneObject, ...] = ()
+    next_id: int = 1
+    scene_version: int = 0
+
+    def object(self, object_id: int) -> SceneObject:
+        for obj in self.objects:
+            if obj.id == object_id:
+                return obj
+        raise EditError(f"no object with id {object_id}")
+
+    def replaced(self, obj: SceneObject) -> "EditState":
+        return dataclasses.replace(self, objects=tuple(obj if o.id == obj.id else o for o in self.objects))
+
+    def without(self, object_id: int) -> "EditState":
+        return dataclasses.replace(self, objects=tuple(o for o in self.objects if o.id != object_id))
+
+
+@dataclass(frozen=True)
+class SegmentSettings:
+    """Per-client options of the segmentation panel.
+
+    Attributes:
+        mask_expansion: pixels the 2D mask is dilated by before the 3D filter (the paper's e).
+        mff: mask-to-Gaussian filter: "center" (projected centres) or "splat" (3-sigma ellipses).
+        segmenter: name of the 2D segmenter ("built-in" or a loaded model's name).
+        mode: "new" object, or "add" to / "subtract" from the selected object.
+    """
+
+    mask_expansion: int = 3
+    mff: str = "center"
+    segmenter: str = BUILTIN
+    mode: RefineMode = "new"
+
+
+@dataclass(eq=False)
+class SegmentJob:
+    """One segmentation run of one client (running in its own worker thread).
+
+    Attributes:
+        masks: ``[C, H, W]`` bool prompt-view candidates once computed; ``mask_index`` the one used.
+        steps: the views tried so far (the drones' flights), appended live.
+        status: "queued", "running", "done", "cancelled" or "failed" (then ``error`` says why).
+        object_id: the object created or refined, once committed.
+    """
+
+    id: int
+    client_id: int
+    camera: Camera
+    prompt: Prompt
+    settings: SegmentSettings
+    target: int | None
+    mask_index: int | None
+    cancel: threading.Event = field(default_factory=threading.Event)
+    done: threading.Event = field(default_factory=threading.Event)
+    masks: np.ndarray | None = None
+    scores: np.ndarray | None = None
+    prompt_rgb: np.ndarray | None = None
+    steps: list[Step] = field(default_factory=list)
+    result: Segmentation | None = None
+    status: str = "queued"
+    error: str | None = None
+    object_id: int | None = None
+    undo_depth: int | None = None
+    seconds: float = 0.0
+
+    def wait(self, timeout: float) -> bool:
+        return self.done.wait(timeout)
+
+
+@dataclass(frozen=True)
+class JobListener:
+    """What the app hears from a running job; every callback runs in the job's worker thread.
+
+    ``on_masks(job)`` once the prompt-view candidates exist, ``on_step(job, step, candidates)`` after
+    every view (``candidates`` ``[M]`` positions into the segmented scene, or None), ``on_done(job)``.
+    """
+
+    on_masks: Callable[[SegmentJob], None] = lambda job: None
+    on_step: Callable[[SegmentJob, Step, np.ndarray | None], None] = lambda job, step, cand: None
+    on_done: Callable[[SegmentJob], None] = lambda job: None
+
+
+@dataclass
+class ClientState:
+    """Per-tab state: settings, the selected object, and the latest job."""
+
+    settings: SegmentSettings = field(default_factory=SegmentSettings)
+    selected: int | None = None
+    job: SegmentJob | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class SceneView:
+    """The scene as drawn: the background plus every visible object with its pose baked in.
+
+    Attributes:
+        scene: ``[N]`` Gaussians in world coordinates.
+        rows: ``[N]`` int64 pool row of each.
+        owners: ``[N]`` int64 owning object id, -1 for the background.
+        poses: owner id -> pose at the time of the view.
+    """
+
+    state: EditState
+    scene: GaussianScene
+    rows: np.ndarray
+    owners: np.ndarray
+    poses: dict[int, Pose]
+
+
+def object_pivot(scene: GaussianScene) -> np.ndarray:
+    """``[3]`` centre of a non-empty group of Gaussians (median, robust to a few strays)."""
+    return np.median(scene.means.astype(np.float64), axis=0)
+
+
+def _union(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.union1d(a, b).astype(np.int64)
+
+
+def _minus(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.setdiff1d(a, b, assume_unique=True).astype(np.int64)
+
+
+def _default_segment(*args, **kwargs) -> Segmentation:
+    from .plan import segment
+
+    return segment(*args, **kwargs)
+
+
+def _default_masks(*args, **kwargs):
+    from .plan import prompt_view_masks
+
+    return prompt_view_masks(*args, **kwargs)
+
+
+def _default_config(settings: SegmentSettings) -> Any:
+    from .plan import SegmentConfig
+
+    return SegmentConfig(mask_expansion=settings.mask_expansion, mff=settings.mff)
+
+
+class Session:
+    """One scene being edited by any number of clients. All public methods are thread-safe.
+
+    ``segment_fn``, ``masks_fn`` and ``config_fn`` default to ``sago_core.plan``'s ``segment``,
+    ``prompt_view_masks`` and ``SegmentConfig``; tests pass fakes. ``segmenters`` maps a name to a
+    loaded 2D segmenter (``"built-in"`` -> None lets the planner use its own).
+    """
+
+    def __init__(
+        self,
+        scene: GaussianScene,
+        *,
+        segmenters: dict[str, Any] | None = None,
+        segment_fn: Callable[..., Segmentation] = _default_segment,
+        masks_fn: Callable[..., tuple[np.ndarray, np.ndarray, Any]] = _default_masks,
+        config_fn: Callable[[SegmentSettings], Any] = _default_config,
+    ) -> None:
+        self._lock = threading.RLock()
+        self._segment_fn, self._masks_fn, self._config_fn = segment_fn, masks_fn, config_fn
+        self.segmenters: dict[str, Any] = {BUILTIN: None, **(segmenters or {})}
+        # A model segmenter keeps per-image state between set_image and predict: one run at a time each.
+        self._segmenter_locks = {name: threading.Lock() for name in self.segmenters}
+        self._clients: dict[int, ClientState] = {}
+        self._listeners: list[Callable[[EditState], None]] = []
+        self._next_job = 1
+        self._reset(scene, version=0)
+
+    # -- state -----------------------------------------------------------------------------------------
+    def _reset(self, scene: GaussianScene, version: int) -> None:
+        self._pool = scene
+        self._state = EditState(background=np.arange(scene.n, dtype=np.int64), scene_version=version)
+        self._undo: list[tuple[str, EditState]] = []
+        self._redo: list[tuple[str, EditState]] = []
+        self._view_cache: SceneView | None = None
+
+    @property
+    def state(self) -> EditState:
+        with self._lock:
+            return self._state
+
+    @property
+    def pool(self) -> GaussianScene:
+        with self._lock:
+            return self._pool
+
+    def history(self) -> tuple[list[str], list[str]]:
+        """Labels of the undo stack (oldest first) and of the redo stack (next redo last)."""
+        with self._lock:
+            return [label for label, _ in self._undo], [label for label, _ in self._redo]
+
+    def subscribe(self, listener: Callable[[EditState], None]) -> None:
+        """``listener(state)`` after every change, in the thread that made it. It may run under the
+        session lock: keep it quick and never make it wait for another thread."""
+        with self._lock:
+            self._listeners.append(listener)
+
+    def _notify(self) -> None:
+        state = self.state
+        for listener in list(self._listeners):
+            try:
+                listener(state)
+            except Exception:  # a broken view must not undo a committed edit
+                log.exception("session listener failed")
+
+    def _commit(self, label: str, new: EditState) -> None:
+        with self._lock:
+            self._undo.append((label, self._state))
+            del self._undo[:-MAX_UNDO]
+            self._redo.clear()
+            self._state = new
+        self._notify()
+
+    def undo(self) -> str:
+        """Reverts the last edit or segmentation (any client's); returns its label."""
+        with self._lock:
+            if not self._undo:
+                raise EditError("nothing to undo")
+            label, previous = self._undo.pop()
+            self._redo.append((label, self._state))
+            self._state = previous
+        self._notify()
+        return label
+
+    def redo(self) -> str:
+        with self._lock:
+            if not self._redo:
+                raise EditError("nothing to redo")
+            label, nxt = self._redo.pop()
+            self._undo.append((label, self._state))
+            self._state = nxt
+        self._notify()
+        return label
+
+    def load(self, scene: GaussianScene) -> None:
+        """Replaces the scene (an upload): cancels every job and starts a fresh history."""
+        if scene.n == 0:
+            raise EditError("the new scene has no Gaussians")
+        with self._lock:
+            for client in self._clients.values():
+                if client.job is not None:
+                    client.job.cancel.set()
+                client.selected = None
+            self._reset(scene, version=self._state.scene_version + 1)
+        self._notify()
+
+    def _append_pool(self, part: GaussianScene) -> np.ndarray:
+        """Adds baked Gaussians to the pool; returns their rows. Caller holds the lock."""
+        start = self._pool.n
+        indices = np.concatenate([self._pool.indices, part.indices])
+        self._pool = GaussianScene.concatenate([self._pool, part])
+        self._pool.indices = indices  # keep file order for exports of the original rows
+        return np.arange(start, self._pool.n, dtype=np.int64)
+
+    # -- what is drawn ---------------------------------------------------------------------------------
+    def object_scene(self, object_id: int, *, world: bool = True) -> GaussianScene:
+        """The object's Gaussians, in world coordinates (pose baked) or in pool coordinates."""
+        with self._lock:
+            obj, pool = self._state.object(object_id), self._pool
+        part = pool.subset(obj.rows)
+        return transform_scene(part, obj.pose) if world and not obj.pose.is_identity else part
+
+    def view(self) -> SceneView:
+        """The current scene as drawn (cached until the next change)."""
+        with self._lock:
+            state, pool = self._state, self._pool
+            if self._view_cache is not None and self._view_cache.state is state:
+                return self._view_cache
+        parts, rows, owners, poses = [pool.subset(state.background)], [state.background], [np.full(len(state.background), -1)], {}
+        for obj in state.objects:
+            if not obj.visible:
+                continue
+            part = pool.subset(obj.rows)
+            parts.append(part if obj.pose.is_identity else transform_scene(part, obj.pose))
+            rows.append(obj.rows)
+            owners.append(np.full(len(obj.rows), obj.id))
+            poses[obj.id] = obj.pose
+        scene = GaussianScene.concatenate(parts)
+        scene.indices = pool.indices[np.concatenate(rows)]
+        view = SceneView(state, scene, np.concatenate(rows).astype(np.int64), np.concatenate(owners).astype(np.int64), poses)
+        with self._lock:
+            if self._state is state:
+                self._view_cache = view
+        return view
+
+    # -- edits -----------------------------------------------------------------------------------------
+    def move(self, object_id: int, pose: Pose) -> None:
+        """Sets an object's pose (pool coordinates -> world)."""
+        with self._lock:
+            obj = self._state.object(object_id)
+            self._commit(f"move {obj.name}", self._state.replaced(dataclasses.replace(obj, pose=pose)))
+
+    def move_pivot_to(self, object_id: int, wxyz: np.ndarray, position: np.ndarray) -> None:
+        """Moves an object so that its pivot sits at ``position`` ``[3]`` with rotation ``wxyz`` ``[4]``
+        (what a transform gizmo reports); the scale is kept."""
+        with self._lock:
+            obj = self._state.object(object_id)
+            self.move(object_id, gizmo_to_pose(wxyz, position, obj.pivot, obj.pose.scale))
+
+    def rename(self, object_id: int, name: str) -> None:
+        name = name.strip()
+        if not name or len(name) > 80:
+            raise EditError("an object name must be 1 to 80 characters")
+        with self._lock:
+            obj = self._state.object(object_id)
+            self._commit(f"rename {obj.name} to {name}", self._state.replaced(dataclasses.replace(obj, name=name)))
+
+    def set_visible(self, object_id: int, visible: bool) -> None:
+        with self._lock:
+            obj = self._state.object(object_id)
+            label = f"{'show' if visible else 'hide'} {obj.name}"
+            self._commit(label, self._state.replaced(dataclasses.replace(obj, visible=bool(visible))))
+
+    def delete(self, object_id: int) -> None:
+        """Removes an object and its Gaussians from the scene."""
+        with self._lock:
+            obj = self._state.object(object_id)
+            self._commit(f"delete {obj.name}", self._state.without(object_id))
+
+    def duplicate(self, object_id: int) -> int:
+        """A copy of the object in place (same Gaussians, same pose); returns its id."""
+        with self._lock:
+            obj, state = self._state.object(object_id), self._state
+            copy = dataclasses.replace(obj, id=state.next_id, name=f"{obj.name} copy", visible=True)
+            self._commit(f"duplicate {obj.name}", dataclasses.replace(state, objects=state.objects + (copy,), next_id=state.next_id + 1))
+            return copy.id
+
+    def merge(self, first: int, second: int) -> int:
+        """One object made of both (the paper's combination), posed as ``first``; returns its id."""
+        if first == second:
+            raise EditError("merge needs two different objects")
+        with self._lock:
+            state = self._state
+            a, b = state.object(first), state.object(second)
+            rows = _union(a.rows, self._rows_in_frame(b.rows, b.pose, a.pose))
+            merged = SceneObject(state.next_id, f"{a.name} + {b.name}", rows, a.pose, object_pivot(self._pool.subset(rows)), True)
+            objects = tuple(o for o in state.objects if o.id not in (first, second)) + (merged,)
+            self._commit(f"merge {a.name} and {b.name}", dataclasses.replace(state, objects=objects, next_id=state.next_id + 1))
+            return merged.id
+
+    def _rows_in_frame(self, rows: np.ndarray, source: Pose, target: Pose) -> np.ndarray:
+        """Rows holding the Gaussians ``rows`` (posed by ``source``) re-expressed for an owner posed by
+        ``target``: the same rows when the poses agree, else baked copies. Caller holds the lock."""
+        if len(rows) == 0:
+            return rows
+        relative = target.inverse().compose(source)
+        if relative.is_identity:
+            return rows
+        return self._append_pool(transform_scene(self._pool.subset(rows), relative))
+
+    # -- segmentation ----------------------------------------------------------------------------------
+    def client(self, client_id: int) -> ClientState:
+        with self._lock:
+            return self._clients.setdefault(client_id, ClientState())
+
+    def update_settings(self, client_id: int, **changes: Any) -> SegmentSettings:
+        with self._lock:
+            client = self.client(client_id)
+            if "segmenter" in changes and changes["segmenter"] not in self.segmenters:
+                raise EditError(f"unknown segmenter {changes['segmenter']!r}; have {', '.join(self.segmenters)}")
+            if "mode" in changes and changes["mode"] not in ("new", "add", "subtract"):
+                raise EditError(f"mode must be new, add or subtract, got {changes['mode']!r}")
+            client.settings = dataclasses.replace(client.settings, **changes)
+            return client.settings
+
+    def select(self, client_id: int, object_id: int | None) -> None:
+        with self._lock:
+            if object_id is not None:
+                self._state.object(object_id)
+            self.client(client_id).selected = object_id
+
+    def remove_client(self, client_id: int) -> None:
+        with self._lock:
+            client = self._clients.pop(client_id, None)
+        if client is not None and client.job is not None:
+            client.job.cancel.set()
+
+    def cancel(self, client_id: int) -> None:
+        """Stops the client's running segmentation (the planner stops within one view)."""
+        with self._lock:
+            job = self.client(client_id).job
+        if job is not None:
+            job.cancel.set()
+
+    def segment(
+        self,
+        client_id: int,
+        camera: Camera,
+        prompt: Prompt,
+        *,
+        listener: JobListener | None = None,
+        mask_index: int | None = None,
+    ) -> SegmentJob:
+        """Starts a 3D segmentation in a worker thread and returns its job at once.
+
+        The client's running job is cancelled first. With the client's mode "add"/"subtract", the
+        result refines the client's selected object; else it becomes a new object. ``mask_index`` picks
+        a prompt-view candidate (default: the segmenter's best).
+        """
+        prompt.check_inside(camera)
+        with self._lock:
+            client = self.client(client_id)
+            target = client.selected if client.settings.mode != "new" else None
+            if client.settings.mode != "new" and target is None:
+                raise EditError(f"mode {client.settings.mode!r} needs a selected object")
+            previous = client.job
+            job = SegmentJob(self._next_job, client_id, camera, prompt, client.settings, target, mask_index)
+            self._next_job += 1
+            client.job = job
+        if previous is not None:
+            previous.cancel.set()
+        thread = threading.Thread(target=self._run, args=(job, previous, listener or JobListener()), name=f"sago-job-{job.id}", daemon=True)
+        thread.start()
+        return job
+
+    def resegment(self, client_id: int, *, mask_index: int | None = None, extra_point: tuple[float, float, int] | None = None, listener: JobListener | None = None) -> SegmentJob:
+        """Runs the client's last prompt again with another prompt-view candidate and/or one more
+        click ``(u, v, label)`` in the same view, replacing that prompt's result if it is still the
+        latest edit."""
+        with self._lock:
+            last = self.client(client_id).job
+            if last is None:
+                raise EditError("no earlier prompt to refine: click the object first")
+            last.cancel.set()
+            prompt = last.prompt
+            if extra_point is not None:
+                u, v, label = extra_point
+                prompt = Prompt(np.vstack([prompt.points, [[u, v]]]), np.append(prompt.labels, label), prompt.box, prompt.text)
+            if last.undo_depth is not None and len(self._undo) == last.undo_depth:
+                self.undo()
+                client = self.client(client_id)
+                if last.target is not None:
+                    client.selected = last.target
+        return self.segment(client_id, last.camera, prompt, listener=listener, mask_index=mask_index)
+
+    def _run(self, job: SegmentJob, previous: SegmentJob | None, listener: JobListener) -> None:
+        start = time.perf_counter()
+        try:
+            if previous is not None:
+                previous.done.wait()  # it stops within one view; two runs at once only slow both
+            if job.cancel.is_set():
+                job.status = "cancelled"
+                return
+            job.status = "running"
+            view = self.view()
+            name = job.settings.segmenter
+            config = self._config_fn(job.settings)
+            segmenter = self.segmenters[name]
+            with self._segmenter_locks[name]:
+                masks, scores, render = self._masks_fn(view.scene, job.camera, job.prompt, config, segmenter)
+                job.masks, job.scores = np.asarray(masks, dtype=bool), np.asarray(scores)
+                job.prompt_rgb = getattr(render, "rgb", None)
+                if len(job.masks) == 0:
+                    raise PromptError("the segmenter found no object at the prompt")
+                job.mask_index = int(np.clip(job.mask_index if job.mask_index is not None else 0, 0, len(job.masks) - 1))
+                listener.on_masks(job)
+                if job.cancel.is_set():
+                    job.status = "cancelled"
+                    return
+
+                def on_step(step: Step, candidates: np.ndarray | None = None) -> None:
+                    job.steps.append(step)
+                    listener.on_step(job, step, candidates)
+
+                result = self._segment_fn(
+                    view.scene,
+                    job.camera,
+                    job.prompt,
+                    config,
+                    segmenter=segmenter,
+                    on_step=on_step,
+                    cancel=job.cancel,
+                    prompt_mask=job.masks[job.mask_index],
+                )
+            job.result = result
+            if result.cancelled or job.cancel.is_set():
+                job.status = "cancelled"
+                return
+            job.object_id = self._commit_segmentation(job, view, np.asarray(result.selected, dtype=np.int64))
+            job.status = "done"
+        except SagoError as e:
+            job.status, job.error = "failed", str(e)
+        except Exception as e:  # reported to the user; the session stays usable
+            log.exception("segmentation job %d failed", job.id)
+            job.status, job.error = "failed", f"internal error: {type(e).__name__}: {e}"
+        finally:
+            job.seconds = time.perf_counter() - start
+            job.done.set()
+            listener.on_done(job)
+
+    def _commit_segmentation(self, job: SegmentJob, view: SceneView, selected: np.ndarray) -> int:
+        """Turns selected positions of ``view.scene`` into an object (or refines the target) against the
+        current state: Gaussians changed by others meanwhile (moved, deleted, re-owned) are skipped."""
+        with self._lock:
+            state = self._state
+            if state.scene_version != view.state.scene_version:
+                raise EditError("the scene was replaced while segmenting")
+            rows, owners = view.rows[selected], view.owners[selected]
+            pieces: dict[int, tuple[np.ndarray, Pose]] = {}  # owner -> (rows still there, pose)
+            for owner in np.unique(owners):
+                rs = rows[owners == owner]
+                if owner == -1:
+                    pieces[-1] = (rs[np.isin(rs, state.background)], Pose())
+                    continue
+                obj = next((o for o in state.objects if o.id == owner), None)
+                if obj is not None and obj.pose is view.poses[int(owner)]:
+                    pieces[int(owner)] = (rs[np.isin(rs, obj.rows)], obj.pose)
+            pieces = {k: v for k, v in pieces.items() if len(v[0])}
+            mode = job.settings.mode if job.target is not None else "new"
+            if mode == "subtract":
+                return self._commit_subtract(job, state, pieces)
+            target = state.object(job.target) if mode == "add" else None
+            pieces.pop(job.target, None)
+            if not pieces:
+                raise PromptError("the segmentation selected nothing that is still in the scene")
+            frame = target.pose if target is not None else Pose()
+            taken = [self._rows_in_frame(rs, pose, frame) for rs, pose in pieces.values()]
+            new_rows = np.unique(np.concatenate(taken)).astype(np.int64)
+            background = _minus(state.background, pieces[-1][0]) if -1 in pieces else state.background
+            objects = []
+            for obj in state.objects:
+                if obj.id in pieces:
+                    obj = dataclasses.replace(obj, rows=_minus(obj.rows, pieces[obj.id][0]))
+                    if len(obj.rows) == 0:
+                        continue
+                objects.append(obj)
+            if target is None:
+                oid = state.next_id
+                objects.append(SceneObject(oid, f"object {oid}", new_rows, Pose(), object_pivot(self._pool.subset(new_rows))))
+                label, next_id = f"segment object {oid}", oid + 1
+            else:
+                oid, next_id = target.id, state.next_id
+                rows_all = _union(target.rows, new_rows)
+                objects = [dataclasses.replace(o, rows=rows_all, pivot=object_pivot(self._pool.subset(rows_all))) if o.id == oid else o for o in objects]
+                label = f"add to {target.name}"
+            self._commit(label, dataclasses.replace(state, background=background, objects=tuple(objects), next_id=next_id))
+            job.undo_depth = len(self._undo)
+            return oid
+
+    def _commit_subtract(self, job: SegmentJob, state: EditState, pieces: dict[int, tuple[np.ndarray, Pose]]) -> int:
+        target = state.object(job.target)
+        if target.id not in pieces:
+            raise PromptError(f"the segmentation selected nothing of {target.name}")
+        rs = pieces[target.id][0]
+        back = self._rows_in_frame(rs, target.pose, Pose())
+        rest = _minus(target.rows, rs)
+        background = _union(state.background, back)
+        if len(rest):
+            new = state.replaced(dataclasses.replace(target, rows=rest, pivot=object_pivot(self._pool.subset(rest))))
+        else:
+            new = state.without(target.id)
+        self._commit(f"subtract from {target.name}", dataclasses.replace(new, background=background))
+        job.undo_depth = len(self._undo)
+        return target.id
+
+    # -- export ----------------------------------------------------------------------------------------
+    def edited_scene(self) -> GaussianScene:
+        """The whole edited scene (background + visible objects, poses baked), in world coordinates."""
+        return self.view().scene
+
+    def export(self, path: str | Path, *, object_id: int | None = None, format: str | None = None) -> Path:
+        """Writes the edited scene, or one object, with ``save_scene`` (complete or not written)."""
+        from .scene.io import save_scene
+
+        scene = self.edited_scene() if object_id is None else self.object_scene(object_id)
+        if scene.n == 0:
+            raise EditError("nothing to export: the scene is empty")
+        save_scene(scene, Path(path), format=format)
+        return Path(path)
+
+    def export_bytes(self, filename: str, *, object_id: int | None = None, format: str | None = None) -> bytes:
+        """The file ``export`` would write, as bytes (for a browser download)."""
+        with tempfile.TemporaryDirectory(prefix="sago-export-") as tmp:
+            return self.export(Path(tmp) / Path(filename).name, object_id=object_id, format=format).read_bytes()
+
+
+def gizmo_to_pose(wxyz: np.ndarray, position: np.ndarray, pivot: np.ndarray, scale: float = 1.0) -> Pose:
+    """The object pose that puts ``pivot`` ``[3]`` (pool coordinates) at ``position`` ``[3]`` rotated
+    by ``wxyz`` ``[4]``: x -> scale * R (x - pivot) + position."""
+    pose = Pose(wxyz, np.zeros(3), scale)
+    return Pose(pose.wxyz, np.asarray(position, dtype=np.float64) - pose.apply(np.asarray(pivot, dtype=np.float64)[None])[0], scale)
+
+
+def pose_to_gizmo(pose: Pose, pivot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(wxyz [4], position [3])`` of the gizmo of an object with ``pose`` and ``pivot`` ``[3]``."""
+    return pose.wxyz, pose.apply(np.asarray(pivot, dtype=np.float64)[None])[0]
