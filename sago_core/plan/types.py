@@ -25,6 +25,8 @@ class Step:
         thumbnail: ``[h, w, 3]`` uint8 render of the candidates from this view.
         coverage: this drone's coverage tau in [0, 1] after the step.
         timings_ms: "render", "segment", "filter", "plan" for this step.
+        candidates: ``[M]`` int64 positions (in the scene given to ``segment``) of the candidates after
+            this step, for live display; None if the planner does not report them.
     """
 
     drone: str
@@ -39,6 +41,7 @@ class Step:
     thumbnail: np.ndarray | None = None
     coverage: float = 0.0
     timings_ms: dict[str, float] = field(default_factory=dict)
+    candidates: np.ndarray | None = None
 
 
 @dataclass(eq=False)
