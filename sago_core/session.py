@@ -101,13 +101,13 @@ class SegmentSettings:
     """Per-client options of the segmentation panel.
 
     Attributes:
-        mask_expansion: pixels the 2D mask is dilated by before the 3D filter (the paper's e).
+        expand: pixels the 2D mask is dilated by before the 3D filter (the paper's e).
         mff: mask-to-Gaussian filter: "center" (projected centres) or "splat" (3-sigma ellipses).
         segmenter: name of the 2D segmenter ("built-in" or a loaded model's name).
         mode: "new" object, or "add" to / "subtract" from the selected object.
     """
 
-    mask_expansion: int = 3
+    expand: int = 3
     mff: str = "center"
     segmenter: str = BUILTIN
     mode: RefineMode = "new"
@@ -120,6 +120,7 @@ class SegmentJob:
     Attributes:
         masks: ``[C, H, W]`` bool prompt-view candidates once computed; ``mask_index`` the one used.
         steps: the views tried so far (the drones' flights), appended live.
+        view: the scene as it was drawn when the job started (what it segments).
         status: "queued", "running", "done", "cancelled" or "failed" (then ``error`` says why).
         object_id: the object created or refined, once committed.
     """
@@ -137,6 +138,7 @@ class SegmentJob:
     scores: np.ndarray | None = None
     prompt_rgb: np.ndarray | None = None
     steps: list[Step] = field(default_factory=list)
+    view: SceneView | None = None
     result: Segmentation | None = None
     status: str = "queued"
     error: str | None = None
@@ -152,12 +154,12 @@ class SegmentJob:
 class JobListener:
     """What the app hears from a running job; every callback runs in the job's worker thread.
 
-    ``on_masks(job)`` once the prompt-view candidates exist, ``on_step(job, step, candidates)`` after
-    every view (``candidates`` ``[M]`` positions into the segmented scene, or None), ``on_done(job)``.
+    ``on_masks(job)`` once the prompt-view candidates exist, ``on_step(job, step)`` after every view
+    (``step.candidates`` are positions into ``job.view.scene``), ``on_done(job)``.
     """
 
     on_masks: Callable[[SegmentJob], None] = lambda job: None
-    on_step: Callable[[SegmentJob, Step, np.ndarray | None], None] = lambda job, step, cand: None
+    on_step: Callable[[SegmentJob, Step], None] = lambda job, step: None
     on_done: Callable[[SegmentJob], None] = lambda job: None
 
 
@@ -216,7 +218,7 @@ def _default_masks(*args, **kwargs):
 def _default_config(settings: SegmentSettings) -> Any:
     from .plan import SegmentConfig
 
-    return SegmentConfig(mask_expansion=settings.mask_expansion, mff=settings.mff)
+    return SegmentConfig(expand=settings.expand, mff=settings.mff)
 
 
 class Session:
@@ -522,7 +524,7 @@ class Session:
                 job.status = "cancelled"
                 return
             job.status = "running"
-            view = self.view()
+            view = job.view = self.view()
             name = job.settings.segmenter
             config = self._config_fn(job.settings)
             segmenter = self.segmenters[name]
@@ -538,9 +540,9 @@ class Session:
                     job.status = "cancelled"
                     return
 
-                def on_step(step: Step, candidates: np.ndarray | None = None) -> None:
+                def on_step(step: Step) -> None:
                     job.steps.append(step)
-                    listener.on_step(job, step, candidates)
+                    listener.on_step(job, step)
 
                 result = self._segment_fn(
                     view.scene,

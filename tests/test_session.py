@@ -74,9 +74,10 @@ class FakePlanner:
             if cancel.is_set():
                 return Segmentation(selected, scene.n, prompt_mask, prompt_mask[None], steps, {}, cancelled=True)
             time.sleep(self.delay)
-            step = Step("cw" if i % 2 else "ccw", 30.0 * i, 0.0, True, 0, len(selected), 1.0, camera, coverage=(i + 1) / self.steps)
+            step = Step("cw" if i % 2 else "ccw", 30.0 * i, 0.0, True, 0, len(selected), 1.0, camera,
+                        coverage=(i + 1) / self.steps, candidates=selected)
             steps.append(step)
-            on_step(step, selected)
+            on_step(step)
             if cancel.is_set():
                 self.views_after_cancel += 1
         return Segmentation(selected, scene.n, prompt_mask, prompt_mask[None], steps, {}, cancelled=False)
@@ -98,7 +99,7 @@ def run(session: Session, client: int, prompt: Prompt, **kw):
 def test_click_makes_an_object_of_the_clicked_gaussians():
     session, labels, _ = make_session()
     steps = []
-    job = run(session, 1, click_on(CENTERS[0]), listener=JobListener(on_step=lambda j, s, c: steps.append(len(c))))
+    job = run(session, 1, click_on(CENTERS[0]), listener=JobListener(on_step=lambda j, s: steps.append(len(s.candidates))))
     assert job.status == "done", job.error
     obj = session.state.object(job.object_id)
     assert obj.name == f"object {job.object_id}"
@@ -190,7 +191,7 @@ def test_cancel_stops_within_one_view_and_commits_nothing():
     session, _, _ = make_session(planner)
     before = session.state
     first_step = threading.Event()
-    job = session.segment(1, CAMERA, click_on(CENTERS[0]), listener=JobListener(on_step=lambda j, s, c: first_step.set()))
+    job = session.segment(1, CAMERA, click_on(CENTERS[0]), listener=JobListener(on_step=lambda j, s: first_step.set()))
     assert first_step.wait(5)
     session.cancel(1)
     assert job.wait(5)
