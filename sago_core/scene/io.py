@@ -16,7 +16,7 @@ from typing import BinaryIO
 
 from ..errors import SceneFormatError
 from ..fileio import atomic_write
-from .formats import inria, splat
+from .formats import compressed_ply, inria, splat, spz
 from .formats._common import SceneWarning
 from .model import GaussianScene
 
@@ -41,7 +41,7 @@ def _register(*modules) -> dict[str, SceneFormat]:
 
 
 # Sniffing order matters: formats with a magic number first, headerless .splat last.
-FORMATS: dict[str, SceneFormat] = _register(inria, splat)
+FORMATS: dict[str, SceneFormat] = _register(compressed_ply, inria, spz, splat)
 
 
 def format_from_extension(path: str | Path) -> str | None:
