@@ -1,0 +1,92 @@
+"""Every reader, fed random bytes or mutated real headers, either loads a scene or raises
+SceneFormatError: never another exception, a hang or a huge allocation."""
+
+from __future__ import annotations
+
+import gzip
+import re
+import struct
+import warnings
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from _formats_factory import random_scene, shared_data
+from sago_core.errors import SceneFormatError
+from sago_core.scene.formats import spz
+from sago_core.scene.io import load_scene, save_scene
+
+SUFFIXES = [".ply", ".compressed.ply", ".splat", ".spz", ".bin"]
+PREFIXES = [
+    b"",
+    b"ply\n",
+    b"ply\nformat binary_little_endian 1.0\nelement vertex 3\n",
+    b"ply\nformat ascii 1.0\nelement chunk 1\n",
+    struct.pack("<II", spz.MAGIC, 4),
+    struct.pack("<II", spz.MAGIC, 3),
+    b"\x1f\x8b\x08\x00",
+]
+FUZZ = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _load_or_format_error(path) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            scene = load_scene(path)
+        except SceneFormatError as e:
+            assert str(path) in str(e)  # every message names the file
+            return
+    assert scene.n > 0
+
+
+@pytest.fixture(scope="module")
+def seeds(tmp_path_factory):
+    """Small valid files of every format, plus the headers of the real files when they are present."""
+    d = tmp_path_factory.mktemp("seeds")
+    out = []
+    scene = random_scene(40, degree=1, extras=True)
+    for name in ("s.ply", "s.compressed.ply", "s.splat", "s.spz"):
+        save_scene(scene, d / name)
+        out.append((name, (d / name).read_bytes()))
+    out.append(("raw.spz", gzip.decompress(out[-1][1])))  # an ungzipped NGSP body
+    data = shared_data()
+    for name, keep in (("tile_sh3_1971.ply", 40_000), ("guitar.compressed.ply", 40_000), ("biker.spz", 4_000)):
+        if (data / name).exists():
+            out.append((name, (data / name).read_bytes()[:keep]))
+    return out
+
+
+@FUZZ
+@given(prefix=st.sampled_from(PREFIXES), body=st.binary(max_size=3000), suffix=st.sampled_from(SUFFIXES))
+def test_random_bytes(tmp_path_factory, prefix, body, suffix):
+    path = tmp_path_factory.getbasetemp() / f"random{suffix}"
+    path.write_bytes(prefix + body)
+    _load_or_format_error(path)
+
+
+@FUZZ
+@given(data=st.data())
+def test_mutated_headers(seeds, tmp_path_factory, data):
+    name, content = data.draw(st.sampled_from(seeds), label="seed")
+    content = bytearray(content)
+    kind = data.draw(st.sampled_from(["bytes", "numbers", "truncate"]), label="mutation")
+    if kind == "bytes":
+        for _ in range(data.draw(st.integers(1, 8))):
+            at = data.draw(st.integers(0, min(len(content), 1200) - 1))
+            content[at] = data.draw(st.integers(0, 255))
+    elif kind == "numbers":  # rewrite counts and sizes in the header text or the binary header
+        text = bytes(content[:1200])
+        digits = [m.span() for m in re.finditer(rb"\d+", text)]
+        if digits and content[:3] == b"ply":
+            a, b = data.draw(st.sampled_from(digits))
+            content[a:b] = str(data.draw(st.integers(0, 2**40))).encode()
+        else:
+            at = data.draw(st.integers(0, max(0, min(len(content), 140) - 4)))
+            content[at : at + 4] = struct.pack("<I", data.draw(st.integers(0, 2**32 - 1)))
+    else:
+        content = content[: data.draw(st.integers(0, len(content)))]
+    path = tmp_path_factory.getbasetemp() / f"mutated_{name}"
+    path.write_bytes(bytes(content))
+    _load_or_format_error(path)
