@@ -40,6 +40,8 @@ class Camera:
             raise CameraError(f"camera: width and height must be positive, got {self.width}x{self.height}")
         if not (self.fx > 0 and self.fy > 0):
             raise CameraError(f"camera: fx and fy must be positive, got fx={self.fx}, fy={self.fy}")
+        if not all(math.isfinite(v) for v in (self.fx, self.fy, self.cx, self.cy)):
+            raise CameraError(f"camera: fx, fy, cx and cy must be finite, got {self.fx}, {self.fy}, {self.cx}, {self.cy}")
         if not np.all(np.isfinite(w2c)):
             raise CameraError("camera: world_to_camera has NaN or infinite entries")
 
@@ -140,17 +142,21 @@ class Camera:
             raise CameraError(f"{source}: world_to_camera is not a 4x4 array of numbers ({e})") from None
         if w2c.shape != (4, 4):
             raise CameraError(f"{source}: world_to_camera must be 4 rows of 4 numbers, got shape {list(w2c.shape)}")
-        try:
-            width, height = int(d["width"]), int(d["height"])
-            fx, fy, cx, cy = (float(d[k]) for k in ("fx", "fy", "cx", "cy"))
-        except (TypeError, ValueError) as e:
-            raise CameraError(f"{source}: width/height/fx/fy/cx/cy must be numbers ({e})") from None
+        # JSON numbers only: a string or a boolean here is a broken file, not a value to coerce.
+        bad = [k for k in ("width", "height", "fx", "fy", "cx", "cy") if isinstance(d[k], bool) or not isinstance(d[k], (int, float))]
+        if bad:
+            raise CameraError(f"{source}: {', '.join(bad)} must be numbers")
+        width, height = int(d["width"]), int(d["height"])
+        fx, fy, cx, cy = (float(d[k]) for k in ("fx", "fy", "cx", "cy"))
         if width != d["width"] or height != d["height"]:
             raise CameraError(f"{source}: width and height must be integers")
         try:
-            return cls(width, height, fx, fy, cx, cy, w2c)
+            camera = cls(width, height, fx, fy, cx, cy, w2c)
         except CameraError as e:
             raise CameraError(f"{source}: {str(e).removeprefix('camera: ')}") from None
+        if not np.allclose(w2c[3], [0, 0, 0, 1]):
+            raise CameraError(f"{source}: world_to_camera's last row must be [0, 0, 0, 1], got {w2c[3].tolist()}")
+        return camera
 
     def save(self, path: str | Path) -> None:
         from .fileio import atomic_write_bytes
