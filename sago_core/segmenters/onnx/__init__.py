@@ -1,0 +1,64 @@
+"""Model-backed segmenters through ONNX Runtime (SAM2, SAM / MobileSAM, EfficientSAM, onnx-community
+SAM2, the SAM2 video modules with a memory bank per drone) and Grounding DINO text prompts.
+
+Front doors: ``load_segmenter``, ``describe_models``, ``text_to_box``, ``run_bench``. onnxruntime is
+imported on first use, never at ``import sago_core``. GPU: ONNX Runtime's CUDA provider is used first
+when the installed build and the machine have one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .bench import run_bench
+from .grounding import TextDetector, detect, load_text_detector
+from .image import EfficientSamSegmenter, OnnxImageSegmenter, Sam1Segmenter, Sam2HFSegmenter, Sam2Segmenter
+from .interfaces import FAMILY_NAMES
+from .loader import describe_models, load_models
+from .video import Sam2VideoSegmenter, VideoMemory
+
+_CLASSES: dict[str, type[OnnxImageSegmenter]] = {
+    "sam2": Sam2Segmenter,
+    "sam2-hf": Sam2HFSegmenter,
+    "sam1": Sam1Segmenter,
+    "efficientsam": EfficientSamSegmenter,
+    "sam2-video": Sam2VideoSegmenter,
+}
+
+
+def load_segmenter(models: str | Path | Mapping[str, str | Path], family: str | None = None,
+                   providers: Sequence[Any] | None = None, *, refine: bool = True) -> OnnxImageSegmenter:
+    """A ``Segmenter`` over the ONNX files in a folder, one file, or a ``{role: path}`` mapping.
+
+    The family is recognised from the graphs' input/output names (``family`` forces one: "sam2",
+    "sam2-hf", "sam1"/"mobilesam", "efficientsam", "sam2-video"); when a folder holds the SAM2 video
+    modules they are preferred, for their memory. ``providers`` defaults to CUDA then CPU.
+    Raises ``ModelError`` saying which files were found and what was expected.
+    """
+    ms = load_models(models, family, providers)
+    return _CLASSES[ms.family](ms, refine=refine)
+
+
+def text_to_box(models_dir_or_detector: str | Path | TextDetector, rgb: np.ndarray, phrase: str) -> tuple[float, float, float, float]:
+    """The box ``(x0, y0, x1, y1)`` in pixels of ``rgb [H, W, 3]`` that Grounding DINO finds for
+    ``phrase``; raises ``ModelError`` if nothing scores above its box threshold."""
+    det = models_dir_or_detector if isinstance(models_dir_or_detector, TextDetector) else load_text_detector(models_dir_or_detector)
+    box, _ = detect(det, rgb, phrase)
+    return tuple(float(v) for v in box)
+
+
+__all__ = [
+    "FAMILY_NAMES",
+    "OnnxImageSegmenter",
+    "TextDetector",
+    "VideoMemory",
+    "describe_models",
+    "load_segmenter",
+    "load_text_detector",
+    "run_bench",
+    "text_to_box",
+]

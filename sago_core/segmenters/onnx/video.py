@@ -1,0 +1,158 @@
+"""SAM2 with memory, over pagarcia/sam2-onnx-cpp's four modules: one memory bank per drone.
+
+``set_image(view, memory)`` encodes the view once and, when the bank holds frames, conditions the
+features on it with ``memory_attention``; ``remember(memory, mask)`` runs ``memory_encoder`` on the
+current view's features and the *accepted* mask (the planner calls it only for accepted views). The
+bank keeps the first remembered view (the prompt view, SAM2's conditioning frame) and the last
+``max_recent`` others, as SAM2 does with ``num_maskmem = 7``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ...checks import check_shape
+from ..protocol import SegmenterView
+from . import transforms as tf
+from .image import Decoded, OnnxImageSegmenter, ViewState
+
+# SAM2 turns a given (not predicted) mask into logits +-10, then sigmoid * 20 - 10 for the memory encoder
+# (sam2_base: _use_mask_as_output, sigmoid_scale_for_mem_enc = 20, sigmoid_bias_for_mem_enc = -10).
+MASK_LOGIT = 10.0
+MEM_SCALE, MEM_BIAS = 20.0, -10.0
+OBJ_PTR_TOKENS = 4  # a 256-d object pointer enters memory attention as 4 tokens of 64
+
+
+@dataclass(frozen=True, eq=False)
+class MemoryFrame:
+    """One remembered view: ``features [1, 64, 64, 64]``, ``pos [4096, 1, 64]``, the encoder's
+    ``temporal_code [S, 1, 64]`` and the decoder's ``obj_ptr [1, 256]`` (None if never predicted)."""
+
+    features: np.ndarray
+    pos: np.ndarray
+    temporal_code: np.ndarray
+    obj_ptr: np.ndarray | None
+
+
+@dataclass(eq=False)
+class VideoMemory:
+    """A drone's memory bank: the conditioning frame, then recent frames newest first."""
+
+    max_recent: int = 6
+    conditioning: MemoryFrame | None = None
+    recent: list[MemoryFrame] = field(default_factory=list)
+    version: int = 0
+
+    def add(self, frame: MemoryFrame) -> None:
+        if self.conditioning is None:
+            self.conditioning = frame
+        else:
+            self.recent.insert(0, frame)
+            del self.recent[self.max_recent:]
+        self.version += 1
+
+    def __len__(self) -> int:
+        return (self.conditioning is not None) + len(self.recent)
+
+
+def attention_inputs(memory: VideoMemory) -> dict[str, np.ndarray]:
+    """``memory_attention``'s memory feeds: ``memory_1 [F, 64, 64, 64]``, ``memory_0 [K, 256]`` and
+    ``memory_pos_embed [F * 4096 + 4 K, 1, 64]``.
+
+    Temporal codes follow SAM2: the conditioning frame takes the last code, the newest recent frame the
+    first. Object-pointer tokens get zero positions (the exported modules carry no pointer projection).
+    """
+    entries = ([(memory.conditioning, -1)] if memory.conditioning is not None else []) + list(zip(memory.recent, range(len(memory.recent))))
+    frames = [f for f, _ in entries]
+    pos = []
+    for f, k in entries:
+        code = f.temporal_code
+        pos.append(f.pos + code[len(code) - 1 if k < 0 else min(k, len(code) - 1)][None])
+    ptrs = [f.obj_ptr.reshape(1, -1) for f in frames if f.obj_ptr is not None]
+    memory_0 = np.concatenate(ptrs).astype(np.float32) if ptrs else np.zeros((0, 256), np.float32)
+    pos.append(np.zeros((OBJ_PTR_TOKENS * len(memory_0), 1, pos[0].shape[-1]), np.float32))
+    return {
+        "memory_1": np.concatenate([f.features for f in frames]).astype(np.float32),
+        "memory_0": memory_0,
+        "memory_pos_embed": np.concatenate(pos).astype(np.float32),
+    }
+
+
+def mask_for_memory(mask: np.ndarray) -> np.ndarray:
+    """An accepted ``[H, W]`` mask as the memory encoder's ``mask_for_mem [1, 1, 1024, 1024]``."""
+    logits = tf.mask_to_model(mask) * (2 * MASK_LOGIT) - MASK_LOGIT
+    return (MEM_SCALE / (1.0 + np.exp(-logits)) + MEM_BIAS).astype(np.float32)[None, None]
+
+
+class Sam2VideoSegmenter(OnnxImageSegmenter):
+    """SAM2 image_encoder / image_decoder / memory_attention / memory_encoder."""
+
+    name = "sam2"
+    family = "sam2-video"
+
+    def __init__(self, models, *, refine: bool = True, max_recent: int = 6) -> None:
+        super().__init__(models, refine=refine)
+        self.max_recent = max_recent
+        self._encoded_memory: dict[tuple[int, bytes], MemoryFrame] = {}
+
+    def new_memory(self) -> VideoMemory:
+        return VideoMemory(max_recent=self.max_recent)
+
+    def _encode(self, rgb: np.ndarray, frame: tf.Frame) -> dict[str, np.ndarray]:
+        self._encoded_memory.clear()
+        return self.models.graphs["image_encoder"].run({"input": tf.sam2_image(rgb)})
+
+    def set_image(self, view: SegmenterView, memory: Any | None = None) -> None:
+        """Encodes the view once, then conditions it on ``memory`` (a ``VideoMemory``) if it has frames."""
+        super().set_image(view)
+        state = self._require_image()
+        key = (id(memory), memory.version) if isinstance(memory, VideoMemory) and len(memory) else None
+        if state.extra.get("memory_key") == key and "embed" in state.extra:
+            return
+        f = state.features
+        if key is None:
+            # No memory: SAM2 uses the current features with its no-memory embedding already added.
+            state.extra["embed"] = f["current_vision_feat"]
+        else:
+            t0 = time.perf_counter()
+            fused = self.models.graphs["memory_attention"].run({
+                "current_vision_feat": f["current_vision_feat"], "current_vision_pos_embed": f["vision_pos_embed"],
+                **attention_inputs(memory),
+            })
+            state.extra["embed"] = fused["fused_feat"]
+            self.last_timings_ms["memory_attention"] = (time.perf_counter() - t0) * 1e3
+        state.extra["memory_key"] = key
+
+    def _decode(self, state: ViewState, coords: np.ndarray, labels: np.ndarray, mask_input: np.ndarray | None) -> Decoded:
+        f = state.features
+        out = self.models.graphs["image_decoder"].run({
+            "point_coords": coords[None], "point_labels": labels[None], "image_embed": state.extra["embed"],
+            "high_res_feats_0": f["high_res_features1"], "high_res_feats_1": f["high_res_features2"],
+        })
+        logits = out["pred_mask"][0]
+        # The video decoder picks its best mask itself and reports no IoU: score by stability instead.
+        ptr = np.broadcast_to(out["obj_ptr"].reshape(1, -1), (len(logits), out["obj_ptr"].shape[-1]))
+        return Decoded(logits, tf.stability_scores(logits), True, {"obj_ptr": ptr})
+
+    def remember(self, memory: Any, mask: np.ndarray) -> None:
+        """Adds the current view with its accepted ``mask [H, W]`` to ``memory``."""
+        state = self._require_image()
+        if not isinstance(memory, VideoMemory):
+            raise TypeError("remember: memory must come from this segmenter's new_memory()")
+        mask = np.asarray(mask, bool)
+        check_shape(mask, [state.frame.height, state.frame.width], "mask")
+        key = (id(state.view), np.packbits(mask).tobytes())
+        frame = self._encoded_memory.get(key)
+        if frame is None:  # the same view and mask remembered by both drones is encoded once
+            t0 = time.perf_counter()
+            out = self.models.graphs["memory_encoder"].run({"mask_for_mem": mask_for_memory(mask), "pix_feat": state.features["image_embeddings"]})
+            code = out["temporal_code"].reshape(out["temporal_code"].shape[0], 1, -1)
+            ptr = state.extra.get("last", {}).get("obj_ptr")
+            frame = MemoryFrame(out["maskmem_features"], out["maskmem_pos_enc"], code, None if ptr is None else np.asarray(ptr))
+            self._encoded_memory[key] = frame
+            self.last_timings_ms["memory_encoder"] = (time.perf_counter() - t0) * 1e3
+        memory.add(frame)
