@@ -463,10 +463,16 @@ def _sample_visible_surfaces(prims, owner, objects, n, rng):
     for i, (p, c) in enumerate(zip(prims, counts)):
         x, nx = sample_surface(p, int(c), rng)
         keep = np.ones(len(x), bool)
+        by_x = np.argsort(x[:, 0])  # a sweep along x finds the samples near each other solid quickly
+        xs = x[by_x, 0]
         for j, q in enumerate(prims):
-            if j == i or not q.solid or np.linalg.norm(p.center - q.center) > p.bound_radius + q.bound_radius + _CONTACT_EPS:
+            reach = q.bound_radius + _CONTACT_EPS
+            if j == i or not q.solid or np.linalg.norm(p.center - q.center) > p.bound_radius + reach:
                 continue
-            near = np.flatnonzero(keep & (np.linalg.norm(x - q.center, axis=1) < q.bound_radius + _CONTACT_EPS))
+            lo, hi = np.searchsorted(xs, [q.center[0] - reach, q.center[0] + reach])
+            near = by_x[lo:hi]
+            d = x[near] - q.center
+            near = near[np.einsum("ij,ij->i", d, d) < reach * reach]
             if near.size:
                 keep[near[signed_distance(q, x[near]) < _CONTACT_EPS]] = False
         pts.append(x[keep])
@@ -586,7 +592,7 @@ def _sh_coefficients(colors: np.ndarray, degree: int, rng: np.random.Generator) 
     if k > 1:
         some = np.flatnonzero(rng.uniform(size=n) < 0.35)
         band = np.floor(np.sqrt(np.arange(1, k))).astype(int)  # degree of each coefficient
-        sh[some, 1:] = (rng.normal(0, 1, (len(some), k - 1, 3)) * (0.08 / band)[None, :, None]).astype(np.float32)
+        sh[some, 1:] = rng.standard_normal((len(some), k - 1, 3), dtype=np.float32) * (0.08 / band)[None, :, None].astype(np.float32)
     return sh
 
 
@@ -602,10 +608,14 @@ def _make_target(synth: SyntheticScene, t: TargetSpec, ids: dict[str, int], rot_
     yaw, pitch = math.radians(t.yaw_deg), math.radians(t.pitch_deg)
     d = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), math.sin(pitch)])
     camera = look_at(center + t.radius * (rot_up @ d), center, synth.up, width=_IMAGE, height=_IMAGE, fov_y_deg=_FOV_DEG)
-    visible = visible_labels(synth, camera) == oid
-    if not visible.any():
-        raise SagoError(f"make_scene: target {t.name!r} is hidden or out of view in its prompt camera")
     whole = ground_truth_mask(synth, oid, camera)
+    rows, cols = np.nonzero(whole)
+    if rows.size == 0:
+        raise SagoError(f"make_scene: target {t.name!r} is out of its prompt camera's view")
+    window = (int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1)
+    visible = visible_labels(synth, camera, window) == oid
+    if not visible.any():
+        raise SagoError(f"make_scene: target {t.name!r} is hidden in its prompt camera's view")
     click = _deepest_pixel(visible)
     rows, cols = np.nonzero(visible)
     box = (float(cols.min()), float(rows.min()), float(cols.max() + 1), float(rows.max() + 1))
@@ -650,14 +660,21 @@ def _heldout_cameras(prompt: Camera, center, up, rot_up, solids) -> list[Camera]
     return cams
 
 
-def visible_labels(synth: SyntheticScene, camera: Camera) -> np.ndarray:
+def visible_labels(synth: SyntheticScene, camera: Camera, window: tuple[int, int, int, int] | None = None) -> np.ndarray:
     """``[H, W]`` int32 label of the Gaussian with the largest blending weight at each pixel of the
-    full render, -1 where the render's alpha is at most 0.5: which object a click there lands on."""
+    full render, -1 where the render's alpha is at most 0.5: which object a click there lands on.
+    ``window`` (x0, y0, x1, y1) renders only those pixels (-1 elsewhere)."""
     from ..render import render
 
-    out = render(synth.scene, camera, want_index=True)
+    x0, y0, x1, y1 = window or (0, 0, camera.width, camera.height)
+    if not (0 <= x0 < x1 <= camera.width and 0 <= y0 < y1 <= camera.height):
+        raise SagoError(f"visible_labels: window {window} is not inside the {camera.width}x{camera.height} image")
+    crop = Camera(x1 - x0, y1 - y0, camera.fx, camera.fy, camera.cx - x0, camera.cy - y0, camera.world_to_camera)
+    out = render(synth.scene, crop, want_index=True)
+    labels = np.full((camera.height, camera.width), -1, np.int32)
     hit = (out.alpha > 0.5) & (out.index >= 0)
-    return np.where(hit, synth.labels[np.maximum(out.index, 0)], -1).astype(np.int32)
+    labels[y0:y1, x0:x1] = np.where(hit, synth.labels[np.maximum(out.index, 0)], -1)
+    return labels
 
 
 def ground_truth_mask(synth: SyntheticScene, object_id: int, camera: Camera) -> np.ndarray:
