@@ -1,0 +1,94 @@
+"""3D segmentation from one prompt: ``segment()`` runs the SAGO planner (prompt-view mask, MFF, two
+virtual drones) with any segmenter of the protocol; ``prompt_view_masks()`` gives the prompt view's
+candidate masks alone (cheap, for a UI to show)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..cameras import Camera
+from ..prompts import Prompt
+from ..render.types import RenderOutput
+from ..scene.model import GaussianScene
+from ..segmenters.protocol import Segmenter
+from .config import SegmentConfig
+from .planner import Cancel, DronePose, DroneState, Planner, resize_mask
+from .prompts3d import DronePrompt, drone_view_prompt
+from .types import Segmentation, Step
+
+__all__ = [
+    "DronePose",
+    "DronePrompt",
+    "DroneState",
+    "SegmentConfig",
+    "Segmentation",
+    "Step",
+    "drone_view_prompt",
+    "prompt_view_masks",
+    "segment",
+]
+
+
+def _default_segmenter(segmenter: Segmenter | None) -> Segmenter:
+    if segmenter is not None:
+        return segmenter
+    from ..segmenters.builtin import BuiltinSegmenter
+
+    return BuiltinSegmenter()
+
+
+def segment(
+    scene: GaussianScene,
+    camera: Camera,
+    prompt: Prompt,
+    config: SegmentConfig | None = None,
+    *,
+    segmenter: Segmenter | None = None,
+    prompt_mask: np.ndarray | None = None,
+    on_step: Callable[[Step], None] | None = None,
+    cancel: Cancel = None,
+    backend: Any = "auto",
+) -> Segmentation:
+    """Cuts the object the prompt points at out of ``scene``.
+
+    Args:
+        scene: N Gaussians.
+        camera: the view the prompt was given in (any resolution; rendered at ``config.prompt_size``).
+        prompt: clicks and/or a box in ``camera``'s pixels.
+        config: planner options (default ``SegmentConfig()``).
+        segmenter: a ``Segmenter`` (default the weight-free built-in one).
+        prompt_mask: ``[H, W]`` bool mask m_0 in ``camera`` (e.g. one of ``prompt_view_masks``' candidates
+            the user picked): skips the prompt view's 2D step.
+        on_step: called with each ``Step`` as soon as it is decided (the prompt view, then every
+            candidate drone view).
+        cancel: ``threading.Event``-like (``is_set()``) or a callable returning True to stop; checked
+            between views. A cancelled run returns the current candidates with ``cancelled=True``.
+        backend: the renderer backend (see ``sago_core.render.render``).
+
+    Raises ``PromptError`` for a prompt outside the image or on empty pixels.
+    """
+    config = config or SegmentConfig()
+    planner = Planner(scene, config, _default_segmenter(segmenter), backend=backend, on_step=on_step, cancel=cancel)
+    return planner.run(camera, prompt, prompt_mask)
+
+
+def prompt_view_masks(
+    scene: GaussianScene,
+    camera: Camera,
+    prompt: Prompt,
+    config: SegmentConfig | None = None,
+    segmenter: Segmenter | None = None,
+    *,
+    backend: Any = "auto",
+) -> tuple[np.ndarray, np.ndarray, RenderOutput]:
+    """The prompt view's candidate masks: ``masks`` ``[C, H, W]`` bool at ``camera``'s resolution (best
+    first), ``scores`` ``[C]``, and the render they were cut from (at the working resolution
+    ``config.prompt_size``). Pass one mask back to ``segment(..., prompt_mask=...)``."""
+    config = config or SegmentConfig()
+    planner = Planner(scene, config, _default_segmenter(segmenter), backend=backend)
+    pv = planner.prompt_view(camera, prompt)
+    masks = np.stack([resize_mask(m, camera.width, camera.height) for m in pv.masks])
+    return masks, pv.scores, pv.render

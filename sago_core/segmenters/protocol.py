@@ -9,6 +9,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..cameras import Camera
+from ..scene.model import GaussianScene
 
 
 @dataclass(eq=False)
@@ -21,6 +22,8 @@ class SegmenterView:
         alpha: ``[H, W]`` float32 rendered opacity, or None for a real photo.
         depth: ``[H, W]`` float32 expected depth, or None.
         index: ``[H, W]`` int32 dominant Gaussian per pixel (into the full scene), -1 for none; or None.
+        scene: the full scene ``index`` points into (for segmenters that use 3D cues), or None.
+        subset: ``[M]`` int64 Gaussians of ``scene`` that were rendered (None: all of them).
     """
 
     rgb: np.ndarray
@@ -28,6 +31,8 @@ class SegmenterView:
     alpha: np.ndarray | None = None
     depth: np.ndarray | None = None
     index: np.ndarray | None = None
+    scene: GaussianScene | None = None
+    subset: np.ndarray | None = None
 
 
 class Segmenter(Protocol):

@@ -1,0 +1,85 @@
+"""Every constant of the planner, as one dataclass (the CLI, the app and ``sago eval`` set its fields)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal
+
+from ..filter import MffMode
+
+CheckKind = Literal["coverage", "miou"]
+PlannerKind = Literal["nbv", "none", "ring"]
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    """Options of ``segment``. Defaults follow the SAGO paper except where noted (REFERENCE §9).
+
+    MFF:
+        mff: "center" (projected centre in the mask) or "splat" (3-sigma ellipse overlaps it).
+        expand: mask expansion e in pixels (at the working resolution).
+    Views:
+        prompt_size: long side of the prompt-view render (the user's camera is scaled down to it).
+        drone_size: side of the square drone renders (cheap: the paper uses 512).
+        check_size: long side of the render-back check in the prompt view.
+    Planner:
+        planner: "nbv" (the paper's Exploration-Evaluation), "ring" (the authors' tool's six fixed views)
+            or "none" (the prompt view only).
+        drones: the drones' names and directions: "cw" turns clockwise seen from above, "ccw" the other.
+        span_deg: yaw each drone covers (tau = yaw / span).
+        yaw_steps_deg: yaw steps tried largest first.
+        pitches_deg: pitches tried at each yaw step; None stands for theta_0, the prompt camera's pitch.
+        pitch_range_deg: the pitch limits (theta_0 is clamped into it).
+        ring_yaws_deg, ring_pitch_deg: the fixed views of planner "ring".
+        check: "coverage" (the authors' tool: rendered-back candidates cover >= coverage_min of m_0) or
+            "miou" (the paper: IoU with m_0 >= sigma).
+        check_alpha: alpha above which the rendered-back candidates count as covered.
+        occlusion_aware: never prune a Gaussian hidden behind a drone render's surface.
+        occlusion_margin: how far behind the surface (relative to its depth) counts as hidden.
+        confirm: keep only Gaussians inside at least one accepted drone mask (drops the far part of the
+            prompt cone that no drone saw) when some view was accepted.
+        center_update: "mean" of the candidates' centres from step 2 on (the paper), or "median".
+        up: world up axis, or None to estimate it (ground plane and prompt camera).
+        max_core: most core Gaussians (confidently seen inside m_0) used as drone-view prompts.
+    """
+
+    mff: MffMode = "center"
+    expand: int = 3
+    prompt_size: int = 512
+    drone_size: int = 256
+    check_size: int = 160
+    planner: PlannerKind = "nbv"
+    drones: tuple[str, ...] = ("cw", "ccw")
+    span_deg: float = 180.0
+    yaw_steps_deg: tuple[float, ...] = (90.0, 60.0, 30.0)
+    pitches_deg: tuple[float | None, ...] = (None, 0.0, 30.0, 60.0)
+    pitch_range_deg: tuple[float, float] = (0.0, 90.0)
+    ring_yaws_deg: tuple[float, ...] = (45.0, -45.0, 90.0, -90.0, 135.0, -135.0)
+    ring_pitch_deg: float = 30.0
+    check: CheckKind = "coverage"
+    sigma: float = 0.95
+    coverage_min: float = 0.8
+    check_alpha: float = 0.3
+    occlusion_aware: bool = True
+    occlusion_margin: float = 0.03
+    confirm: bool = True
+    center_update: Literal["mean", "median"] = "mean"
+    up: tuple[float, float, float] | None = None
+    max_core: int = 24
+
+    def with_(self, **changes) -> "SegmentConfig":
+        """A copy with some fields changed."""
+        return replace(self, **changes)
+
+    def __post_init__(self) -> None:
+        if self.mff not in ("center", "splat"):
+            raise ValueError(f"SegmentConfig.mff: expected 'center' or 'splat', got {self.mff!r}")
+        if self.check not in ("coverage", "miou"):
+            raise ValueError(f"SegmentConfig.check: expected 'coverage' or 'miou', got {self.check!r}")
+        if self.planner not in ("nbv", "none", "ring"):
+            raise ValueError(f"SegmentConfig.planner: expected 'nbv', 'ring' or 'none', got {self.planner!r}")
+        if self.expand < 0:
+            raise ValueError(f"SegmentConfig.expand: must be >= 0, got {self.expand}")
+        for d in self.drones:
+            if d not in ("cw", "ccw"):
+                raise ValueError(f"SegmentConfig.drones: expected 'cw'/'ccw', got {d!r}")
