@@ -31,13 +31,18 @@ class SceneFormat:
 
     name: str
     extensions: tuple[str, ...]
+    max_sh_degree: int  # higher SH bands are dropped on write
+    keeps_extras: bool  # whether ``scene.extras`` survive a write
     sniff: Callable[[bytes, int], bool]  # (first bytes of the file, file size) -> is it this format?
     read: Callable[[Path], GaussianScene]
     write: Callable[[GaussianScene, BinaryIO], None]
 
 
 def _register(*modules) -> dict[str, SceneFormat]:
-    return {m.NAME: SceneFormat(m.NAME, m.EXTENSIONS, m.sniff, m.read, m.write) for m in modules}
+    return {
+        m.NAME: SceneFormat(m.NAME, m.EXTENSIONS, m.MAX_SH_DEGREE, m.KEEPS_EXTRAS, m.sniff, m.read, m.write)
+        for m in modules
+    }
 
 
 # Sniffing order matters: formats with a magic number first, headerless .splat last.

@@ -26,6 +26,8 @@ from ._common import fail, finish_scene, prob_to_logit, sigmoid
 
 NAME = "compressed-ply"
 EXTENSIONS = (".compressed.ply",)
+MAX_SH_DEGREE = 3
+KEEPS_EXTRAS = False
 CHUNK = 256
 
 _CHUNK_PROPS = [

@@ -21,6 +21,8 @@ from ._common import fail, finish_scene
 
 NAME = "ply"
 EXTENSIONS = (".ply",)
+MAX_SH_DEGREE = 3
+KEEPS_EXTRAS = True
 
 _POSITION = ["x", "y", "z"]
 _NORMALS = ["nx", "ny", "nz"]

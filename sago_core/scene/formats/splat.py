@@ -16,6 +16,8 @@ from ._common import check_count, fail, finish_scene, prob_to_logit, sigmoid
 
 NAME = "splat"
 EXTENSIONS = (".splat",)
+MAX_SH_DEGREE = 0
+KEEPS_EXTRAS = False
 ROW = np.dtype([("position", "<f4", 3), ("scale", "<f4", 3), ("rgba", "u1", 4), ("rotation", "u1", 4)])
 
 

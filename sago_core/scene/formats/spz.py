@@ -30,6 +30,8 @@ from ._common import SceneWarning, check_count, fail, finish_scene, prob_to_logi
 
 NAME = "spz"
 EXTENSIONS = (".spz",)
+MAX_SH_DEGREE = 3
+KEEPS_EXTRAS = False
 MAGIC = 0x5053474E  # "NGSP"
 _GZIP_MAGIC = b"\x1f\x8b"
 _COLOR_SCALE = 0.15
