@@ -148,6 +148,45 @@ def test_prompt_click_and_box_land_on_the_target(tabletop):
     assert occluded and all(t.visible_fraction < 0.8 for t in occluded)
 
 
+def test_target_kinds_mean_what_they_say(tabletop):
+    from scipy.spatial import cKDTree
+
+    s = tabletop
+    by_name = {t.name: t for t in s.targets}
+    pts = {n: s.scene.means[s.labels == _oid(s, n)] for n in s.objects.values()}
+    for name in ("ring", "frame"):  # holed: the middle of the hole shows something else
+        t = by_name[name]
+        centre = 0.5 * (pts[name].min(axis=0) + pts[name].max(axis=0))
+        (u, v), = t.prompt_camera.project(centre[None])[0]
+        assert visible_labels(s, t.prompt_camera)[int(v), int(u)] != t.object_id
+        assert not ground_truth_mask(s, t.object_id, t.prompt_camera)[int(v), int(u)]
+    # Thin: the plate's principal spreads are flat in one direction, the pole's stick (above its base)
+    # in two.
+    spread = {n: np.linalg.svd(p - p.mean(axis=0), compute_uv=False) for n, p in
+              (("plate", pts["plate"]), ("pole", pts["pole"][pts["pole"][:, 2] > 0.02]))}
+    assert spread["plate"][2] < 0.05 * spread["plate"][0]
+    assert spread["pole"][1] < 0.1 * spread["pole"][0]
+    rows, cols = np.nonzero(ground_truth_mask(s, by_name["pole"].object_id, by_name["pole"].prompt_camera))
+    assert np.ptp(rows) > 8 * max(1, np.median(np.bincount(rows)[rows.min():]))  # tall and a few pixels wide
+    dice = ground_truth_mask(s, by_name["dice"].object_id, by_name["dice"].prompt_camera)
+    assert 20 < dice.sum() < 600 and np.linalg.norm(by_name["dice"].prompt_camera.position - pts["dice"].mean(0)) > 2.5
+    # Stacked: the ball rests on box_a's top; touching: box_b and the two cans meet their neighbour.
+    assert pts["ball"][:, 2].min() == pytest.approx(pts["box_a"][:, 2].max(), abs=0.003)
+    for a, b in (("box_a", "box_b"), ("can_left", "can_right")):
+        assert cKDTree(pts[a]).query(pts[b])[0].min() < 0.006
+    colour = {n: s.scene.base_colors[s.labels == _oid(s, n)].mean(axis=0) for n in ("can_left", "can_right")}
+    assert np.abs(colour["can_left"] - colour["can_right"]).max() < 0.08
+
+
+def test_cluttered_targets_visible_and_clicked():
+    s = make_scene("cluttered_300k")
+    assert s.scene.n == 300_000 and len(s.objects) > 30
+    for t in s.targets:
+        u, v = t.click
+        assert visible_labels(s, t.prompt_camera)[int(v), int(u)] == t.object_id
+        assert t.visible_fraction > 0.3
+
+
 def test_heldout_cameras_see_the_target_from_around(tabletop):
     for t in tabletop.targets:
         assert 6 <= len(t.heldout_cameras) <= 8
