@@ -66,15 +66,14 @@ def finish_scene(
     if n == 0:
         raise fail(path, f"{fmt}: the scene holds no Gaussians")
     quats = np.asarray(quats, dtype=np.float32)
+    fields = [means, quats, log_scales, opacity_logits.reshape(n, 1), sh.reshape(n, -1)]
     with np.errstate(over="ignore", invalid="ignore"):
-        finite = (
-            np.isfinite(means).all(axis=1)
-            & np.isfinite(quats).all(axis=1)
-            & np.isfinite(log_scales).all(axis=1)
-            & np.isfinite(opacity_logits)
-            & np.isfinite(sh.reshape(n, -1)).all(axis=1)
-        )
-        norms = np.sqrt(np.einsum("ij,ij->i", quats.astype(np.float64), quats.astype(np.float64)))
+        # One float64 sum per field is finite exactly when no entry is NaN/inf: a cheap first check.
+        if all(np.isfinite(np.sum(f, dtype=np.float64)) for f in fields):
+            finite = np.ones(n, dtype=bool)
+        else:
+            finite = np.logical_and.reduce([np.isfinite(f).all(axis=1) for f in fields])
+        norms = np.sqrt(np.einsum("ij,ij->i", quats, quats, dtype=np.float64))
     zero_quat = finite & ~(norms > 1e-12)
     keep = finite & ~zero_quat
     dropped = n - int(keep.sum())

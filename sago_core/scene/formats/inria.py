@@ -52,14 +52,14 @@ def read(path: str | Path) -> GaussianScene:
     if len(rest) not in _REST_COUNTS or rest != [f"f_rest_{i}" for i in range(len(rest))]:
         raise fail(path, f"INRIA PLY: expected f_rest_0..f_rest_(0, 8, 23 or 44), found {len(rest)} f_rest properties")
     rows = _ply.read_elements(path, header)["vertex"]
-    cols = _ply.float_columns(rows, _REQUIRED + rest)
     n, k = len(rows), _REST_COUNTS[len(rest)]
-    sh = np.empty((n, k, 3), dtype=np.float32)
-    sh[:, 0] = cols[:, 3:6]
-    sh[:, 1:] = cols[:, 14:].reshape(n, 3, k - 1).transpose(0, 2, 1)
+    # Gather the SH columns straight into [N, K, 3] order: coefficient-major, channel inner.
+    sh_names = [_DC[c] if j == 0 else rest[c * (k - 1) + j - 1] for j in range(k) for c in range(3)]
+    sh = _ply.float_columns(rows, sh_names).reshape(n, k, 3)
+    cols = _ply.float_columns(rows, _POSITION + ["opacity"] + _SCALE + _ROT)
     canonical = set(_REQUIRED) | set(rest)
     extras = {name: np.ascontiguousarray(rows[name]) for name in names if name not in canonical}
-    return finish_scene(path, NAME, cols[:, 0:3], cols[:, 10:14], cols[:, 7:10], cols[:, 6], sh, extras)
+    return finish_scene(path, NAME, cols[:, 0:3], cols[:, 7:11], cols[:, 4:7], cols[:, 3], sh, extras)
 
 
 def write(scene: GaussianScene, f: BinaryIO) -> None:
