@@ -208,3 +208,26 @@ def _sh_basis(d: np.ndarray) -> np.ndarray:
         axis=1,
     )  # fmt: skip
 
+
+
+def test_spz_v1_float16_positions(tmp_path):
+    n = 2
+    body = struct.pack("<IIIBBBB", spz.MAGIC, 1, n, 0, 0, 0, 0)
+    body += np.array([[1.5, -2.0, 0.25], [3.0, 0.0, -1.0]], dtype="<f2").tobytes()
+    body += bytes([255] * n) + bytes([128] * 3 * n) + bytes([160] * 3 * n) + bytes([128] * 3 * n)
+    (tmp_path / "v1.spz").write_bytes(gzip.compress(body))
+    scene = load_scene(tmp_path / "v1.spz")
+    np.testing.assert_allclose(scene.means, [[1.5, 2.0, -0.25], [3.0, 0.0, 1.0]])  # RUB -> RDF
+
+
+@pytest.mark.parametrize("ext", [".spz", ".compressed.ply", ".splat"])
+def test_quantising_writers_refuse_nan_and_fix_zero_quaternions(tmp_path, ext):
+    scene = random_scene(300)
+    scene.quats[4] = 0.0
+    save_scene(scene, tmp_path / f"z{ext}")
+    back = load_scene(tmp_path / f"z{ext}")
+    assert back.n == 300 and np.isfinite(back.quats).all()
+    scene.means[7, 2] = np.nan
+    with pytest.raises(SceneFormatError, match=r"n\..*1 Gaussians have NaN/inf"):
+        save_scene(scene, tmp_path / f"n{ext}")
+    assert not (tmp_path / f"n{ext}").exists()

@@ -39,6 +39,21 @@ def prob_to_logit(p: np.ndarray) -> np.ndarray:
     return np.log(p / (1.0 - p)).astype(np.float32)
 
 
+def unit_quats(quats: np.ndarray) -> np.ndarray:
+    """``[N, 4]`` float64 unit quaternions; zero-length ones become the identity (w first)."""
+    q = np.asarray(quats, dtype=np.float64)
+    norms = np.linalg.norm(q, axis=1, keepdims=True)
+    return np.where(norms > 1e-12, q / np.where(norms > 1e-12, norms, 1.0), [1.0, 0.0, 0.0, 0.0])
+
+
+def require_finite(scene: GaussianScene, fmt: str) -> None:
+    """Quantising writers cannot store NaN/inf: refuse, saying how many Gaussians have them."""
+    fields = [scene.means, scene.quats, scene.log_scales, scene.opacity_logits[:, None], scene.sh.reshape(scene.n, -1)]
+    bad = ~np.logical_and.reduce([np.isfinite(f).all(axis=1) for f in fields])
+    if bad.any():
+        raise SceneFormatError(f"{fmt}: {int(bad.sum())} Gaussians have NaN/inf values, which {fmt} cannot store")
+
+
 def check_count(path: str | Path, n: int, what: str = "Gaussians") -> None:
     """Rejects a header count that is negative or implausibly large, before anything is allocated."""
     if n < 0 or n > MAX_GAUSSIANS:

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..model import SH_C0, GaussianScene
 from . import _ply
-from ._common import fail, finish_scene, prob_to_logit, sigmoid
+from ._common import fail, finish_scene, prob_to_logit, require_finite, sigmoid, unit_quats
 
 NAME = "compressed-ply"
 EXTENSIONS = (".compressed.ply",)
@@ -85,6 +85,7 @@ def read(path: str | Path) -> GaussianScene:
 
 
 def write(scene: GaussianScene, f: BinaryIO) -> None:
+    require_finite(scene, NAME)
     order = morton_order(scene.means)
     s = scene.subset(order)
     n, k = s.n, s.sh.shape[1]
@@ -169,8 +170,7 @@ def _unpack_rotation(v: np.ndarray) -> np.ndarray:
 
 
 def _pack_rotation(quats: np.ndarray) -> np.ndarray:
-    q = quats.astype(np.float64)
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q = unit_quats(quats)
     largest = np.argmax(np.abs(q), axis=1)
     q *= np.where(np.take_along_axis(q, largest[:, None], axis=1) < 0, -1.0, 1.0)
     others = np.take_along_axis(q, _OTHERS[largest], axis=1)

@@ -12,7 +12,7 @@ from typing import BinaryIO
 import numpy as np
 
 from ..model import SH_C0, GaussianScene
-from ._common import check_count, fail, finish_scene, prob_to_logit, sigmoid
+from ._common import check_count, fail, finish_scene, prob_to_logit, require_finite, sigmoid, unit_quats
 
 NAME = "splat"
 EXTENSIONS = (".splat",)
@@ -46,11 +46,11 @@ def read(path: str | Path) -> GaussianScene:
 
 
 def write(scene: GaussianScene, f: BinaryIO) -> None:
+    require_finite(scene, NAME)
     rows = np.empty(scene.n, dtype=ROW)
     rows["position"] = scene.means
     rows["scale"] = np.exp(scene.log_scales)
     rgba = np.concatenate([0.5 + SH_C0 * scene.sh[:, 0], sigmoid(scene.opacity_logits)[:, None]], axis=1)
     rows["rgba"] = np.clip(np.round(rgba * 255.0), 0, 255)
-    q = scene.quats / np.linalg.norm(scene.quats, axis=1, keepdims=True)
-    rows["rotation"] = np.clip(np.round(q * 128.0 + 128.0), 0, 255)
+    rows["rotation"] = np.clip(np.round(unit_quats(scene.quats) * 128.0 + 128.0), 0, 255)
     f.write(memoryview(rows.view(np.uint8)))

@@ -26,7 +26,7 @@ import numpy as np
 
 from ...errors import SceneFormatError
 from ..model import GaussianScene
-from ._common import SceneWarning, check_count, fail, finish_scene, prob_to_logit, sigmoid
+from ._common import SceneWarning, check_count, fail, finish_scene, prob_to_logit, require_finite, sigmoid, unit_quats
 
 NAME = "spz"
 EXTENSIONS = (".spz",)
@@ -240,6 +240,7 @@ def _pack_smallest_three(xyzw: np.ndarray) -> np.ndarray:
 
 def write(scene: GaussianScene, f: BinaryIO) -> None:
     """Version 3 (gzip), 12 fractional bits for positions (fewer when coordinates exceed +-2048)."""
+    require_finite(scene, NAME)
     n, k = scene.n, scene.sh.shape[1]
     means = scene.means.astype(np.float64) * _FLIP_P
     extent = float(np.abs(means).max()) if n else 0.0
@@ -253,7 +254,7 @@ def write(scene: GaussianScene, f: BinaryIO) -> None:
     alphas = np.clip(np.round(sigmoid(scene.opacity_logits) * 255.0), 0, 255).astype(np.uint8)
     colors = np.clip(np.round(scene.sh[:, 0] * (_COLOR_SCALE * 255.0) + 127.5), 0, 255).astype(np.uint8)
     scales = np.clip(np.round((scene.log_scales + 10.0) * 16.0), 0, 255).astype(np.uint8)
-    q = scene.quats
+    q = unit_quats(scene.quats)
     rot = _pack_smallest_three(np.concatenate([q[:, 1:] * _FLIP_Q, q[:, :1]], axis=1)).astype("<u4")
     sh = scene.sh[:, 1:] * _FLIP_SH[: k - 1, None]
     sh_b = np.clip(np.round(sh * 128.0 + 128.0), 0, 255).astype(np.uint8)
