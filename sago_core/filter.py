@@ -151,8 +151,40 @@ def mask_frustum_filter(
     if offscreen == "keep" or (offscreen == "border" and touches_border(m)):
         keep |= ~on
     if depth is not None:
-        check_shape(depth, [h, w], "depth")
-        surf = depth[vi, ui]
-        hidden = on & (surf > 0) & (z > surf * (1.0 + occlusion_margin))
-        keep |= hidden
+        keep |= hidden_behind(means, camera, depth, occlusion_margin)
     return keep
+
+
+def hidden_behind(means: np.ndarray, camera: Camera, depth: np.ndarray, margin: float = 0.03) -> np.ndarray:
+    """``[N]`` bool: centres ``means`` ``[N, 3]`` on-screen in ``camera`` that lie behind the rendered
+    surface ``depth`` ``[H, W]`` at their pixel by more than ``margin`` (relative to that depth)."""
+    check_shape(means, ["N", 3], "means")
+    check_shape(depth, [camera.height, camera.width], "depth")
+    h, w = depth.shape
+    uv, z = camera.project(means)
+    with np.errstate(invalid="ignore"):
+        on = (z > _NEAR) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    out = np.zeros(len(means), dtype=bool)
+    if on.any():
+        surf = depth[uv[on, 1].astype(np.int64), uv[on, 0].astype(np.int64)]
+        out[on] = (surf > 0) & (z[on] > surf * (1.0 + margin))
+    return out
+
+
+def seen_outside(index: np.ndarray, alpha: np.ndarray, mask: np.ndarray, ids: np.ndarray, *, min_alpha: float = 0.5) -> np.ndarray:
+    """``[M]`` bool: which Gaussians ``ids`` ``[M]`` (scene positions) are the dominant Gaussian of more
+    opaque pixels outside ``mask`` than inside it in a render (``index``, ``alpha``, ``mask`` ``[H, W]``).
+
+    A centre test keeps a large Gaussian whose centre sits in the mask's dilated band (table splats at an
+    object's foot); the pixels it actually paints say it is background.
+    """
+    sizes = check_shape(index, ["H", "W"], "index")
+    check_shape(alpha, ["H", "W"], "alpha", sizes)
+    check_shape(mask, ["H", "W"], "mask", sizes)
+    ok = (index >= 0) & (alpha > min_alpha)
+    if not ok.any() or not len(ids):
+        return np.zeros(len(ids), dtype=bool)
+    n = int(max(index.max(), np.max(ids))) + 1
+    inside = np.bincount(index[ok & mask], minlength=n)
+    outside = np.bincount(index[ok & ~mask], minlength=n)
+    return outside[ids] > inside[ids]

@@ -38,6 +38,8 @@ class SegmentConfig:
         occlusion_margin: how far behind the surface (relative to its depth) counts as hidden.
         confirm: keep only Gaussians inside at least one accepted drone mask (drops the far part of the
             prompt cone that no drone saw) when some view was accepted.
+        pixel_vote: also prune a candidate that is the dominant Gaussian of more opaque pixels outside
+            the view's mask than inside (large background splats whose centre sits in the mask's band).
         center_update: "mean" of the candidates' centres from step 2 on (the paper), or "median".
         up: world up axis, or None to estimate it (ground plane and prompt camera).
         max_core: most core Gaussians (confidently seen inside m_0) used as drone-view prompts.
@@ -63,6 +65,7 @@ class SegmentConfig:
     occlusion_aware: bool = True
     occlusion_margin: float = 0.03
     confirm: bool = True
+    pixel_vote: bool = True
     center_update: Literal["mean", "median"] = "mean"
     up: tuple[float, float, float] | None = None
     max_core: int = 24

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..cameras import Camera, OrbitFrame, orbit_camera
 from ..errors import PromptError
-from ..filter import dilate_mask, mask_frustum_filter
+from ..filter import dilate_mask, hidden_behind, mask_frustum_filter, seen_outside
 from ..prompts import Prompt
 from ..render.types import RenderOutput
 from ..scene.model import GaussianScene
@@ -157,10 +157,8 @@ def _up_axis(scene: GaussianScene, camera: Camera, config: SegmentConfig) -> np.
         if up.shape != (3,) or not np.all(np.isfinite(up)) or np.linalg.norm(up) < 1e-9:
             raise ValueError(f"SegmentConfig.up: expected a non-zero 3-vector, got {config.up!r}")
         return up / np.linalg.norm(up)
-    try:
-        from ..scene.up import estimate_up
-    except ImportError:  # the estimator is not in this tree yet: the prompt camera's image-up
-        return -camera.rotation[1]
+    from ..scene.up import estimate_up
+
     return np.asarray(estimate_up(scene, camera), dtype=np.float64)
 
 
@@ -257,6 +255,8 @@ class Planner:
         self.m0_check = resize_mask(m0, *self._check_size(cam))
         local = {}
         keep0 = self.mff(np.arange(scene.n), cam, m0, "drop", None, local)
+        if cfg.pixel_vote:
+            keep0[np.unique(r0.index[r0.index >= 0])] &= ~seen_outside(r0.index, r0.alpha, m0, np.unique(r0.index[r0.index >= 0]))
         a0 = np.flatnonzero(keep0).astype(np.int64)
         self.core = core_gaussians(r0, m0, cfg.expand)
         self.click_point = self._click_point(cam, r0, pv.prompt)
@@ -350,6 +350,8 @@ class Planner:
         masks, _ = self.clock.run("segment", local, self.seg.predict, dp.points, dp.labels, dp.box, dp.mask_prompt)
         mask = np.asarray(masks[0], dtype=bool)
         keep = self.mff(self.A, cam, mask, "border", r.depth if cfg.occlusion_aware else None, local)
+        if cfg.pixel_vote:
+            keep &= ~self.clock.run("filter", local, seen_outside, r.index, r.alpha, mask, self.A)
         return _Trial(cam, DronePose(center, self.radius, yaw, pitch), view, mask, keep, local)
 
     def _check(self, trial: _Trial) -> float:
@@ -365,7 +367,10 @@ class Planner:
 
     def _accept(self, drone: DroneState, trial: _Trial) -> None:
         cand = self.A
-        inside = mask_frustum_filter(self.scene.means[cand], trial.camera, trial.mask, expand=self.cfg.expand, offscreen="drop")
+        means = self.scene.means[cand]
+        # Confirmed: seen (not hidden) inside an accepted drone mask.
+        inside = mask_frustum_filter(means, trial.camera, trial.mask, expand=self.cfg.expand, offscreen="drop")
+        inside &= ~hidden_behind(means, trial.camera, trial.view.depth, self.cfg.occlusion_margin)
         self.confirmed[cand[inside & trial.keep]] = True
         self.A = cand[trial.keep]
         self.any_accepted = True

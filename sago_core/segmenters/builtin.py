@@ -86,20 +86,24 @@ def knn_graph(points: np.ndarray, colors: np.ndarray, k: int, link_factor: float
     return src.astype(np.int64), dst.astype(np.int64), cdiff
 
 
-def grow(n_nodes: int, src: np.ndarray, dst: np.ndarray, allowed: np.ndarray, seeds: np.ndarray, blocked: np.ndarray) -> np.ndarray:
-    """``[G]`` bool: the nodes connected to any of ``seeds`` (local ids) over the ``allowed`` ``[E]``
-    links, never through ``blocked`` ``[G]`` bool nodes (blocked seeds are dropped)."""
+def components(n_nodes: int, src: np.ndarray, dst: np.ndarray, allowed: np.ndarray, blocked: np.ndarray) -> np.ndarray:
+    """``[G]`` component label per node over the ``allowed`` ``[E]`` links, never through ``blocked``
+    ``[G]`` bool nodes (each blocked node is its own component, label -1)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     use = allowed & ~blocked[src] & ~blocked[dst]
     adj = coo_matrix((np.ones(int(use.sum()), np.int8), (src[use], dst[use])), shape=(n_nodes, n_nodes))
     _, comp = connected_components(adj, directed=False)
-    seeds = seeds[~blocked[seeds]]
-    region = np.zeros(n_nodes, dtype=bool)
-    if len(seeds):
-        region = np.isin(comp, np.unique(comp[seeds]))
-    return region
+    comp[blocked] = -1
+    return comp
+
+
+def grow(comp: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """``[G]`` bool: the nodes in the components (``comp`` from ``components``) of ``seeds`` (local ids)."""
+    labels = np.unique(comp[seeds])
+    labels = labels[labels >= 0]
+    return np.isin(comp, labels) if len(labels) else np.zeros(len(comp), dtype=bool)
 
 
 class BuiltinSegmenter:
@@ -181,14 +185,17 @@ class BuiltinSegmenter:
             loc = local[ids]
             blocked[loc[loc >= 0]] = True
         results = []
-        for tol in cfg.color_tols:
-            allowed = graph.cdiff < tol
+        seen: set[tuple[int, int]] = set()
+        # Drone views ask for one mask (like SAM's multimask_output=False); the prompt view gets several.
+        for tol in cfg.color_tols if not remembered else cfg.color_tols[:1]:
+            comp = components(len(graph.nodes), graph.src, graph.dst, graph.cdiff < tol, blocked)
             for seeds in seed_sets:
                 loc = local[seeds]
-                region_local = grow(len(graph.nodes), graph.src, graph.dst, allowed, loc[loc >= 0], blocked)
-                region = graph.nodes[region_local]
-                if not len(region):
+                region = graph.nodes[grow(comp, loc[loc >= 0])]
+                key = (len(region), int(region.sum()))
+                if not len(region) or key in seen:
                     continue
+                seen.add(key)
                 mask = self._silhouette(region)
                 results.append((mask, region, self._score(mask, box)))
         if not results:

@@ -1,0 +1,157 @@
+"""The planner with deterministic fake segmenters on the small generated "demo" scene."""
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from sago_core.errors import PromptError
+from sago_core.plan import SegmentConfig, segment
+from sago_core.plan.planner import check_value, mask_center
+from sago_core.prompts import Prompt
+from sago_core.render import render
+from sago_core.segmenters.fake import FakeSegmenter, OracleSegmenter
+from sago_core.scene.synthetic import make_scene
+
+# Small renders keep the test fast; the logic does not depend on the resolution.
+CFG = SegmentConfig(prompt_size=192, drone_size=96, check_size=96)
+
+
+@pytest.fixture(scope="module")
+def demo():
+    synth = make_scene("demo")
+    return synth, synth.targets[0]  # the box
+
+
+def _config(synth, **kw):
+    return CFG.with_(up=tuple(float(x) for x in synth.up), **kw)
+
+
+def _yaw_from_prompt(view, target) -> float:
+    """Horizontal angle (degrees) between a view's position and the prompt camera's, about the target."""
+    c = target.prompt_camera.position - view.camera.position
+    a = view.camera.forward[:2]
+    b = target.prompt_camera.forward[:2]
+    return math.degrees(math.acos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))) if np.linalg.norm(c) else 0.0
+
+
+def _oracle_mask(synth, target, view):
+    idx = view.index
+    return (idx >= 0) & (synth.labels[np.maximum(idx, 0)] == target.object_id) & (view.alpha > 0.5)
+
+
+def test_yaw_step_falls_back_from_90_to_60_to_30_when_the_check_fails(demo):
+    synth, target = demo
+
+    def mask_fn(view, points, labels, box):
+        # Views more than 40 degrees from the prompt view get an empty mask: pruning everything fails.
+        if view.subset is not None and _yaw_from_prompt(view, target) > 40:
+            return np.zeros(view.index.shape, bool)
+        return _oracle_mask(synth, target, view)
+
+    # Occlusion-aware pruning off: an empty mask then prunes every candidate and the check must fail.
+    cfg = _config(synth, drones=("cw",), occlusion_aware=False)
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), cfg, segmenter=FakeSegmenter(mask_fn))
+    cw = [s for s in res.steps if s.drone == "cw"]
+    n = len({round(s.pitch_deg) for s in cw})  # theta_0 = 30 here, so 3 distinct pitches
+    assert n == 3
+    assert [round(s.yaw_deg) for s in cw[: 3 * n]] == [-90] * n + [-60] * n + [-30] * n
+    assert not any(s.accepted for s in cw[: 2 * n])
+    assert sum(s.accepted for s in cw[2 * n : 3 * n]) == 1
+    checked = [s.check for s in cw[: 2 * n] if not math.isnan(s.check)]
+    assert checked and all(c < CFG.coverage_min for c in checked)
+
+
+def test_two_drones_cover_180_degrees_each_and_centre_follows_the_candidates(demo):
+    synth, target = demo
+    seg = OracleSegmenter(synth.labels, target.object_id)
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth), segmenter=seg)
+    for name, sign in (("cw", -1), ("ccw", 1)):
+        steps = [s for s in res.steps if s.drone == name]
+        accepted = [s for s in steps if s.accepted]
+        assert accepted, name
+        assert max(sign * s.yaw_deg for s in steps) == pytest.approx(180.0)
+        assert accepted[-1].coverage == pytest.approx(1.0)
+        assert all(sign * s.yaw_deg > 0 for s in steps)
+    gt = synth.object_indices(target.object_id)
+    assert len(np.intersect1d(res.selected, gt)) / len(np.union1d(res.selected, gt)) > 0.8
+    # With 60-degree steps a drone takes three; the first two orbit c_0 (from the mask's depth), the
+    # third the mean of the candidates left before it.
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click),
+                  _config(synth, drones=("cw",), yaw_steps_deg=(60.0,)), segmenter=seg)
+    steps = res.steps
+    c0_views = [s for s in steps if round(s.yaw_deg) in (-60, -120)]
+    looks = [s.camera.project(synth.scene.means[steps[0].candidates].mean(0)[None])[0][0] for s in c0_views]
+    third = next(i for i, s in enumerate(steps) if round(s.yaw_deg) == -180)
+    cam = steps[third].camera
+    uv, _ = cam.project(synth.scene.means[steps[third - 1].candidates].mean(0)[None])
+    assert np.allclose(uv[0], [cam.cx, cam.cy], atol=0.5)
+    # ... while c_0 is not the candidates' mean, so the first views do not centre it.
+    assert any(not np.allclose(p, [cam.cx, cam.cy], atol=0.5) for p in looks)
+
+
+def test_initial_centre_is_the_mean_of_back_projected_mask_pixels(demo):
+    synth, target = demo
+    cam = target.prompt_camera.resized(96, 96)
+    r = render(synth.scene, cam, want_index=True)
+    mask = (r.index >= 0) & (synth.labels[np.maximum(r.index, 0)] == target.object_id) & (r.alpha > 0.5)
+    c0 = mask_center(cam, r, mask)
+    obj = synth.scene.means[synth.object_indices(target.object_id)]
+    # The visible surface's mean lies within the object's bounds, on the camera's side of its centre.
+    assert np.all(c0 > obj.min(0) - 0.01) and np.all(c0 < obj.max(0) + 0.01)
+    assert np.linalg.norm(c0 - target.prompt_camera.position) < np.linalg.norm(obj.mean(0) - target.prompt_camera.position)
+
+
+def test_check_value_coverage_and_miou():
+    m0 = np.zeros((4, 4), bool)
+    m0[:2, :2] = True
+    alpha = np.zeros((4, 4), np.float32)
+    alpha[:2, :] = 1.0  # covers m0 fully, plus 4 more pixels
+    assert check_value(alpha, m0, "coverage", 0.3) == 1.0
+    assert check_value(alpha, m0, "miou", 0.3) == pytest.approx(0.5)
+
+
+def test_no_nbv_returns_the_prompt_view_mff_and_on_step_streams_every_view(demo):
+    synth, target = demo
+    seen = []
+    seg = OracleSegmenter(synth.labels, target.object_id)
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth, planner="none"),
+                  segmenter=seg, on_step=seen.append)
+    assert [s.drone for s in seen] == ["prompt"] and seen[0].n_candidates == len(res.selected)
+    seen.clear()
+    res2 = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth), segmenter=seg, on_step=seen.append)
+    assert len(seen) == len(res2.steps) > 1
+    assert set(res2.timings_ms) >= {"total", "render", "segment", "filter", "plan"}
+    # The drones only prune.
+    assert set(res2.selected) <= set(res.selected)
+
+
+def test_cancel_stops_within_one_view(demo):
+    synth, target = demo
+    ev = threading.Event()
+    seg = OracleSegmenter(synth.labels, target.object_id)
+
+    def on_step(step):
+        if step.drone != "prompt":
+            ev.set()
+
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth), segmenter=seg,
+                  on_step=on_step, cancel=ev)
+    assert res.cancelled
+    # Steps are reported per yaw step (up to one per pitch); cancelling stops before the next view.
+    assert len([s for s in res.steps if s.drone != "prompt"]) <= len(CFG.pitches_deg)
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth), segmenter=seg, cancel=lambda: True)
+    assert res.cancelled and [s.drone for s in res.steps] == ["prompt"]
+
+
+def test_prompt_on_empty_pixels_or_outside_the_image_is_a_prompt_error(demo):
+    synth, target = demo
+    seg = OracleSegmenter(synth.labels, target.object_id)
+    cam = target.prompt_camera
+    r = render(synth.scene, cam.resized(64, 64))
+    i, j = np.argwhere(r.alpha < 0.01)[0]
+    with pytest.raises(PromptError, match="empty"):
+        segment(synth.scene, cam, Prompt.click((j + 0.5) * cam.width / 64, (i + 0.5) * cam.height / 64), _config(synth), segmenter=seg)
+    with pytest.raises(PromptError, match="outside"):
+        segment(synth.scene, cam, Prompt.click(cam.width + 5, 10), _config(synth), segmenter=seg)
