@@ -57,15 +57,19 @@ def run_bench(models_dir: str | Path, n_views: int = 3, size: int = 512, provide
         if video:
             row += [t.get("memory_attention", float("nan")), t["memory_encoder"]]
         rows.append(row)
-        lines.append(f"{i + 1:>4}  " + "  ".join(f"{v:>12.1f}" for v in row))
+        lines.append(f"{i + 1:>4}  " + "  ".join(_ms(v) for v in row))
     mean = np.nanmean(np.array(rows, dtype=np.float64), axis=0) if rows else []
-    lines.append("mean  " + "  ".join(f"{v:>12.1f}" for v in mean))
+    lines.append("mean  " + "  ".join(_ms(v) for v in mean))
     lines.append("(decoder_ms: one decoder pass; predict_ms: the whole predict, with the refinement pass"
                  " and the upsampling to the view)")
     folder = Path(models_dir)
     if folder.is_dir() and (folder / TOKENIZER_FILE).is_file():
         lines.append(_bench_text(folder, bench_views(1, size)[0], providers))
     return "\n".join(lines)
+
+
+def _ms(v: float) -> str:
+    return f"{'-':>12}" if np.isnan(v) else f"{v:>12.1f}"
 
 
 def _bench_text(folder: Path, view: SegmenterView, providers) -> str:

@@ -130,7 +130,7 @@ def open_graphs(models: str | Path | Mapping[str, str | Path], providers: Sequen
     return [open_graph(p, providers) for p in files], (Path(models) if Path(models).is_dir() else None)
 
 
-def _unmatched_report(graphs: list[Graph], wanted: Sequence[str]) -> str:
+def _unmatched_report(graphs: list[Graph]) -> str:
     lines = []
     for g in graphs:
         if g.roles:
@@ -159,18 +159,20 @@ def pick_family(graphs: list[Graph], family: str | None, candidates: Sequence[st
         if len(chosen) == len(spec.roles):
             folder = next(iter(chosen.values())).path.parent
             return ModelSet(name, chosen, folder)
-    missing_by_family = []
+    missing_by_family, partial = [], []
     for name in candidates:
         spec = family_spec(name)
         have = [r.role for r in spec.roles if any((name, r.role) in g.roles for g in graphs)]
         if have:
             need = [r.role for r in spec.roles if r.role not in have]
             missing_by_family.append(f"  {name}: found {', '.join(have)}; missing {', '.join(need)}")
+            partial.append(name)
     msg = [f"{source}: no complete {' / '.join(candidates)} model set"]
     if missing_by_family:
         msg.append("partial sets:\n" + "\n".join(missing_by_family))
-    msg.append("files:\n" + _unmatched_report(graphs, candidates))
-    msg.append("expected (dims in letters are free):\n" + "\n".join(describe_expected(n) for n in candidates))
+    msg.append("files:\n" + _unmatched_report(graphs))
+    # Spell out the interfaces of the families half found, or of all when none was.
+    msg.append("expected (dims in letters are free):\n" + "\n".join(describe_expected(n) for n in (partial or candidates)))
     raise ModelError("\n".join(msg))
 
 
