@@ -119,7 +119,10 @@ def test_inria_bad_headers(tmp_path):
     required = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "scale_2"]
     required += ["rot_0", "rot_1", "rot_2", "rot_3"]
     props = "".join(f"property float {name}\n" for name in required)
-    cases[f"ply\nformat ascii 1.0\nelement vertex 1\n{props}end_header\n{'1 ' * 13}abc\n".encode()] = "not a number"
+    head = f"ply\nformat ascii 1.0\nelement vertex 2\n{props}end_header\n"
+    cases[f"{head}{'1 ' * 14}\n{'1 ' * 13}abc\n".encode()] = "could not convert"
+    cases[f"{head}{'1 ' * 14}\n".encode()] = "truncated: element 'vertex' has 1 of 2"
+    cases[f"{head}{'1 ' * 13}\n{'1 ' * 13}\n".encode()] = "rows have 13 values"
     for data, message in cases.items():
         path.write_bytes(data)
         with pytest.raises(SceneFormatError, match=message):

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from _formats_factory import random_scene, shared_data
 from sago_core.errors import SceneFormatError
-from sago_core.scene.formats import spz
+from sago_core.scene.formats import _ply, spz
 from sago_core.scene.io import load_scene, save_scene
 
 SUFFIXES = [".ply", ".compressed.ply", ".splat", ".spz", ".bin"]
@@ -51,6 +51,10 @@ def seeds(tmp_path_factory):
         save_scene(scene, d / name)
         out.append((name, (d / name).read_bytes()))
     out.append(("raw.spz", gzip.decompress(out[-1][1])))  # an ungzipped NGSP body
+    header = _ply.read_header(d / "s.ply")
+    rows = _ply.read_elements(d / "s.ply", header)["vertex"]
+    text = out[0][1][: header.body_offset].replace(b"binary_little_endian", b"ascii")
+    out.append(("ascii.ply", text + b"\n".join(b" ".join(str(v).encode() for v in r) for r in rows.tolist())))
     data = shared_data()
     for name, keep in (("tile_sh3_1971.ply", 40_000), ("guitar.compressed.ply", 40_000), ("biker.spz", 4_000)):
         if (data / name).exists():

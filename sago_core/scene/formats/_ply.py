@@ -150,23 +150,27 @@ def read_elements(path: str | Path, header: PlyHeader) -> dict[str, np.ndarray]:
 
 
 def _read_ascii(path: Path, header: PlyHeader) -> dict[str, np.ndarray]:
+    """One text line per row; values parsed by ``np.loadtxt`` (memory grows with the rows actually
+    present, not with the header's counts)."""
     with open(path, "rb") as f:
         f.seek(header.body_offset)
-        tokens = f.read().split()
-    total = sum(e.count * len(e.properties) for e in header.elements)
-    if len(tokens) < total:
-        raise fail(path, f"truncated: the ASCII body has {len(tokens)} values, the header declares {total}")
-    try:
-        values = np.array(tokens[:total], dtype=np.float64)
-    except ValueError:
-        raise fail(path, "ASCII PLY body holds a value that is not a number") from None
+        lines = f.read().splitlines()
     out, start = {}, 0
     for e in header.elements:
-        block = values[start : start + e.count * len(e.properties)].reshape(e.count, len(e.properties))
-        start += block.size
+        block = lines[start : start + e.count]
+        start += e.count
+        if len(block) < e.count:
+            raise fail(path, f"truncated: element '{e.name}' has {len(block)} of {e.count} ASCII rows")
+        try:
+            values = np.loadtxt(block, dtype=np.float64, ndmin=2, comments=None) if e.count else np.zeros((0, len(e.properties)))
+        except ValueError as err:
+            raise fail(path, f"ASCII PLY element '{e.name}': {err}") from None
+        if values.shape != (e.count, len(e.properties)):
+            raise fail(path, f"ASCII PLY element '{e.name}': rows have {values.shape[1]} values, the header declares {len(e.properties)}")
         rows = np.empty(e.count, dtype=e.dtype())
         for j, (name, code) in enumerate(e.properties):
-            rows[name] = block[:, j] if code[0] == "f" else np.clip(block[:, j], *_int_range(code))
+            column = values[:, j]
+            rows[name] = column if code[0] == "f" else np.clip(np.nan_to_num(column), *_int_range(code))
         out[e.name] = rows
     return out
 
