@@ -5,8 +5,14 @@ primitives (:mod:`.synthetic_shapes`), then turned so that world up is the reque
 sit on the surfaces a camera can see: flat (tiny scale along the normal), textured, mostly opaque,
 with a little view-dependent SH on some; a few large faint floaters hang in the air.
 
+Presets: ``demo`` (16k Gaussians, four distinct objects on a small table, no room: light enough for a
+software-WebGL browser), ``tabletop`` (100k, twelve objects and a target of every kind), ``cluttered_300k``
+and ``cluttered_1m`` (the tabletop objects plus 24 random ones on a larger table), and ``bench`` (the
+cluttered layout at any ``n_gaussians``, without targets, for render benchmarks).
+
 Front door: :func:`make_scene`. :func:`benchmark_targets` lists the cases ``sago eval`` runs, and
-:func:`ground_truth_mask` / :func:`visible_labels` give per-camera ground truth.
+:func:`ground_truth_mask` / :func:`visible_labels` give per-camera ground truth (rendered, so they need
+the renderer's kernels).
 """
 
 from __future__ import annotations
@@ -17,7 +23,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..cameras import Camera, OrbitFrame, look_at
-from ..checks import check_shape
 from ..errors import SagoError
 from ..math3d import normalize, quat_multiply, rotmat_to_quat
 from .model import SH_C0, GaussianScene
@@ -318,6 +323,8 @@ def make_scene(
 def up_rotation(up: str) -> np.ndarray:
     """``[3, 3]`` rotation taking the canonical z-up frame to one whose up is the signed axis ``up``
     (``"z"``, ``"+y"``, ``"-y"``, ...)."""
+    if not isinstance(up, str):
+        raise SagoError(f"make_scene: up must be a signed axis like 'z' or '-y', got {up!r}")
     s = up.strip().lower()
     sign = -1.0 if s.startswith("-") else 1.0
     axis = s.lstrip("+-")
