@@ -1,7 +1,8 @@
 """Reading and writing scene files: ``load_scene`` / ``save_scene`` over a registry of formats.
 
-Loading detects the format from the file's content (the extension only breaks ties), so a renamed file
-still loads. Every failure is a ``SceneFormatError`` naming the file and the problem. Rows with NaN/inf
+Loading detects the format from the file's content, so a renamed file still loads; the extension breaks
+ties and, when no format recognises the content, picks the reader that explains what is wrong. Every
+failure is a ``SceneFormatError`` naming the file and the problem. Rows with NaN/inf
 values or zero-length quaternions are dropped with a ``SceneWarning`` (see ``formats._common``).
 """
 
@@ -106,6 +107,8 @@ def load_scene(path: str | Path, format: str | None = None) -> GaussianScene:
 def save_scene(scene: GaussianScene, path: str | Path, format: str | None = None) -> str:
     """Writes ``scene`` to ``path`` atomically (temp file then rename) and returns the format used:
     ``format`` if given, else the one the extension names."""
+    if not isinstance(scene, GaussianScene):
+        raise TypeError(f"save_scene: expected a GaussianScene, got {type(scene).__name__}")
     path = Path(path)
     name = format or format_from_extension(path)
     if name is None:

@@ -51,6 +51,8 @@ def estimate_up(scene: GaussianScene, camera: Camera | None = None) -> np.ndarra
 
 def guess_up(scene: GaussianScene, camera: Camera | None = None, *, samples: int = 8000, seed: int = 0) -> UpGuess:
     """The up axis with a confidence and the cue that decided (see the module docstring)."""
+    if not isinstance(scene, GaussianScene) or scene.n == 0:
+        raise ValueError("guess_up: expected a non-empty GaussianScene")
     rng = np.random.default_rng(seed)
     points = _sample_centres(scene, samples, rng)
     plane = dominant_plane(points, rng) if len(points) >= 50 else None

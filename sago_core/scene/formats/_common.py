@@ -99,7 +99,7 @@ def finish_scene(
             f"{path}: dropped {dropped} of {n} Gaussians ({n - int(finite.sum())} with NaN/inf values, "
             f"{int(zero_quat.sum())} with zero-length quaternions)",
             SceneWarning,
-            stacklevel=3,
+            stacklevel=4,  # the caller of load_scene
         )
     idx = np.flatnonzero(keep) if dropped else slice(None)
     return GaussianScene(
