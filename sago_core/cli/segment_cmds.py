@@ -1,5 +1,124 @@
-"""Subcommands (filled in by its owner)."""
+"""``sago segment``: one prompt in, the selected object (a scene file) and a JSON report out.
+
+    sago segment SCENE --camera CAM.json (--click U,V [--click U,V ...] | --box X0,Y0,X1,Y1 | --text PHRASE)
+        [--negative U,V ...] [--segmenter builtin|sam2|sam|efficientsam] [--models DIR]
+        [--expand 3] [--mff center|splat] [--up X,Y,Z] --out OBJECT.ply --report REPORT.json
+
+Pixels follow the camera convention (continuous, (0, 0) the top-left corner of the image).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PromptError, SagoError
+
+SEGMENTERS = ("builtin", "sam2", "sam", "efficientsam")
+
+
+def parse_numbers(text: str, n: int, what: str) -> tuple[float, ...]:
+    """``"a,b,..."`` -> ``n`` finite floats, or ``PromptError`` naming ``what``."""
+    parts = text.replace(" ", "").split(",")
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise PromptError(f"{what}: expected {n} comma-separated numbers, got {text!r}")
+    return vals
 
 
 def register(sub) -> None:
-    pass
+    p = sub.add_parser("segment", help="cut one object out of a scene from a click, a box or a phrase")
+    p.add_argument("scene", help="input scene (.ply, .compressed.ply, .splat, .spz)")
+    p.add_argument("--camera", required=True, help="camera JSON (sago_core.cameras.Camera.to_dict)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--click", action="append", metavar="U,V", help="positive click (repeatable)")
+    g.add_argument("--box", metavar="X0,Y0,X1,Y1", help="box prompt")
+    g.add_argument("--text", metavar="PHRASE", help="phrase turned into a box by a text model (needs --models)")
+    p.add_argument("--negative", action="append", default=[], metavar="U,V", help="negative click (repeatable)")
+    p.add_argument("--segmenter", default="builtin", choices=SEGMENTERS)
+    p.add_argument("--models", metavar="DIR", help="folder of ONNX models (model segmenters, --text)")
+    p.add_argument("--expand", type=int, default=3, help="mask expansion e in pixels (default 3)")
+    p.add_argument("--mff", default="center", choices=("center", "splat"))
+    p.add_argument("--up", metavar="X,Y,Z", help="world up axis (default: estimated)")
+    p.add_argument("--out", required=True, help="output scene with the selected Gaussians (format from the extension)")
+    p.add_argument("--report", required=True, help="output JSON report")
+    p.set_defaults(func=run)
+
+
+def _text_box(models: str, scene, camera, phrase: str) -> tuple[float, float, float, float]:
+    from ..plan.planner import working_camera
+    from ..render import render
+    from ..segmenters.onnx import text_to_box
+
+    cam = working_camera(camera, 512)
+    rgb = render(scene, cam).rgb
+    x0, y0, x1, y1 = text_to_box(models, rgb, phrase)
+    sx, sy = camera.width / cam.width, camera.height / cam.height
+    return x0 * sx, y0 * sy, x1 * sx, y1 * sy
+
+
+def run(args) -> int:
+    from ..cameras import Camera
+    from ..plan import SegmentConfig, segment
+    from ..prompts import Prompt
+    from ..scene.io import load_scene, save_scene
+    from ..segmenters import load_segmenter
+
+    if args.expand < 0:
+        raise SagoError(f"--expand: must be >= 0, got {args.expand}")
+    if (args.segmenter != "builtin" or args.text) and not args.models:
+        raise SagoError(f"--{'text' if args.text else 'segmenter ' + args.segmenter} needs --models DIR")
+    camera = Camera.load(args.camera)
+    up = parse_numbers(args.up, 3, "--up") if args.up else None
+    if up is not None and math.hypot(*up) < 1e-9:
+        raise SagoError("--up: must not be the zero vector")
+    clicks = [parse_numbers(c, 2, "--click") for c in args.click or []]
+    negs = [parse_numbers(c, 2, "--negative") for c in args.negative]
+    scene = load_scene(args.scene)
+    box = parse_numbers(args.box, 4, "--box") if args.box else None
+    if args.text:
+        box = _text_box(args.models, scene, camera, args.text)
+    points = np.array(clicks + negs, dtype=np.float64).reshape(-1, 2)
+    labels = np.array([1] * len(clicks) + [0] * len(negs), dtype=np.int64)
+    prompt = Prompt(points=points, labels=labels, box=None if box is None else np.array(box))
+    config = SegmentConfig(expand=args.expand, mff=args.mff, up=up)
+    segmenter = load_segmenter(args.segmenter, args.models)
+    result = segment(scene, camera, prompt, config, segmenter=segmenter)
+    if len(result.selected) == 0:
+        raise SagoError("segment: no Gaussian was selected; try another prompt")
+    selected_file = scene.indices[result.selected]
+    save_scene(scene.subset(result.selected), args.out)
+    report = {
+        "scene": str(args.scene),
+        "selected_indices": [int(i) for i in selected_file],
+        "n_input": int(result.n_input),
+        "n_selected": int(len(result.selected)),
+        "segmenter": args.segmenter,
+        "steps": [
+            {
+                "drone": s.drone,
+                "yaw_deg": round(float(s.yaw_deg), 3),
+                "pitch_deg": round(float(s.pitch_deg), 3),
+                "accepted": bool(s.accepted),
+                "n_removed": int(s.n_removed),
+                "check": None if math.isnan(s.check) else round(float(s.check), 5),
+            }
+            for s in result.steps
+        ],
+        "timings_ms": {k: round(float(result.timings_ms[k]), 2) for k in ("total", "render", "segment", "filter", "plan")},
+    }
+    from ..fileio import atomic_write_bytes
+
+    try:
+        atomic_write_bytes(args.report, (json.dumps(report, indent=1) + "\n").encode())
+    except OSError as e:
+        Path(args.out).unlink(missing_ok=True)  # no result without its report
+        raise SagoError(f"{args.report}: cannot write ({e.strerror or e})") from None
+    print(f"selected {len(result.selected)} of {result.n_input} Gaussians in {result.timings_ms['total']:.0f} ms -> {args.out}")
+    return 0
