@@ -230,6 +230,14 @@ def test_bench_scene_any_size():
     assert s.scene.n == 20_000 and s.targets == []
 
 
+def test_import_stays_light():
+    import subprocess
+    import sys
+
+    code = "import sys, sago_core.scene.synthetic; print(sorted(m for m in ('torch', 'numba', 'cv2', 'viser', 'onnxruntime') if m in sys.modules))"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "[]"
+
+
 def test_bad_input_is_a_clear_error(demo):
     with pytest.raises(SagoError, match="unknown preset 'nope'"):
         make_scene("nope")

@@ -357,16 +357,16 @@ def _furniture(spec: SceneSpec) -> tuple[ObjectSpec, ...]:
     if spec.room:
         r, floor, height = 4.5, -0.75, 3.5
         inward = lambda face: tuple(i == face for i in range(6))  # noqa: E731 - one face of a slab
+        floor_slab = PartSpec("box", (r, r, 0.05), (0, 0, floor - 0.05), faces=inward(4))
         walls = (
-            PartSpec("box", (r, r, 0.05), (0, 0, floor - 0.05), faces=inward(4)),
             PartSpec("box", (0.05, r, height / 2), (-r - 0.05, 0, floor + height / 2), faces=inward(0)),
             PartSpec("box", (0.05, r, height / 2), (r + 0.05, 0, floor + height / 2), faces=inward(1)),
             PartSpec("box", (r, 0.05, height / 2), (0, -r - 0.05, floor + height / 2), faces=inward(2)),
             PartSpec("box", (r, 0.05, height / 2), (0, r + 0.05, floor + height / 2), faces=inward(3)),
         )
-        out.append(
-            ObjectSpec("room", walls, (0, 0, 0), (0.72, 0.7, 0.66), texture="noise", texture_freq=0.7, label=False, density=0.002, solid=False)
-        )
+        room = dict(texture="noise", label=False, density=0.002, solid=False)
+        out.append(ObjectSpec("floor", (floor_slab,), (0, 0, 0), (0.42, 0.43, 0.47), texture_freq=2.0, **room))
+        out.append(ObjectSpec("walls", walls, (0, 0, 0), (0.75, 0.72, 0.66), texture_freq=0.7, **room))
     return tuple(out)
 
 
@@ -501,7 +501,7 @@ def _surface_gaussians(pts, nrm, who, density, objects, rng):
     # In-plane std near the mean spacing covers the surface without holes, as trained splats do; the
     # sparse background gets wider ones.
     labelled = np.array([o.label for o in objects])
-    sigma = np.where(labelled[who], 0.75, 1.0) / np.sqrt(density[who])
+    sigma = np.where(labelled[who], 0.75, 1.3) / np.sqrt(density[who])
     sigma = np.where(labelled[who], np.clip(sigma, 0.0015, 0.03), np.clip(sigma, 0.003, 0.2))
     sx = sigma * np.exp(rng.normal(0, 0.25, n))
     sy = sigma * np.exp(rng.normal(0, 0.25, n))
