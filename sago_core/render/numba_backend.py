@@ -1,25 +1,30 @@
 """The CPU renderer: numba kernels for projection, depth sort, tile binning and tile rasterisation.
 
-Pipeline per render (float32 storage, float64 scalars where precision matters in the projection):
+Pipeline per render (float32 storage, float64 scalars in the projection):
 
-1. ``_project`` (parallel over Gaussians): EWA projection, colour from SH, pixel box; culled ones flagged.
-2. ``_depth_order``: a stable LSD radix sort of the visible Gaussians by their float32 depth bits; as they
-   are visited in increasing scene index, ties keep index order, i.e. the int64 (depth, index) key order.
+1. ``_project`` (parallel over Gaussians): EWA projection, colour from SH, pixel and tile boxes, packed
+   into one 64-byte row per Gaussian (the rasteriser then touches one cache line per Gaussian).
+2. ``_depth_order``: a stable LSD radix sort of the visible Gaussians by their float32 depth bits; they
+   are visited in increasing scene index, so ties keep index order, i.e. the int64 (depth, index) order.
 3. ``_bin`` (parallel over chunks): a stable counting sort into 16x16 tiles, so each tile's list stays in
    depth order.
-4. ``_raster`` (parallel over tiles): walks a tile's list front to back, touching only the pixels of
-   each Gaussian's box inside the tile, skipping pixels that are done, and leaves the tile as soon as
-   every pixel has reached the transmittance limit.
+4. ``_raster`` (parallel over tiles, handed out one at a time): walks a tile's list front to back. Each
+   Gaussian touches only the pixels of its ellipse inside the tile, row by row (the row's span solved
+   from the quadratic; exp(-d^2/2) along the row by a two-multiply recurrence). A bit mask per tile row
+   marks the pixels still open, so saturated rows cost one test; the tile is left once all are done.
 """
 
 from __future__ import annotations
 
 import math
+import time
 
 import numba
 import numpy as np
 from numba import njit, prange
 
+from ..cameras import Camera
+from ..scene.model import GaussianScene
 from ..scene.sh import sh_basis
 from .common import ALPHA_MAX, LOWPASS, NEAR, T_MIN, TILE, empty_output, jacobian_limits, scene_cache
 from .types import RenderOutput
@@ -28,6 +33,7 @@ _sh_basis = njit(cache=True)(sh_basis)
 
 _F0 = np.float32(0.0)
 _F1 = np.float32(1.0)
+_F2 = np.float32(2.0)
 _HALF = np.float32(0.5)
 _ALPHA_MAX = np.float32(ALPHA_MAX)
 _T_MIN = np.float32(T_MIN)
@@ -35,15 +41,20 @@ _EDGE = 1e-3  # box slack so float32 rounding never drops a pixel the fragment t
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
 _RADIX_BITS = 11
 
+# Columns of the packed rows: floats, then the pixel box (j0, j1, i0, i1) as int32 bits.
+_U, _V, _CA, _CB, _CC, _CUT, _OP, _R, _G, _B, _Z, _STEP, _J0, _J1, _I0, _I1 = range(16)
+_NCOL = 16
+
 
 @njit(parallel=True, cache=True)
 def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos, fx, fy, cx, cy, width, height, lims):
+    """Packed rows ``[M, 16]``, depth ``[M]``, tile boxes ``[M, 4]`` (tx0, tx1, ty0, ty1) and a visible
+    flag ``[M]`` for the Gaussians ``idx``."""
     m = idx.shape[0]
-    uv = np.empty((m, 2), np.float32)
-    conic = np.empty((m, 3), np.float32)
+    rows = np.empty((m, _NCOL), np.float32)
+    irows = rows.view(np.int32)
     depth = np.empty(m, np.float32)
-    color = np.empty((m, 3), np.float32)
-    box = np.empty((m, 4), np.int32)
+    tiles = np.empty((m, 4), np.int16)
     ok = np.zeros(m, np.bool_)
     k = sh.shape[1]
     use_sh = colors0.shape[0] == 0
@@ -56,11 +67,11 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
             if cut <= 0.0:
                 continue
             px, py, pz = means[g, 0], means[g, 1], means[g, 2]
-            x = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
-            y = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
             z = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
             if z <= NEAR:
                 continue
+            x = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
+            y = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
             iz = 1.0 / z
             u = fx * x * iz + cx
             v = fy * y * iz + cy
@@ -70,7 +81,7 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
             j02 = -fx * tx * iz * iz
             j11 = fy * iz
             j12 = -fy * ty * iz * iz
-            # T = J R (2x3)
+            # T = J R (2x3), cov2 = T S T^T
             t00 = j00 * rot[0, 0] + j02 * rot[2, 0]
             t01 = j00 * rot[0, 1] + j02 * rot[2, 1]
             t02 = j00 * rot[0, 2] + j02 * rot[2, 2]
@@ -79,7 +90,6 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
             t12 = j11 * rot[1, 2] + j12 * rot[2, 2]
             s00, s01, s02 = cov3d[g, 0], cov3d[g, 1], cov3d[g, 2]
             s11, s12, s22 = cov3d[g, 3], cov3d[g, 4], cov3d[g, 5]
-            # M = T S (2x3), cov2 = M T^T
             m00 = t00 * s00 + t01 * s01 + t02 * s02
             m01 = t00 * s01 + t01 * s11 + t02 * s12
             m02 = t00 * s02 + t01 * s12 + t02 * s22
@@ -101,16 +111,25 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
             if j0 > j1 or i0 > i1:
                 continue
             ok[r] = True
-            uv[r, 0] = u
-            uv[r, 1] = v
+            ca = c / det
+            rows[r, _U] = u
+            rows[r, _V] = v
+            rows[r, _CA] = ca
+            rows[r, _CB] = -b / det
+            rows[r, _CC] = a / det
+            rows[r, _CUT] = cut
+            rows[r, _OP] = opacity[g]
+            rows[r, _Z] = z
+            rows[r, _STEP] = math.exp(-ca)  # how the pixel-to-pixel ratio of exp(-d^2/2) changes along a row
+            irows[r, _J0] = j0
+            irows[r, _J1] = j1
+            irows[r, _I0] = i0
+            irows[r, _I1] = i1
             depth[r] = z
-            conic[r, 0] = c / det
-            conic[r, 1] = -b / det
-            conic[r, 2] = a / det
-            box[r, 0] = j0
-            box[r, 1] = j1
-            box[r, 2] = i0
-            box[r, 3] = i1
+            tiles[r, 0] = j0 // TILE
+            tiles[r, 1] = j1 // TILE
+            tiles[r, 2] = i0 // TILE
+            tiles[r, 3] = i1 // TILE
             if use_sh:
                 dx, dy, dz = px - campos[0], py - campos[1], pz - campos[2]
                 n = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -120,12 +139,12 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
                     acc = 0.0
                     for kk in range(k):
                         acc += basis[kk] * sh[g, kk, ci]
-                    color[r, ci] = max(acc + 0.5, 0.0)
+                    rows[r, _R + ci] = max(acc + 0.5, 0.0)
             else:
-                color[r, 0] = colors0[g, 0]
-                color[r, 1] = colors0[g, 1]
-                color[r, 2] = colors0[g, 2]
-    return uv, conic, depth, color, box, ok
+                rows[r, _R] = colors0[g, 0]
+                rows[r, _G] = colors0[g, 1]
+                rows[r, _B] = colors0[g, 2]
+    return rows, depth, tiles, ok
 
 
 @njit(cache=True)
@@ -143,10 +162,11 @@ def _depth_order(depth, ok):
     hi = np.uint32(0)
     for r in range(ok.shape[0]):
         if ok[r]:
-            keys[s] = bits[r]
+            b = bits[r]
+            keys[s] = b
             vals[s] = r
-            lo = min(lo, bits[r])
-            hi = max(hi, bits[r])
+            lo = min(lo, b)
+            hi = max(hi, b)
             s += 1
     if nvis == 0:
         return vals
@@ -180,18 +200,21 @@ def _depth_order(depth, ok):
 
 
 @njit(parallel=True, cache=True)
-def _bin(order, box, tiles_x, tiles_y, nchunks):
-    """Stable counting sort of (tile, Gaussian) pairs: ``lists[start[t]:start[t + 1]]`` are the
-    Gaussians touching tile t, in ``order``."""
+def _bin(order, tiles, tiles_x, tiles_y, nchunks):
+    """Stable counting sort of (tile, Gaussian) pairs: ``lists[start[t]:start[t + 1]]`` are the rows
+    touching tile t, in the depth order of ``order``."""
     nt = tiles_x * tiles_y
     nvis = order.shape[0]
     step = (nvis + nchunks - 1) // nchunks
     counts = np.zeros((nchunks, nt), np.int64)
+    srt = np.empty((nvis, 4), np.int16)  # tile boxes in depth order: the second pass reads them in sequence
     for ch in prange(nchunks):
         for s in range(ch * step, min(nvis, (ch + 1) * step)):
             r = order[s]
-            for ty in range(box[r, 2] // TILE, box[r, 3] // TILE + 1):
-                for tx in range(box[r, 0] // TILE, box[r, 1] // TILE + 1):
+            for c in range(4):
+                srt[s, c] = tiles[r, c]
+            for ty in range(srt[s, 2], srt[s, 3] + 1):
+                for tx in range(srt[s, 0], srt[s, 1] + 1):
                     counts[ch, ty * tiles_x + tx] += 1
     start = np.empty(nt + 1, np.int64)
     running = 0
@@ -206,8 +229,8 @@ def _bin(order, box, tiles_x, tiles_y, nchunks):
     for ch in prange(nchunks):
         for s in range(ch * step, min(nvis, (ch + 1) * step)):
             r = order[s]
-            for ty in range(box[r, 2] // TILE, box[r, 3] // TILE + 1):
-                for tx in range(box[r, 0] // TILE, box[r, 1] // TILE + 1):
+            for ty in range(srt[s, 2], srt[s, 3] + 1):
+                for tx in range(srt[s, 0], srt[s, 1] + 1):
                     t = ty * tiles_x + tx
                     lists[counts[ch, t]] = r
                     counts[ch, t] += 1
@@ -215,7 +238,8 @@ def _bin(order, box, tiles_x, tiles_y, nchunks):
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _raster(start, lists, uv, conic, cutoff, opacity, color, depth, index, box, width, height, tiles_x, bg, want_index):
+def _raster(start, lists, rows, idx, width, height, tiles_x, bg, want_index):
+    irows = rows.view(np.int32)
     nt = start.shape[0] - 1
     rgb_out = np.empty((height, width, 3), np.float32)
     alpha_out = np.empty((height, width), np.float32)
@@ -228,57 +252,75 @@ def _raster(start, lists, uv, conic, cutoff, opacity, color, depth, index, box, 
         x1 = min(x0 + TILE, width)
         y1 = min(y0 + TILE, height)
         trans = np.ones(npx, np.float32)
-        acc = np.zeros((npx, 3), np.float32)
-        dacc = np.zeros(npx, np.float32)
-        done = np.zeros(npx, np.bool_)
+        acc = np.zeros((npx, 4), np.float32)  # r, g, b, depth
         best_w = np.zeros(npx, np.float32)
         best = np.full(npx, -1, np.int32)
+        live = np.zeros(TILE, np.int64)  # per tile row: bit j set while pixel j is still open
+        for li in range(y1 - y0):
+            live[li] = (1 << (x1 - x0)) - 1
         remaining = (x1 - x0) * (y1 - y0)
-        for s in range(start[t], start[t + 1]):
-            r = lists[s]
-            bx0 = max(box[r, 0], x0)
-            bx1 = min(box[r, 1], x1 - 1)
-            by0 = max(box[r, 2], y0)
-            by1 = min(box[r, 3], y1 - 1)
-            u = uv[r, 0]
-            v = uv[r, 1]
-            ca = conic[r, 0]
-            cb = conic[r, 1]
-            cc = conic[r, 2]
-            gi = index[r]
-            cut = cutoff[gi]
-            op = opacity[gi]
-            cr = color[r, 0]
-            cg = color[r, 1]
-            cbl = color[r, 2]
-            z = depth[r]
+        for q in range(start[t], start[t + 1]):
+            r = lists[q]
+            bx0 = max(irows[r, _J0], x0)
+            bx1 = min(irows[r, _J1], x1 - 1)
+            by0 = max(irows[r, _I0], y0)
+            by1 = min(irows[r, _I1], y1 - 1)
+            u = rows[r, _U]
+            v = rows[r, _V]
+            ca = rows[r, _CA]
+            cb = rows[r, _CB]
+            cc = rows[r, _CC]
+            cut = rows[r, _CUT]
+            op = rows[r, _OP]
+            step2 = rows[r, _STEP]
+            inv_ca = _F1 / ca
             for i in range(by0, by1 + 1):
+                li = i - y0
+                m = live[li]
+                if m == 0:
+                    continue
                 dy = np.float32(i) + _HALF - v
-                row = (i - y0) * TILE - x0
-                for j in range(bx0, bx1 + 1):
-                    p = row + j
-                    if done[p]:
-                        continue
-                    dx = np.float32(j) + _HALF - u
-                    d2 = ca * dx * dx + np.float32(2.0) * cb * dx * dy + cc * dy * dy
-                    if d2 > cut:
-                        continue
-                    al = min(_ALPHA_MAX, op * math.exp(-_HALF * d2))
-                    tp = trans[p]
-                    tn = tp * (_F1 - al)
-                    if tn < _T_MIN:
-                        done[p] = True
-                        remaining -= 1
-                        continue
-                    w = al * tp
-                    acc[p, 0] += w * cr
-                    acc[p, 1] += w * cg
-                    acc[p, 2] += w * cbl
-                    dacc[p] += w * z
-                    trans[p] = tn
-                    if want_index and w > best_w[p]:
-                        best_w[p] = w
-                        best[p] = gi
+                # The row's pixels with d^2 <= cut: a dx^2 + 2 b dy dx + (c dy^2 - cut) <= 0.
+                bdy = cb * dy
+                cdy = cc * dy * dy
+                disc = bdy * bdy - ca * (cdy - cut)
+                if disc < _F0:
+                    continue
+                root = math.sqrt(disc)
+                jlo = max(bx0, np.int64(math.ceil(u - _HALF - (bdy + root) * inv_ca)))
+                jhi = min(bx1, np.int64(math.floor(u - _HALF + (root - bdy) * inv_ca)))
+                if jlo > jhi:
+                    continue
+                if m & (((2 << (jhi - x0)) - 1) ^ ((1 << (jlo - x0)) - 1)) == 0:
+                    continue
+                # exp(-d^2 / 2) along the row by recurrence: two exps per row instead of one per pixel.
+                dx = np.float32(jlo) + _HALF - u
+                gauss = op * math.exp(-_HALF * (ca * dx * dx + _F2 * bdy * dx + cdy))
+                ratio = math.exp(-_HALF * ca * (_F2 * dx + _F1) - bdy)
+                p = li * TILE + (jlo - x0)
+                for j in range(jlo - x0, jhi - x0 + 1):
+                    bit = 1 << j
+                    if m & bit:
+                        al = min(_ALPHA_MAX, gauss)
+                        tp = trans[p]
+                        tn = tp * (_F1 - al)
+                        if tn < _T_MIN:
+                            m ^= bit
+                            remaining -= 1
+                        else:
+                            w = al * tp
+                            acc[p, 0] += w * rows[r, _R]
+                            acc[p, 1] += w * rows[r, _G]
+                            acc[p, 2] += w * rows[r, _B]
+                            acc[p, 3] += w * rows[r, _Z]
+                            trans[p] = tn
+                            if want_index and w > best_w[p]:
+                                best_w[p] = w
+                                best[p] = idx[r]
+                    gauss *= ratio
+                    ratio *= step2
+                    p += 1
+                live[li] = m
             if remaining == 0:
                 break
         for i in range(y0, y1):
@@ -290,10 +332,59 @@ def _raster(start, lists, uv, conic, cutoff, opacity, color, depth, index, box, 
                     val = acc[p, ci] + tp * bg[ci]
                     rgb_out[i, j, ci] = min(max(val, _F0), _F1)
                 alpha_out[i, j] = a
-                depth_out[i, j] = dacc[p] / a if a > _F0 else _F0
+                depth_out[i, j] = acc[p, 3] / a if a > _F0 else _F0
                 if want_index:
                     index_out[i, j] = best[p]
     return rgb_out, alpha_out, depth_out, index_out
+
+
+def render_numba(
+    scene: GaussianScene,
+    camera: Camera,
+    idx: np.ndarray,
+    background: np.ndarray,
+    want_index: bool,
+    timings: dict[str, float] | None = None,
+) -> RenderOutput:
+    """Renders the Gaussians ``idx`` ``[M]`` (increasing scene indices) of ``scene``; adds seconds per
+    phase (cache, project, sort, bin, raster) and the counts of visible Gaussians and (tile, Gaussian)
+    pairs to ``timings`` when given."""
+    clock = [time.perf_counter()]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        if timings is not None:
+            timings[name] = timings.get(name, 0.0) + now - clock[0]
+        clock[0] = now
+
+    cache = scene_cache(scene)
+    lap("cache")
+    w2c = camera.world_to_camera
+    colors0 = cache.colors0 if cache.colors0 is not None else np.zeros((0, 3), np.float32)
+    rows, depth, tiles, ok = _project(
+        scene.means, cache.cov3d, cache.cutoff, cache.opacity, scene.sh, colors0, idx,
+        np.ascontiguousarray(w2c[:3, :3]), np.ascontiguousarray(w2c[:3, 3]), camera.position,
+        float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
+        int(camera.width), int(camera.height), np.asarray(jacobian_limits(camera), np.float64),
+    )  # fmt: skip
+    lap("project")
+    order = _depth_order(depth, ok)
+    lap("sort")
+    if order.shape[0] == 0:
+        return empty_output(camera.width, camera.height, background, want_index)
+    tiles_x = (camera.width + TILE - 1) // TILE
+    tiles_y = (camera.height + TILE - 1) // TILE
+    start, lists = _bin(order, tiles, tiles_x, tiles_y, 2 * numba.get_num_threads())
+    lap("bin")
+    with numba.parallel_chunksize(1):  # tiles differ a lot in cost: hand them out one at a time
+        rgb, alpha, dep, index = _raster(
+            start, lists, rows, idx, int(camera.width), int(camera.height), tiles_x, background, bool(want_index)
+        )
+    lap("raster")
+    if timings is not None:
+        timings["pairs"] = timings.get("pairs", 0.0) + lists.shape[0]
+        timings["visible"] = timings.get("visible", 0.0) + order.shape[0]
+    return RenderOutput(rgb=rgb, alpha=alpha, depth=dep, index=index if want_index else None)
 
 
 class NumbaBackend:
@@ -302,23 +393,5 @@ class NumbaBackend:
     name = "numba"
 
     def render(self, scene, camera, *, subset, background, want_index) -> RenderOutput:
-        cache = scene_cache(scene)
         idx = np.arange(scene.n, dtype=np.int64) if subset is None else subset
-        w2c = camera.world_to_camera
-        colors0 = cache.colors0 if cache.colors0 is not None else np.zeros((0, 3), np.float32)
-        uv, conic, depth, color, box, ok = _project(
-            scene.means, cache.cov3d, cache.cutoff, cache.opacity, scene.sh, colors0, idx,
-            np.ascontiguousarray(w2c[:3, :3]), np.ascontiguousarray(w2c[:3, 3]), camera.position,
-            float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
-            int(camera.width), int(camera.height), np.asarray(jacobian_limits(camera), np.float64),
-        )  # fmt: skip
-        order = _depth_order(depth, ok)
-        if order.shape[0] == 0:
-            return empty_output(camera.width, camera.height, background, want_index)
-        tiles_x = (camera.width + TILE - 1) // TILE
-        tiles_y = (camera.height + TILE - 1) // TILE
-        start, lists = _bin(order, box, tiles_x, tiles_y, 2 * numba.get_num_threads())
-        rgb, alpha, dep, index = _raster(
-            start, lists, uv, conic, cache.cutoff, cache.opacity, color, depth, idx, box, int(camera.width), int(camera.height), tiles_x, background, bool(want_index),
-        )  # fmt: skip
-        return RenderOutput(rgb=rgb, alpha=alpha, depth=dep, index=index if want_index else None)
+        return render_numba(scene, camera, idx, background, want_index)
