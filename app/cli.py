@@ -1,5 +1,68 @@
-"""Subcommands (filled in by its owner)."""
+"""``sago serve``: the web app."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+UP_AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 
 
 def register(sub) -> None:
-    pass
+    p = sub.add_parser("serve", help="open the web app (the built-in demo scene without SCENE)")
+    p.add_argument("scene", nargs="?", type=Path, help=".ply, .compressed.ply, .splat or .spz (default: the demo scene)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback only)")
+    p.add_argument("--port", type=int, default=8080, help="port (the next free one if taken)")
+    p.add_argument("--models", type=Path, help="folder of ONNX segmenter files (SAM/SAM2 exports) to offer")
+    p.add_argument("--up", choices=sorted(UP_AXES), help="world up axis of SCENE (default: -y for files, the planner estimates it)")
+    p.add_argument("--max-splats", type=int, default=400_000, help="most Gaussians per node sent to the browser")
+    p.add_argument("--max-upload-mb", type=int, default=1024, help="largest scene file accepted from the browser")
+    p.set_defaults(func=run)
+
+
+def build_app(args: argparse.Namespace):
+    """The session and app for parsed ``serve`` arguments (split from ``run`` for tests)."""
+    from sago_core.session import Session
+
+    from .server import AppOptions, SagoApp, fit_view
+
+    up = None if args.up is None else np.array(UP_AXES[args.up], dtype=np.float64)
+    if args.scene is None:
+        from sago_core.scene.synthetic import make_scene
+
+        demo = make_scene("demo")
+        scene, up = demo.scene, np.asarray(demo.up, dtype=np.float64)
+        target = demo.targets[0]
+        view = (target.prompt_camera.position, demo.scene.means[demo.labels == target.object_id].mean(0))
+    else:
+        from sago_core.scene.io import load_scene
+
+        scene = load_scene(args.scene)
+        view = fit_view(scene, up if up is not None else np.array([0.0, -1.0, 0.0]))
+    segmenters = {}
+    if args.models is not None:
+        from sago_core.segmenters.onnx import load_segmenter
+
+        seg = load_segmenter(args.models)
+        segmenters[seg.name] = seg
+    session = Session(scene, segmenters=segmenters, up=up)
+    options = AppOptions(
+        host=args.host,
+        port=args.port,
+        max_splats=args.max_splats,
+        max_upload_mb=args.max_upload_mb,
+        up=up if up is not None else np.array([0.0, -1.0, 0.0]),
+        initial_view=view,
+    )
+    return SagoApp(session, options)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .server import serve_forever
+
+    app = build_app(args)
+    print(f"sago: serving {args.scene or 'the demo scene'} at {app.url}  (Ctrl-C to stop)", flush=True)
+    serve_forever(app)
+    return 0

@@ -215,10 +215,10 @@ def _default_masks(*args, **kwargs):
     return prompt_view_masks(*args, **kwargs)
 
 
-def _default_config(settings: SegmentSettings) -> Any:
+def _default_config(settings: SegmentSettings, up: np.ndarray | None) -> Any:
     from .plan import SegmentConfig
 
-    return SegmentConfig(expand=settings.expand, mff=settings.mff)
+    return SegmentConfig(expand=settings.expand, mff=settings.mff, up=None if up is None else tuple(float(x) for x in up))
 
 
 class Session:
@@ -226,7 +226,8 @@ class Session:
 
     ``segment_fn``, ``masks_fn`` and ``config_fn`` default to ``sago_core.plan``'s ``segment``,
     ``prompt_view_masks`` and ``SegmentConfig``; tests pass fakes. ``segmenters`` maps a name to a
-    loaded 2D segmenter (``"built-in"`` -> None lets the planner use its own).
+    loaded 2D segmenter (``"built-in"`` -> None lets the planner use its own). ``up`` ``[3]`` is the
+    scene's world up axis when known (None: the planner estimates it).
     """
 
     def __init__(
@@ -236,7 +237,8 @@ class Session:
         segmenters: dict[str, Any] | None = None,
         segment_fn: Callable[..., Segmentation] = _default_segment,
         masks_fn: Callable[..., tuple[np.ndarray, np.ndarray, Any]] = _default_masks,
-        config_fn: Callable[[SegmentSettings], Any] = _default_config,
+        config_fn: Callable[[SegmentSettings, np.ndarray | None], Any] = _default_config,
+        up: np.ndarray | None = None,
     ) -> None:
         self._lock = threading.RLock()
         self._segment_fn, self._masks_fn, self._config_fn = segment_fn, masks_fn, config_fn
@@ -246,11 +248,11 @@ class Session:
         self._clients: dict[int, ClientState] = {}
         self._listeners: list[Callable[[EditState], None]] = []
         self._next_job = 1
-        self._reset(scene, version=0)
+        self._reset(scene, version=0, up=up)
 
     # -- state -----------------------------------------------------------------------------------------
-    def _reset(self, scene: GaussianScene, version: int) -> None:
-        self._pool = scene
+    def _reset(self, scene: GaussianScene, version: int, up: np.ndarray | None) -> None:
+        self._pool, self.up = scene, up
         self._state = EditState(background=np.arange(scene.n, dtype=np.int64), scene_version=version)
         self._undo: list[tuple[str, EditState]] = []
         self._redo: list[tuple[str, EditState]] = []
@@ -314,7 +316,7 @@ class Session:
         self._notify()
         return label
 
-    def load(self, scene: GaussianScene) -> None:
+    def load(self, scene: GaussianScene, up: np.ndarray | None = None) -> None:
         """Replaces the scene (an upload): cancels every job and starts a fresh history."""
         if scene.n == 0:
             raise EditError("the new scene has no Gaussians")
@@ -323,7 +325,7 @@ class Session:
                 if client.job is not None:
                     client.job.cancel.set()
                 client.selected = None
-            self._reset(scene, version=self._state.scene_version + 1)
+            self._reset(scene, version=self._state.scene_version + 1, up=up)
         self._notify()
 
     def _append_pool(self, part: GaussianScene) -> np.ndarray:
@@ -526,7 +528,7 @@ class Session:
             job.status = "running"
             view = job.view = self.view()
             name = job.settings.segmenter
-            config = self._config_fn(job.settings)
+            config = self._config_fn(job.settings, self.up)
             segmenter = self.segmenters[name]
             with self._segmenter_locks[name]:
                 masks, scores, render = self._masks_fn(view.scene, job.camera, job.prompt, config, segmenter)
@@ -567,8 +569,11 @@ class Session:
             job.status, job.error = "failed", f"internal error: {type(e).__name__}: {e}"
         finally:
             job.seconds = time.perf_counter() - start
+            try:  # before ``done``: whoever waits on the job then sees the app's view of it too
+                listener.on_done(job)
+            except Exception:
+                log.exception("on_done of job %d failed", job.id)
             job.done.set()
-            listener.on_done(job)
 
     def _commit_segmentation(self, job: SegmentJob, view: SceneView, selected: np.ndarray) -> int:
         """Turns selected positions of ``view.scene`` into an object (or refines the target) against the

@@ -1,0 +1,279 @@
+"""End-to-end: the web app in Debian's headless Chromium through Playwright, on the built-in demo scene
+(16k Gaussians: software WebGL is slow). Clicks are placed by projecting an object's 3D centre with the
+tab's own camera as the server sees it.
+
+Set SAGO_WRITE_SCREENSHOT=1 to refresh docs/screenshot.png from the mid-segmentation test.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sync_api = pytest.importorskip("playwright.sync_api")
+
+from app.server import AppOptions, SagoApp  # noqa: E402
+from sago_core.scene.io import load_scene  # noqa: E402
+from sago_core.scene.synthetic import make_scene  # noqa: E402
+from sago_core.session import Session  # noqa: E402
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.slow,
+    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian chromium not installed"),
+]
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader"]
+VIEWPORT = {"width": 1400, "height": 800}
+SCREENSHOT = Path(__file__).resolve().parents[1] / "docs" / "screenshot.png"
+
+
+def wait_for(predicate, timeout: float, what: str, interval: float = 0.05):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+class SlowSteps:
+    """Wraps the real planner; ``delay`` seconds after each view make the live overlays observable."""
+
+    delay = 0.0
+
+    def __call__(self, *args, on_step=None, **kw):
+        from sago_core.plan import segment
+
+        def step(s):
+            on_step(s)
+            time.sleep(self.delay)
+
+        return segment(*args, on_step=step, **kw)
+
+
+@pytest.fixture(scope="module")
+def demo():
+    return make_scene("demo")
+
+
+@pytest.fixture(scope="module")
+def slow():
+    return SlowSteps()
+
+
+@pytest.fixture(scope="module")
+def app(demo, slow):
+    session = Session(demo.scene, up=demo.up, segment_fn=slow)
+    target = demo.targets[1]
+    view = (target.prompt_camera.position, demo.scene.means[demo.labels == target.object_id].mean(0))
+    app = SagoApp(session, AppOptions(port=0, up=demo.up, initial_view=view))
+    yield app
+    app.stop()
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    with sync_api.sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            str(tmp_path_factory.mktemp("chromium")), executable_path=CHROMIUM, headless=True, args=ARGS,
+            viewport=VIEWPORT, accept_downloads=True,
+        )
+        ctx.set_default_timeout(30_000)
+        yield ctx
+        ctx.close()
+
+
+def open_tab(app, browser):
+    """A new page on the app and its viser client once the camera we set has arrived."""
+    before = set(app.server.get_clients())
+    page = browser.new_page()
+    page.goto(app.url)
+    client = wait_for(lambda: next((c for i, c in app.server.get_clients().items() if i not in before), None), 30, "the tab to connect")
+    eye = np.asarray(app.options.initial_view[0])
+    wait_for(lambda: client.camera.image_width > 0 and np.allclose(client.camera.position, eye, atol=1e-3), 30, "the initial camera")
+    wait_for(lambda: page.get_by_role("button", name="Duplicate").count() > 0, 30, "the panel")
+    time.sleep(1.0)  # let the first frames render
+    return page, client
+
+
+@pytest.fixture
+def tab(app, browser, demo, slow):
+    slow.delay = 0.0
+    app.session.load(demo.scene, up=demo.up)
+    page, client = open_tab(app, browser)
+    yield page, client
+    page.close()
+
+
+def screen_point(app, page, client, point: np.ndarray) -> tuple[float, float]:
+    cam = app._client_camera(client)
+    uv, z = cam.project(np.asarray(point, dtype=np.float64)[None])
+    assert z[0] > 0 and 0 <= uv[0, 0] < cam.width and 0 <= uv[0, 1] < cam.height, "point not on screen"
+    box = page.locator("canvas").first.bounding_box()
+    return box["x"] + uv[0, 0] * box["width"] / cam.width, box["y"] + uv[0, 1] * box["height"] / cam.height
+
+
+def object_center(demo, name: str) -> tuple[int, np.ndarray]:
+    oid = next(k for k, v in demo.objects.items() if v == name)
+    return oid, demo.scene.means[demo.labels == oid].mean(0)
+
+
+def iou(rows: np.ndarray, truth: np.ndarray) -> float:
+    inter = len(np.intersect1d(rows, truth))
+    return inter / max(len(rows) + len(truth) - inter, 1)
+
+
+def finished_job(app, client, previous=None, timeout: float = 120):
+    job = wait_for(lambda: (j := app.session.client(client.client_id).job) is not previous and j, 15, "the prompt to reach the server")
+    assert job.wait(timeout), "segmentation did not finish"
+    return job
+
+
+def test_click_segment_drag_duplicate_delete_undo_export(app, tab, demo, tmp_path):
+    page, client = tab
+    oid, center = object_center(demo, "ball")
+    page.mouse.click(*screen_point(app, page, client, center))
+    job = finished_job(app, client)
+    assert job.status == "done", job.error
+    rows = app.session.state.object(job.object_id).rows
+    # The clicked ball, not one of its neighbours: a wrong object would score near 0.
+    assert iou(rows, np.flatnonzero(demo.labels == oid)) > 0.8
+    for other in demo.objects:
+        if other != oid:
+            assert iou(rows, np.flatnonzero(demo.labels == other)) < 0.1
+    assert len(job.steps) > 1 and any(s.accepted for s in job.steps if s.drone != "prompt")
+    tab_state = app._tabs[client.client_id]
+    assert len(tab_state.overlays) >= len(job.steps)  # every view drawn as a frustum
+    wait_for(lambda: page.get_by_text("drone view(s) accepted", exact=False).count() > 0, 10, "the status line")
+
+    # Drag the object by its gizmo's x arrow; the edit is committed on release.
+    gizmo = wait_for(lambda: tab_state.gizmo, 10, "the gizmo")
+    obj = app.session.state.object(job.object_id)
+    start_pose = obj.pose
+    axis = np.asarray(app.session.state.object(job.object_id).pose.rotation[:, 0])
+    grab = np.asarray(gizmo.position) + 0.75 * gizmo.scale * axis
+    x0, y0 = screen_point(app, page, client, grab)
+    x1, y1 = screen_point(app, page, client, grab + 0.15 * axis)
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    for t in np.linspace(0, 1, 12):
+        page.mouse.move(x0 + t * (x1 - x0), y0 + t * (y1 - y0))
+        time.sleep(0.05)
+    page.mouse.up()
+    moved = wait_for(lambda: app.session.state.object(job.object_id).pose is not start_pose and app.session.state.object(job.object_id), 15, "the drag to commit")
+    shift = moved.pose.translation - start_pose.translation
+    assert shift @ axis > 0.03 and app.session.history()[0][-1].startswith("move")
+
+    n_objects = len(app.session.state.objects)
+    page.get_by_role("button", name="Duplicate").click()
+    wait_for(lambda: len(app.session.state.objects) == n_objects + 1, 15, "duplicate")
+    page.get_by_role("button", name="Delete").click()
+    wait_for(lambda: len(app.session.state.objects) == n_objects, 15, "delete")
+    page.get_by_role("button", name="Undo").click()
+    wait_for(lambda: len(app.session.state.objects) == n_objects + 1, 15, "undo")
+
+    page.get_by_role("button", name="Download edited scene").click()
+    # viser offers the file in a notification; the user's click on it starts the download.
+    link = page.get_by_text("scene.ply (", exact=False)
+    link.wait_for(timeout=60_000)
+    with page.expect_download(timeout=60_000) as dl:
+        link.click()
+    path = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(path)
+    back = load_scene(path)
+    edited = app.session.edited_scene()
+    assert back.n == edited.n == demo.scene.n + len(rows)  # the duplicate adds its Gaussians
+    np.testing.assert_allclose(np.sort(back.means[:, 0]), np.sort(edited.means[:, 0]), atol=1e-5)
+    assert back.sh_degree == demo.scene.sh_degree
+
+
+def test_box_prompt(app, tab, demo):
+    page, client = tab
+    oid, _ = object_center(demo, "box")
+    pts = demo.scene.means[demo.labels == oid]
+    cam = app._client_camera(client)
+    uv, _ = cam.project(pts.astype(np.float64))
+    lo, hi = np.percentile(uv, 1, axis=0), np.percentile(uv, 99, axis=0)
+    pad = 0.08 * (hi - lo)
+    box = page.locator("canvas").first.bounding_box()
+    sx, sy = box["width"] / cam.width, box["height"] / cam.height
+    (x0, y0), (x1, y1) = (lo - pad) * [sx, sy], (hi + pad) * [sx, sy]
+    page.keyboard.down("Shift")
+    page.mouse.move(box["x"] + x0, box["y"] + y0)
+    page.mouse.down()
+    for t in np.linspace(0, 1, 10):
+        page.mouse.move(box["x"] + x0 + t * (x1 - x0), box["y"] + y0 + t * (y1 - y0))
+        time.sleep(0.03)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    job = finished_job(app, client)
+    assert job.status == "done", job.error
+    assert job.prompt.box is not None and len(job.prompt.points) == 0
+    rows = app.session.state.object(job.object_id).rows
+    assert iou(rows, np.flatnonzero(demo.labels == oid)) > 0.7
+
+
+def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
+    page, client = tab
+    slow.delay = 0.6  # slow the drones down so the picture catches them in flight
+    oid, center = object_center(demo, "mug")
+    page.mouse.click(*screen_point(app, page, client, center))
+    job = wait_for(lambda: app.session.client(client.client_id).job, 15, "the prompt")
+    # The prompt view is fixed now; step back so the drones' orbit is in the picture.
+    eye = np.asarray(client.camera.position)
+    client.camera.position = tuple(center + 2.2 * (eye - center))
+    wait_for(lambda: len(job.steps) >= 6 and not job.done.is_set(), 60, "the drones to fly")
+    time.sleep(0.8)
+    shot = tmp_path / "screenshot.png"
+    page.screenshot(path=str(shot))
+    pixels = np.frombuffer(shot.read_bytes(), np.uint8)
+    assert shot.stat().st_size > 50_000 and pixels.std() > 10  # not a blank page
+    tab_state = app._tabs[client.client_id]
+    assert len(tab_state.overlays) >= 6 and tab_state.candidates is not None
+    if os.environ.get("SAGO_WRITE_SCREENSHOT") == "1":
+        SCREENSHOT.parent.mkdir(exist_ok=True)
+        shutil.copyfile(shot, SCREENSHOT)
+    page.get_by_role("button", name="Cancel").click()
+    assert job.wait(10), "cancel did not stop the run within a view"
+    assert job.status == "cancelled" and app.session.state.objects == ()
+
+
+def test_two_tabs_click_at_once(app, tab, browser, demo):
+    page_a, client_a = tab
+    page_b, client_b = open_tab(app, browser)
+    try:
+        ball, ball_c = object_center(demo, "ball")
+        box, box_c = object_center(demo, "box")
+        pa, pb = screen_point(app, page_a, client_a, ball_c), screen_point(app, page_b, client_b, box_c)
+        page_a.mouse.click(*pa)
+        page_b.mouse.click(*pb)
+        ja, jb = finished_job(app, client_a), finished_job(app, client_b)
+        assert ja.status == "done" and jb.status == "done", (ja.error, jb.error)
+        ra, rb = (app.session.state.object(j.object_id).rows for j in (ja, jb))
+        assert len(np.intersect1d(ra, rb)) == 0
+        assert iou(ra, np.flatnonzero(demo.labels == ball)) > 0.8 and iou(rb, np.flatnonzero(demo.labels == box)) > 0.7
+        assert {o.id for o in app.session.state.objects} == {ja.object_id, jb.object_id}
+        # Edits are shared: each tab's object list holds both objects.
+        for c in (client_a, client_b):
+            options = app._tabs[c.client_id].gui["objects"].options
+            assert {o.id for o in app.session.state.objects} <= {int(x.split(":")[0]) for x in options if ":" in x}
+    finally:
+        page_b.close()
+
+
+def test_upload_bad_file_keeps_scene(app, tab, tmp_path):
+    page, client = tab
+    bad = tmp_path / "broken.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\nend_header\n\x00\x01")
+    n, version = app.session.pool.n, app.session.state.scene_version
+    page.locator("input[type=file]").first.set_input_files(str(bad))
+    wait_for(lambda: page.get_by_text("the current scene stays", exact=False).count() > 0, 30, "the error message")
+    assert app.session.pool.n == n and app.session.state.scene_version == version
