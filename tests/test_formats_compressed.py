@@ -13,7 +13,7 @@ import zstandard
 from _formats_factory import quat_angle, random_scene
 from sago_core.errors import SceneFormatError
 from sago_core.scene.formats import compressed_ply, spz
-from sago_core.scene.io import load_scene, save_scene
+from sago_core.scene.io import SceneWarning, load_scene, save_scene
 
 # -- compressed .ply -----------------------------------------------------------------------------------------
 
@@ -231,3 +231,18 @@ def test_quantising_writers_refuse_nan_and_fix_zero_quaternions(tmp_path, ext):
     with pytest.raises(SceneFormatError, match=r"n\..*1 Gaussians have NaN/inf"):
         save_scene(scene, tmp_path / f"n{ext}")
     assert not (tmp_path / f"n{ext}").exists()
+
+
+def test_spz_sh_degree_4_is_truncated_to_3_with_a_warning(tmp_path):
+    n = 2
+    body = struct.pack("<IIIBBBB", spz.MAGIC, 3, n, 4, 12, 0, 0)
+    body += bytes(9 * n) + bytes([255] * n) + bytes([128] * 3 * n) + bytes([160] * 3 * n)
+    body += struct.pack("<2I", 0, 0)  # rotations: largest index 0 (x), others 0
+    sh = np.full((n, 24, 3), 128, dtype=np.uint8)
+    sh[:, 2, :] = 192  # coefficient 3 (x-like, sign kept): +0.5
+    (tmp_path / "d4.spz").write_bytes(gzip.compress(body + sh.tobytes()))
+    with pytest.warns(SceneWarning, match="degree 4 truncated"):
+        scene = load_scene(tmp_path / "d4.spz")
+    assert scene.sh_degree == 3
+    np.testing.assert_allclose(scene.sh[:, 3], 0.5)
+    np.testing.assert_allclose(scene.sh[:, 1:3], 0.0)
