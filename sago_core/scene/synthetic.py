@@ -501,7 +501,7 @@ def _surface_gaussians(pts, nrm, who, density, objects, rng):
     # In-plane std near the mean spacing covers the surface without holes, as trained splats do; the
     # sparse background gets wider ones.
     labelled = np.array([o.label for o in objects])
-    sigma = np.where(labelled[who], 0.75, 1.3) / np.sqrt(density[who])
+    sigma = np.where(labelled[who], 1.1, 1.3) / np.sqrt(density[who])
     sigma = np.where(labelled[who], np.clip(sigma, 0.0015, 0.03), np.clip(sigma, 0.003, 0.2))
     sx = sigma * np.exp(rng.normal(0, 0.25, n))
     sy = sigma * np.exp(rng.normal(0, 0.25, n))
