@@ -542,16 +542,20 @@ class _ValueNoise:
         self.mask = size - 1
 
     def __call__(self, p: np.ndarray) -> np.ndarray:
-        i = np.floor(p).astype(np.int64)
-        f = p - i
+        """Noise ``[N]`` at points ``[N, 3]`` (lattice spacing 1)."""
+        lo = np.floor(p)
+        f = p - lo
         f = f * f * (3 - 2 * f)
+        lo = lo.astype(np.int64)
+        # Per axis: the weight and the hashed lattice coordinate of the lower (0) and upper (1) corner.
+        w = [(1 - f[:, a], f[:, a]) for a in range(3)]
+        h = [(lo[:, a] * prime, (lo[:, a] + 1) * prime) for a, prime in enumerate((73856093, 19349663, 83492791))]
         out = np.zeros(len(p))
-        for corner in range(8):
-            o = np.array([(corner >> 0) & 1, (corner >> 1) & 1, (corner >> 2) & 1])
-            c = i + o
-            h = (c[:, 0] * 73856093) ^ (c[:, 1] * 19349663) ^ (c[:, 2] * 83492791)
-            w = np.prod(np.where(o == 1, f, 1 - f), axis=1)
-            out += w * self.table[h & self.mask]
+        for ox in (0, 1):
+            for oy in (0, 1):
+                hxy, wxy = h[0][ox] ^ h[1][oy], w[0][ox] * w[1][oy]
+                for oz in (0, 1):
+                    out += wxy * w[2][oz] * self.table[(hxy ^ h[2][oz]) & self.mask]
         return out
 
 
