@@ -16,7 +16,9 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
 
 from __future__ import annotations
 
+import contextlib
 import math
+import threading
 import time
 
 import numba
@@ -47,21 +49,18 @@ _NCOL = 16
 
 
 @njit(parallel=True, cache=True)
-def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos, fx, fy, cx, cy, width, height, lims):
-    """Packed rows ``[M, 16]``, depth ``[M]``, tile boxes ``[M, 4]`` (tx0, tx1, ty0, ty1) and a visible
-    flag ``[M]`` for the Gaussians ``idx``."""
+def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos, fx, fy, cx, cy, width, height, lims, rows, depth, tiles, ok):
+    """Fills packed rows ``[M, 16]``, depth ``[M]``, tile boxes ``[M, 4]`` (tx0, tx1, ty0, ty1) and the
+    visible flag ``[M]`` for the Gaussians ``idx``."""
     m = idx.shape[0]
-    rows = np.empty((m, _NCOL), np.float32)
     irows = rows.view(np.int32)
-    depth = np.empty(m, np.float32)
-    tiles = np.empty((m, 4), np.int16)
-    ok = np.zeros(m, np.bool_)
     k = sh.shape[1]
     use_sh = colors0.shape[0] == 0
     nchunks = (m + _CHUNK - 1) // _CHUNK
     for ch in prange(nchunks):
         basis = np.empty(k, np.float64)
         for r in range(ch * _CHUNK, min(m, (ch + 1) * _CHUNK)):
+            ok[r] = False
             g = idx[r]
             cut = cutoff[g]
             if cut <= 0.0:
@@ -144,18 +143,18 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
                 rows[r, _R] = colors0[g, 0]
                 rows[r, _G] = colors0[g, 1]
                 rows[r, _B] = colors0[g, 2]
-    return rows, depth, tiles, ok
 
 
 @njit(cache=True)
-def _depth_order(depth, ok):
-    """Positions of the visible entries, stably sorted by depth (LSD radix sort on the float32 bits)."""
+def _depth_order(depth, ok, scratch):
+    """Positions of the visible entries, stably sorted by depth (LSD radix sort on the float32 bits);
+    ``scratch`` is ``[4, M]`` int32 work space and holds the result."""
     nvis = 0
     for r in range(ok.shape[0]):
         if ok[r]:
             nvis += 1
-    keys = np.empty(nvis, np.uint32)
-    vals = np.empty(nvis, np.int32)
+    keys = scratch[0, :nvis].view(np.uint32)
+    vals = scratch[1, :nvis]
     bits = depth.view(np.uint32)
     s = 0
     lo = np.uint32(0xFFFFFFFF)
@@ -173,8 +172,8 @@ def _depth_order(depth, ok):
     for s in range(nvis):
         keys[s] -= lo  # positive floats: the bit patterns are ordered like the values
     span = hi - lo
-    keys2 = np.empty_like(keys)
-    vals2 = np.empty_like(vals)
+    keys2 = scratch[2, :nvis].view(np.uint32)
+    vals2 = scratch[3, :nvis]
     nb = 1 << _RADIX_BITS
     mask = np.uint32(nb - 1)
     shift = 0
@@ -200,14 +199,13 @@ def _depth_order(depth, ok):
 
 
 @njit(parallel=True, cache=True)
-def _bin(order, tiles, tiles_x, tiles_y, nchunks):
-    """Stable counting sort of (tile, Gaussian) pairs: ``lists[start[t]:start[t + 1]]`` are the rows
-    touching tile t, in the depth order of ``order``."""
-    nt = tiles_x * tiles_y
+def _bin_count(order, tiles, tiles_x, nt, nchunks, srt):
+    """First half of a stable counting sort of (tile, Gaussian) pairs: copies the tile boxes into depth
+    order (``srt`` ``[V, 4]``, so that the second pass reads them in sequence), and returns each chunk's
+    write offset per tile ``[nchunks, nt]`` and the tile starts ``[nt + 1]``."""
     nvis = order.shape[0]
     step = (nvis + nchunks - 1) // nchunks
     counts = np.zeros((nchunks, nt), np.int64)
-    srt = np.empty((nvis, 4), np.int16)  # tile boxes in depth order: the second pass reads them in sequence
     for ch in prange(nchunks):
         for s in range(ch * step, min(nvis, (ch + 1) * step)):
             r = order[s]
@@ -225,7 +223,15 @@ def _bin(order, tiles, tiles_x, tiles_y, nchunks):
             counts[ch, t] = running
             running += cnt
     start[nt] = running
-    lists = np.empty(running, np.int32)
+    return counts, start
+
+
+@njit(parallel=True, cache=True)
+def _bin_fill(order, srt, counts, tiles_x, lists):
+    """Second half: ``lists[start[t]:start[t + 1]]`` are the rows touching tile t, in depth order."""
+    nchunks = counts.shape[0]
+    nvis = order.shape[0]
+    step = (nvis + nchunks - 1) // nchunks
     for ch in prange(nchunks):
         for s in range(ch * step, min(nvis, (ch + 1) * step)):
             r = order[s]
@@ -234,7 +240,6 @@ def _bin(order, tiles, tiles_x, tiles_y, nchunks):
                     t = ty * tiles_x + tx
                     lists[counts[ch, t]] = r
                     counts[ch, t] += 1
-    return start, lists
 
 
 @njit(parallel=True, cache=True, fastmath=True)
@@ -273,6 +278,10 @@ def _raster(start, lists, rows, idx, width, height, tiles_x, bg, want_index):
             cut = rows[r, _CUT]
             op = rows[r, _OP]
             step2 = rows[r, _STEP]
+            cr = rows[r, _R]
+            cg = rows[r, _G]
+            cbl = rows[r, _B]
+            z = rows[r, _Z]
             inv_ca = _F1 / ca
             for i in range(by0, by1 + 1):
                 li = i - y0
@@ -309,10 +318,10 @@ def _raster(start, lists, rows, idx, width, height, tiles_x, bg, want_index):
                             remaining -= 1
                         else:
                             w = al * tp
-                            acc[p, 0] += w * rows[r, _R]
-                            acc[p, 1] += w * rows[r, _G]
-                            acc[p, 2] += w * rows[r, _B]
-                            acc[p, 3] += w * rows[r, _Z]
+                            acc[p, 0] += w * cr
+                            acc[p, 1] += w * cg
+                            acc[p, 2] += w * cbl
+                            acc[p, 3] += w * z
                             trans[p] = tn
                             if want_index and w > best_w[p]:
                                 best_w[p] = w
@@ -338,6 +347,37 @@ def _raster(start, lists, rows, idx, width, height, tiles_x, bg, want_index):
     return rgb_out, alpha_out, depth_out, index_out
 
 
+class _Workspace:
+    """Work arrays kept between renders: fresh multi-megabyte arrays cost a page fault per 4 KiB on
+    every render (glibc maps them anew), which was about 10% of a 1M-Gaussian render."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.buffers: dict[str, np.ndarray] = {}
+
+    def get(self, name: str, shape: tuple[int, ...], dtype) -> np.ndarray:
+        size = int(np.prod(shape)) * np.dtype(dtype).itemsize
+        buf = self.buffers.get(name)
+        if buf is None or buf.size < size:
+            buf = self.buffers[name] = np.empty(max(size, int(size * 1.25)), np.uint8)
+        return buf[:size].view(dtype).reshape(shape)
+
+
+_SHARED = _Workspace()
+
+
+@contextlib.contextmanager
+def _workspace():
+    """The shared work arrays, or fresh ones while another thread renders."""
+    if _SHARED.lock.acquire(blocking=False):
+        try:
+            yield _SHARED
+        finally:
+            _SHARED.lock.release()
+    else:
+        yield _Workspace()
+
+
 def render_numba(
     scene: GaussianScene,
     camera: Camera,
@@ -361,25 +401,32 @@ def render_numba(
     lap("cache")
     w2c = camera.world_to_camera
     colors0 = cache.colors0 if cache.colors0 is not None else np.zeros((0, 3), np.float32)
-    rows, depth, tiles, ok = _project(
-        scene.means, cache.cov3d, cache.cutoff, cache.opacity, scene.sh, colors0, idx,
-        np.ascontiguousarray(w2c[:3, :3]), np.ascontiguousarray(w2c[:3, 3]), camera.position,
-        float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
-        int(camera.width), int(camera.height), np.asarray(jacobian_limits(camera), np.float64),
-    )  # fmt: skip
-    lap("project")
-    order = _depth_order(depth, ok)
-    lap("sort")
-    if order.shape[0] == 0:
-        return empty_output(camera.width, camera.height, background, want_index)
-    tiles_x = (camera.width + TILE - 1) // TILE
-    tiles_y = (camera.height + TILE - 1) // TILE
-    start, lists = _bin(order, tiles, tiles_x, tiles_y, 2 * numba.get_num_threads())
-    lap("bin")
-    with numba.parallel_chunksize(1):  # tiles differ a lot in cost: hand them out one at a time
-        rgb, alpha, dep, index = _raster(
-            start, lists, rows, idx, int(camera.width), int(camera.height), tiles_x, background, bool(want_index)
-        )
+    m = idx.shape[0]
+    with _workspace() as ws:
+        rows, depth, tiles, ok = ws.get("rows", (m, _NCOL), np.float32), ws.get("depth", (m,), np.float32), ws.get("tiles", (m, 4), np.int16), ws.get("ok", (m,), np.bool_)  # fmt: skip
+        _project(
+            scene.means, cache.cov3d, cache.cutoff, cache.opacity, scene.sh, colors0, idx,
+            np.ascontiguousarray(w2c[:3, :3]), np.ascontiguousarray(w2c[:3, 3]), camera.position,
+            float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
+            int(camera.width), int(camera.height), np.asarray(jacobian_limits(camera), np.float64),
+            rows, depth, tiles, ok,
+        )  # fmt: skip
+        lap("project")
+        order = _depth_order(depth, ok, ws.get("sort", (4, m), np.int32))
+        lap("sort")
+        if order.shape[0] == 0:
+            return empty_output(camera.width, camera.height, background, want_index)
+        tiles_x = (camera.width + TILE - 1) // TILE
+        nt = tiles_x * ((camera.height + TILE - 1) // TILE)
+        srt = ws.get("srt", (order.shape[0], 4), np.int16)
+        counts, start = _bin_count(order, tiles, tiles_x, nt, 2 * numba.get_num_threads(), srt)
+        lists = ws.get("lists", (int(start[nt]),), np.int32)
+        _bin_fill(order, srt, counts, tiles_x, lists)
+        lap("bin")
+        with numba.parallel_chunksize(1):  # tiles differ a lot in cost: hand them out one at a time
+            rgb, alpha, dep, index = _raster(
+                start, lists, rows, idx, int(camera.width), int(camera.height), tiles_x, background, bool(want_index)
+            )
     lap("raster")
     if timings is not None:
         timings["pairs"] = timings.get("pairs", 0.0) + lists.shape[0]
