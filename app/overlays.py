@@ -74,3 +74,22 @@ def candidate_strip(rgb: np.ndarray, masks: np.ndarray, chosen: int, height: int
             tile[:3], tile[-3:], tile[:, :3], tile[:, -3:] = 255, 255, 255, 255
         tiles.append(tile)
     return np.clip(np.concatenate(tiles, axis=1), 0, 255).astype(np.uint8)
+
+
+def orbit_arc(points: np.ndarray, center: np.ndarray, samples: int = 16) -> np.ndarray:
+    """``[(P - 1) * samples + 1, 3]`` points along a drone's flight through ``points`` ``[P, 3]``: each
+    leg follows the sphere around ``center`` ``[3]`` (directions slerped, radius blended linearly)."""
+    check_shape(points, ["P", 3], "points")
+    pts = np.asarray(points, np.float64) - np.asarray(center, np.float64)
+    out = [pts[:1]]
+    for a, b in zip(pts[:-1], pts[1:]):
+        ra, rb = np.linalg.norm(a), np.linalg.norm(b)
+        da, db = a / max(ra, 1e-12), b / max(rb, 1e-12)
+        angle = float(np.arccos(np.clip(da @ db, -1.0, 1.0)))
+        t = np.linspace(0, 1, samples + 1)[1:, None]
+        if angle < 1e-6:
+            dirs = np.repeat(da[None], samples, axis=0)
+        else:
+            dirs = (np.sin((1 - t) * angle) * da + np.sin(t * angle) * db) / np.sin(angle)
+        out.append(dirs * ((1 - t) * ra + t * rb))
+    return np.concatenate(out) + np.asarray(center, np.float64)

@@ -25,7 +25,7 @@ from sago_core.prompts import Prompt
 from sago_core.scene.model import GaussianScene
 from sago_core.session import EditState, JobListener, SceneObject, SegmentJob, Session, pose_to_gizmo
 
-from .overlays import DRONE_PATH, accepted_color, candidate_strip, step_thumbnail
+from .overlays import DRONE_PATH, accepted_color, candidate_strip, orbit_arc, step_thumbnail
 from .splats import display_subset, splat_buffers
 
 log = logging.getLogger(__name__)
@@ -77,6 +77,7 @@ class _Tab:
     highlight: Any = None
     paths: dict[str, list[np.ndarray]] = field(default_factory=dict)  # drone -> positions it flew to
     path_nodes: dict[str, Any] = field(default_factory=dict)
+    orbit_center: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 def _label(obj: SceneObject) -> str:
@@ -416,23 +417,30 @@ class SagoApp:
     def _draw_step(self, tab: _Tab, job: SegmentJob, step: Step) -> None:
         scene, cam = tab.client.scene, step.camera
         position, wxyz, fov = cam.to_viser()
-        radius = float(np.linalg.norm(job.view.scene.means.mean(0) - position)) if job.view.scene.n else 1.0
-        name = f"/sago/views/{len(tab.overlays)}"
-        image = step_thumbnail(step.thumbnail, step.mask, step.accepted) if step.thumbnail is not None else None
+        # Drones orbit at the prompt camera's distance: size the frustums by it.
+        radius = float(np.linalg.norm(job.view.scene.means.mean(0) - job.camera.position)) if job.view.scene.n else 1.0
+        # The prompt view is the user's own (its masks are in the panel): an outline is enough.
+        show_image = step.thumbnail is not None and step.drone != "prompt"
         tab.overlays.append(
             scene.add_camera_frustum(
-                name, fov=fov, aspect=cam.width / cam.height, scale=0.12 * radius, thickness=0.004 * radius,
-                color=accepted_color(step.accepted, step.drone), image=image, wxyz=wxyz, position=position,
+                f"/sago/views/{len(tab.overlays)}", fov=fov, aspect=cam.width / cam.height, scale=0.07 * radius,
+                thickness=2.0, thickness_units="screen", color=accepted_color(step.accepted, step.drone),
+                image=step_thumbnail(step.thumbnail, step.mask, step.accepted) if show_image else None,
+                wxyz=wxyz, position=position,
             )
         )
-        if step.accepted and step.drone != "prompt":
+        if step.drone == "prompt":
+            cand = step.candidates if step.candidates is not None and len(step.candidates) else slice(None)
+            tab.orbit_center = job.view.scene.means[cand].mean(0)
+        elif step.accepted:
             path = tab.paths.setdefault(step.drone, [job.camera.position])
             path.append(position)
             old = tab.path_nodes.pop(step.drone, None)
             if old is not None:
                 old.remove()
-            tab.path_nodes[step.drone] = scene.add_spline_catmull_rom(
-                f"/sago/path_{step.drone}", np.array(path), thickness=3.0, thickness_units="screen", color=DRONE_PATH[step.drone]
+            arc = orbit_arc(np.array(path), tab.orbit_center)
+            tab.path_nodes[step.drone] = scene.add_line_segments(
+                f"/sago/path_{step.drone}", np.stack([arc[:-1], arc[1:]], axis=1), DRONE_PATH[step.drone], thickness=3.0, thickness_units="screen"
             )
         if step.drone in ("cw", "ccw"):
             tab.gui[step.drone].value = 100.0 * step.coverage
@@ -442,7 +450,7 @@ class SagoApp:
                 pts = pts[np.random.default_rng(0).choice(len(pts), 20_000, replace=False)]
             self._remove(tab, "candidates")
             tab.candidates = scene.add_point_cloud(
-                "/sago/candidates", pts, (255, 200, 0), point_size=0.004 * radius, point_shape="circle"
+                "/sago/candidates", pts, (255, 200, 0), point_size=0.006 * radius, point_shape="circle"
             )
         tab.gui["status"].content = f"Drone **{step.drone}** view {len(job.steps)}: {'accepted' if step.accepted else 'rejected'}, {step.n_candidates:,} candidates left."
 

@@ -223,21 +223,28 @@ def test_box_prompt(app, tab, demo):
 
 def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
     page, client = tab
-    slow.delay = 0.6  # slow the drones down so the picture catches them in flight
+    slow.delay = 1.0  # slow the drones down so the picture catches them in flight
     oid, center = object_center(demo, "mug")
     page.mouse.click(*screen_point(app, page, client, center))
     job = wait_for(lambda: app.session.client(client.client_id).job, 15, "the prompt")
-    # The prompt view is fixed now; step back so the drones' orbit is in the picture.
-    eye = np.asarray(client.camera.position)
-    client.camera.position = tuple(center + 2.2 * (eye - center))
-    wait_for(lambda: len(job.steps) >= 6 and not job.done.is_set(), 60, "the drones to fly")
+    # The prompt view is fixed now; step back and up so the drones' orbit is in the picture.
+    up = np.asarray(demo.up, dtype=np.float64)
+    back = np.asarray(client.camera.position) - center
+    back -= up * (back @ up)
+    client.camera.position = tuple(center + 4.2 * (0.55 * back / np.linalg.norm(back) + 0.83 * up))
+    client.camera.look_at = tuple(center)
+    close = page.locator("button.mantine-Notification-closeButton, .mantine-Notification-root button")
+    for i in range(close.count()):  # the "software WebGL" warning would cover the picture
+        close.nth(i).click()
+    wait_for(lambda: len(job.steps) >= 9 and not job.done.is_set(), 60, "the drones to fly")
     time.sleep(0.8)
     shot = tmp_path / "screenshot.png"
     page.screenshot(path=str(shot))
+    slow.delay = 2.0  # a steady panel for the click below
     pixels = np.frombuffer(shot.read_bytes(), np.uint8)
     assert shot.stat().st_size > 50_000 and pixels.std() > 10  # not a blank page
     tab_state = app._tabs[client.client_id]
-    assert len(tab_state.overlays) >= 6 and tab_state.candidates is not None
+    assert len(tab_state.overlays) >= 5 and tab_state.candidates is not None and tab_state.path_nodes
     if os.environ.get("SAGO_WRITE_SCREENSHOT") == "1":
         SCREENSHOT.parent.mkdir(exist_ok=True)
         shutil.copyfile(shot, SCREENSHOT)
