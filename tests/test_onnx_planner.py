@@ -83,3 +83,21 @@ def test_planner_with_stand_in_video_modules_feeds_memory_only_accepted_views(de
     # Every drone view is conditioned on its drone's bank (which holds at least the prompt view).
     assert len(mem_att) >= len(drone_steps)
     assert all(c["memory_1"].shape[0] >= 1 for c in mem_att)
+
+
+@pytest.mark.slow  # ~25 s on 2 shared cores: the full default planner, twice
+def test_cli_segment_with_model_segmenter_and_text(demo, tmp_path):
+    from sago_core.cli.main import main
+    from sago_core.scene.io import load_scene, save_scene
+
+    models = og.make_folder(tmp_path / "models", "sam2")
+    og.make_folder(models, "grounding-dino")
+    scene_path, cam_path = tmp_path / "demo.ply", tmp_path / "cam.json"
+    save_scene(demo.scene, scene_path)
+    demo.targets[0].prompt_camera.save(cam_path)
+    out, report = tmp_path / "object.ply", tmp_path / "report.json"
+    args = [str(scene_path), "--camera", str(cam_path), "--segmenter", "sam2", "--models", str(models),
+            "--out", str(out), "--report", str(report)]
+    assert main(["segment", *args, "--text", "red mug"]) == 0
+    assert 0 < load_scene(out).n < demo.scene.n
+    assert main(["segment", *args, "--text", "blue cup"]) == 2  # nothing found: a one-line error

@@ -286,7 +286,15 @@ def test_video_modules_are_preferred_when_a_folder_also_has_sam2(tmp_path):
     og.sam2_encoder(tmp_path / "sam2.encoder.onnx")
     og.sam2_decoder(tmp_path / "sam2.decoder.onnx")
     assert load_segmenter(tmp_path).models.family == "sam2-video"
-    assert load_segmenter(tmp_path, family="sam2").models.family == "sam2"
+    assert load_segmenter(tmp_path, family="sam2").models.family == "sam2-video"  # what --segmenter sam2 asks
+    assert load_segmenter(tmp_path, family="sam2-image").models.family == "sam2"
+    with pytest.raises(ModelError, match="no complete sam1 model set"):
+        load_segmenter(tmp_path, family="sam")
+
+
+@pytest.mark.parametrize("family", ["sam2", "sam2-hf"])
+def test_sam2_name_accepts_any_sam2_export(folders, family):
+    assert load_segmenter(folders[family], family="sam2").models.family == family
 
 
 def test_wrong_graph_error_names_file_and_what_was_expected(tmp_path):

@@ -34,9 +34,10 @@ def load_segmenter(models: str | Path | Mapping[str, str | Path], family: str | 
                    providers: Sequence[Any] | None = None, *, refine: bool = True) -> OnnxImageSegmenter:
     """A ``Segmenter`` over the ONNX files in a folder, one file, or a ``{role: path}`` mapping.
 
-    The family is recognised from the graphs' input/output names (``family`` forces one: "sam2",
-    "sam2-hf", "sam1"/"mobilesam", "efficientsam", "sam2-video"); when a folder holds the SAM2 video
-    modules they are preferred, for their memory. ``providers`` defaults to CUDA then CPU.
+    The family is recognised from the graphs' input/output names. ``family`` narrows it: "sam2" takes
+    any SAM2 export (the video modules first, for their memory, then samexporter's, then
+    onnx-community's); "sam2-video", "sam2-image" (samexporter), "sam2-hf", "sam1" (or "sam",
+    "mobilesam") and "efficientsam" take one. ``providers`` defaults to CUDA then CPU.
     Raises ``ModelError`` saying which files were found and what was expected.
     """
     ms = load_models(models, family, providers)

@@ -179,9 +179,12 @@ FAMILIES: tuple[FamilySpec, ...] = (
 )
 
 FAMILY_NAMES = tuple(f.name for f in FAMILIES)
-# Names users may type for a family.
+# Names users may type for one family.
 FAMILY_ALIASES = {"mobilesam": "sam1", "sam": "sam1", "efficient-sam": "efficientsam", "onnx-community": "sam2-hf",
-                  "video": "sam2-video", "sam2.1": "sam2"}
+                  "video": "sam2-video", "sam2-image": "sam2"}
+# Names that stand for any of several exports of one model, in order of preference: "sam2" (what
+# ``--segmenter sam2`` asks for) takes the video modules first, for their memory.
+FAMILY_GROUPS = {"sam2": ("sam2-video", "sam2", "sam2-hf"), "sam2.1": ("sam2-video", "sam2", "sam2-hf")}
 # Segmenter families in order of preference when a folder holds several (memory first).
 SEGMENTER_FAMILIES = ("sam2-video", "sam2", "sam2-hf", "sam1", "efficientsam")
 
@@ -192,6 +195,13 @@ def family_spec(name: str) -> FamilySpec:
         if f.name == key:
             return f
     raise KeyError(name)
+
+
+def family_candidates(name: str | None) -> tuple[str, ...]:
+    """The families a user's family name admits, in order of preference (None: any segmenter)."""
+    if name is None:
+        return SEGMENTER_FAMILIES
+    return FAMILY_GROUPS.get(name.lower()) or (family_spec(name).name,)
 
 
 def _dims_agree(want: tuple[Dim, ...], got: tuple[Dim, ...]) -> bool:

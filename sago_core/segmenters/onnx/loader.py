@@ -18,6 +18,7 @@ from .interfaces import (
     TensorSig,
     closest_role,
     describe_expected,
+    family_candidates,
     family_spec,
     match_roles,
 )
@@ -146,9 +147,10 @@ def pick_family(graphs: list[Graph], family: str | None, candidates: Sequence[st
     """Assembles one complete family out of ``graphs`` (the first complete one of ``candidates``)."""
     if family is not None:
         try:
-            candidates = [family_spec(family).name]
+            candidates = family_candidates(family)
         except KeyError:
-            raise ModelError(f"unknown model family {family!r}; known: " + ", ".join(f.name for f in FAMILIES)) from None
+            known = ", ".join(f.name for f in FAMILIES)
+            raise ModelError(f"unknown model family {family!r}; known: {known} (and sam2 for any SAM2 export)") from None
     for name in candidates:
         spec = family_spec(name)
         chosen: dict[str, Graph] = {}
