@@ -12,7 +12,8 @@ from sago_core.cameras import Camera, look_at
 from sago_core.checks import ShapeError
 from sago_core.math3d import quat_to_rotmat
 from sago_core.scene.model import GaussianScene
-from sago_core.scene.transform import Pose, rotate_sh, sh_basis, sh_rotation_matrices, transform_scene
+from sago_core.scene.sh import sh_basis
+from sago_core.scene.transform import Pose, rotate_sh, sh_rotation_matrices, transform_scene
 
 SHARED = Path(os.environ.get("SAGO_SHARED_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data")
 
@@ -35,8 +36,9 @@ def random_scene(rng: np.random.Generator, n: int = 200, degree: int = 3) -> Gau
 
 def eval_sh(sh: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     """Colour ``[N, D, 3]`` of each Gaussian's SH at each unit direction."""
-    degree = int(round(sh.shape[1] ** 0.5)) - 1
-    return np.einsum("dk,nkc->ndc", sh_basis(dirs, degree), sh.astype(np.float64))
+    basis = np.empty((sh.shape[1], len(dirs)))
+    sh_basis(dirs[:, 0], dirs[:, 1], dirs[:, 2], basis)
+    return np.einsum("kd,nkc->ndc", basis, sh.astype(np.float64))
 
 
 @pytest.mark.parametrize("degree", [1, 2, 3])

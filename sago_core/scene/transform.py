@@ -2,8 +2,8 @@
 colour (spherical harmonics of degree 1-3) moved together, so a rotated object looks like the original
 seen from the rotated viewpoint.
 
-SH convention: the real basis of the INRIA 3DGS code (``sh_utils.eval_sh``), evaluated on the unit
-direction from the camera to the Gaussian. Rotating an object by R turns its colour function f(d) into
+SH convention: ``sago_core.scene.sh`` (the INRIA 3DGS basis), evaluated on the unit direction from the
+camera to the Gaussian. Rotating an object by R turns its colour function f(d) into
 f(R^T d); on each band l this is a linear map of the 2l+1 coefficients (the real-SH Wigner matrix),
 which we obtain exactly by solving the basis evaluated on a fixed set of directions before and after the
 rotation (the band is closed under rotation, so the least-squares fit has zero residual).
@@ -18,42 +18,14 @@ import numpy as np
 from ..checks import check_shape
 from ..math3d import normalize, quat_multiply, quat_to_rotmat, rotmat_to_quat
 from .model import GaussianScene
-
-_C1 = 0.4886025119029199
-_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792, 0.5462742152960396)
-_C3 = (
-    -0.5900435899266435,
-    2.890611442640554,
-    -0.4570457994644658,
-    0.3731763325901154,
-    -0.4570457994644658,
-    1.445305721320277,
-    -0.5900435899266435,
-)
+from .sh import sh_basis
 
 
-def sh_basis(dirs: np.ndarray, degree: int) -> np.ndarray:
-    """Real SH basis ``[D, (degree+1)^2]`` at unit directions ``dirs`` ``[D, 3]`` (INRIA ordering and
-    signs, constant term included)."""
-    check_shape(dirs, ["D", 3], "dirs")
-    x, y, z = (dirs[:, i].astype(np.float64) for i in range(3))
-    cols = [np.full_like(x, 0.28209479177387814)]
-    if degree >= 1:
-        cols += [-_C1 * y, _C1 * z, -_C1 * x]
-    if degree >= 2:
-        xx, yy, zz = x * x, y * y, z * z
-        cols += [_C2[0] * x * y, _C2[1] * y * z, _C2[2] * (2 * zz - xx - yy), _C2[3] * x * z, _C2[4] * (xx - yy)]
-    if degree >= 3:
-        cols += [
-            _C3[0] * y * (3 * xx - yy),
-            _C3[1] * x * y * z,
-            _C3[2] * y * (4 * zz - xx - yy),
-            _C3[3] * z * (2 * zz - 3 * xx - 3 * yy),
-            _C3[4] * x * (4 * zz - xx - yy),
-            _C3[5] * z * (xx - yy),
-            _C3[6] * x * (xx - 3 * yy),
-        ]
-    return np.stack(cols, axis=1)
+def _basis(dirs: np.ndarray, degree: int) -> np.ndarray:
+    """``[D, (degree+1)^2]`` real SH basis at unit directions ``[D, 3]``."""
+    out = np.empty(((degree + 1) ** 2, len(dirs)), dtype=np.float64)
+    sh_basis(dirs[:, 0], dirs[:, 1], dirs[:, 2], out)
+    return out.T
 
 
 def _fibonacci_sphere(n: int) -> np.ndarray:
@@ -70,8 +42,8 @@ def sh_rotation_matrices(rotation: np.ndarray, degree: int) -> list[np.ndarray]:
     check_shape(rotation, [3, 3], "rotation")
     dirs = _fibonacci_sphere(64)
     # f_new(d) = f(R^T d): rows of dirs @ R are R^T d.
-    before = sh_basis(dirs, degree)
-    after = sh_basis(dirs @ np.asarray(rotation, dtype=np.float64), degree)
+    before = _basis(dirs, degree)
+    after = _basis(dirs @ np.asarray(rotation, dtype=np.float64), degree)
     out = []
     for band in range(1, degree + 1):
         sl = slice(band * band, (band + 1) * (band + 1))
