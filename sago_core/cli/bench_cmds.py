@@ -32,10 +32,13 @@ def _register_render(bench_sub) -> None:
     p = bench_sub.add_parser(
         "render",
         help="time render() on generated scenes",
-        description="Times render() on generated trained-looking scenes (flat anisotropic Gaussians on a "
-        "floor, a wall and spheres, all in view, SH degree 3): median ms after a warm-up, phase times, "
-        "peak extra resident memory, and the speed-up over the numpy reference.",
+        description="Times render() on generated scenes: median ms after a warm-up, phase times, peak "
+        "extra resident memory, and the speed-up over the numpy reference. Scenes: 'synthetic' is "
+        "sago_core.scene.synthetic's 'bench' preset (a room with a cluttered table, SH degree 3) seen "
+        "from above the table edge; 'surfaces' is flat Gaussians on a floor, a wall and spheres, all of "
+        "them in view (the harder case).",
     )
+    p.add_argument("--scene", default="synthetic", choices=("synthetic", "surfaces"), help="which generated scene")
     p.add_argument("--sizes", default="100k,300k,1M", help="Gaussian counts, comma-separated (k and M suffixes)")
     p.add_argument("--res", default="256,512", help="square image sizes in pixels, comma-separated")
     p.add_argument("--runs", type=int, default=5, help="timed renders per configuration (median reported)")
@@ -55,6 +58,15 @@ def _parse_count(text: str) -> int:
     if value < 1 or value != int(value):
         raise SagoError(f"bench render: size {text!r} must be a positive whole number of Gaussians")
     return int(value)
+
+
+def synthetic_bench_scene(n: int, seed: int = 0) -> tuple[GaussianScene, Camera]:
+    """The synthetic module's ``bench`` preset with ``n`` Gaussians and a 512x512 view over the table."""
+    from ..scene.synthetic import make_scene
+
+    synth = make_scene("bench", seed=seed, n_gaussians=n)
+    camera = look_at([0.0, -2.4, 1.5], [0.0, 0.0, 0.1], synth.up, width=512, height=512, fov_y_deg=50)
+    return synth.scene, camera
 
 
 def bench_scene(n: int, seed: int = 0) -> tuple[GaussianScene, Camera]:
@@ -149,7 +161,7 @@ def run_render_bench(args: argparse.Namespace) -> int:
     if timed_phases:
         import numba
 
-        from ..render.numba_backend import render_numba
+        from ..render.numba_backend import release_workspace, render_numba
 
         threads = numba.get_num_threads()
     else:
@@ -157,12 +169,17 @@ def run_render_bench(args: argparse.Namespace) -> int:
     can_reset = _reset_peak()
     print(f"sago bench render: backend {backend.name}, {threads} threads, {os.cpu_count()} CPUs "
           f"(shared machines give noisy times)")  # fmt: skip
-    print("scene: bench_scene() - flat Gaussians on floor/wall/spheres, all in view, SH degree 3, fov 50 deg")
-    print("memory: peak resident set growth during the timed renders (VmHWM), scene and cache excluded"
+    make, label = {
+        "synthetic": (synthetic_bench_scene, "synthetic 'bench' preset (room, cluttered table), view over the table"),
+        "surfaces": (bench_scene, "flat Gaussians on a floor, a wall and spheres, all in view"),
+    }[args.scene]
+    print(f"scene: {label}; SH degree 3, 50 deg vertical field of view")
+    print("memory: peak resident set growth over the scene and its cache during the renders (VmHWM), "
+          "work arrays kept between renders included"
           + ("" if can_reset else " [VmHWM could not be reset: peak since process start]"))  # fmt: skip
 
     t0 = time.perf_counter()
-    warm_scene, warm_cam = bench_scene(2000, args.seed)
+    warm_scene, warm_cam = bench_scene(2000, args.seed)  # compiles the kernels on a small scene
     render(warm_scene, warm_cam.resized(64, 64), backend=backend)
     print(f"first render in this process (numba compile or cache load): {time.perf_counter() - t0:.2f} s\n")
 
@@ -173,7 +190,7 @@ def run_render_bench(args: argparse.Namespace) -> int:
     results: dict[tuple[int, int], float] = {}
     scenes: dict[int, tuple[GaussianScene, Camera]] = {}
     for n in sizes:
-        scene, cam512 = bench_scene(n, args.seed)
+        scene, cam512 = make(n, args.seed)
         scenes[n] = (scene, cam512)
         t = time.perf_counter()
         cache = scene_cache(scene)
@@ -182,9 +199,11 @@ def run_render_bench(args: argparse.Namespace) -> int:
         print(f"{n:>9,} scene cache (once per scene): {cache_s * 1e3:.0f} ms, {cache_mb:.0f} MB")
         for res in resolutions:
             cam = cam512.resized(res, res)
-            render(scene, cam, backend=backend)  # warm-up
+            if timed_phases:
+                release_workspace()  # so that the peak below includes the work arrays this size needs
             _reset_peak()
             rss0, _ = _memory_kib()
+            render(scene, cam, backend=backend)  # warm-up
             times, phases = [], []
             for _ in range(args.runs):
                 ph: dict[str, float] = {}

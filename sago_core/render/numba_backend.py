@@ -6,12 +6,16 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
    into one 64-byte row per Gaussian (the rasteriser then touches one cache line per Gaussian).
 2. ``_depth_order``: a stable LSD radix sort of the visible Gaussians by their float32 depth bits; they
    are visited in increasing scene index, so ties keep index order, i.e. the int64 (depth, index) order.
-3. ``_bin`` (parallel over chunks): a stable counting sort into 16x16 tiles, so each tile's list stays in
-   depth order.
+3. ``_bin_count`` / ``_bin_fill`` (parallel over chunks): a stable counting sort into 16x16 tiles, so
+   each tile's list stays in depth order.
 4. ``_raster`` (parallel over tiles, handed out one at a time): walks a tile's list front to back. Each
    Gaussian touches only the pixels of its ellipse inside the tile, row by row (the row's span solved
    from the quadratic; exp(-d^2/2) along the row by a two-multiply recurrence). A bit mask per tile row
    marks the pixels still open, so saturated rows cost one test; the tile is left once all are done.
+
+The large work arrays are kept between renders (``_Workspace``; ``release_workspace()`` frees them).
+numba's on-disk cache does not notice edits to the constants imported from ``common.py``: delete
+``__pycache__/numba_backend*.nb*`` after changing them.
 """
 
 from __future__ import annotations
@@ -364,6 +368,15 @@ class _Workspace:
 
 
 _SHARED = _Workspace()
+
+
+def release_workspace() -> int:
+    """Frees the work arrays kept between renders (they grow to the largest render so far); returns the
+    bytes released."""
+    with _SHARED.lock:
+        freed = sum(b.nbytes for b in _SHARED.buffers.values())
+        _SHARED.buffers.clear()
+    return freed
 
 
 @contextlib.contextmanager
