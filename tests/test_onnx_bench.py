@@ -42,3 +42,8 @@ def test_cli_bench_segmenter(tmp_path, capsys):
     assert "segmenter: sam1" in capsys.readouterr().out
     assert main(["bench", "segmenter", "--models", str(tmp_path / "none")]) == 2
     assert "models folder not found" in capsys.readouterr().err
+
+
+def test_run_bench_with_only_a_text_detector(tmp_path):
+    text = run_bench(og.make_folder(tmp_path / "dino", "grounding-dino"), n_views=1, size=64)
+    assert text.startswith("segmenter: none") and "ms per phrase" in text

@@ -27,10 +27,20 @@ def bench_views(n_views: int, size: int) -> list[SegmenterView]:
 
 def run_bench(models_dir: str | Path, n_views: int = 3, size: int = 512, providers=None) -> str:
     """Loads the segmenter in ``models_dir`` and times it on ``n_views`` synthetic views; a text table."""
+    from ...errors import ModelError
     from . import load_segmenter  # the package front door, imported late to avoid a cycle
 
+    folder = Path(models_dir)
+    has_text = folder.is_dir() and (folder / TOKENIZER_FILE).is_file()
     t0 = time.perf_counter()
-    seg = load_segmenter(models_dir, providers=providers)
+    try:
+        seg = load_segmenter(models_dir, providers=providers)
+    except ModelError as e:
+        if not has_text:
+            raise
+        # A folder with only a text detector: time that alone.
+        first = str(e).splitlines()[0]
+        return f"segmenter: none ({first})\n" + _bench_text(folder, bench_views(1, size)[0], providers)
     load_ms = (time.perf_counter() - t0) * 1e3
     files = ", ".join(f"{role}={g.path.name}" for role, g in seg.models.graphs.items())
     lines = [
@@ -62,8 +72,7 @@ def run_bench(models_dir: str | Path, n_views: int = 3, size: int = 512, provide
     lines.append("mean  " + "  ".join(_ms(v) for v in mean))
     lines.append("(decoder_ms: one decoder pass; predict_ms: the whole predict, with the refinement pass"
                  " and the upsampling to the view)")
-    folder = Path(models_dir)
-    if folder.is_dir() and (folder / TOKENIZER_FILE).is_file():
+    if has_text:
         lines.append(_bench_text(folder, bench_views(1, size)[0], providers))
     return "\n".join(lines)
 

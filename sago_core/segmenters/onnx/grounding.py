@@ -83,7 +83,7 @@ def _image_input(det: TextDetector, rgb: np.ndarray) -> np.ndarray:
     else:
         s = min(SHORT_SIDE / min(h, w), LONG_SIDE_MAX / max(h, w))
         out_h, out_w = max(1, round(h * s)), max(1, round(w * s))
-    img = tf.resize(tf.to_uint8_rgb(rgb), out_w, out_h).astype(np.float32) / 255.0
+    img = tf.resize_image(tf.to_uint8_rgb(rgb), out_w, out_h).astype(np.float32) / 255.0
     return np.ascontiguousarray(((img - tf.SAM2_MEAN) / tf.SAM2_STD).transpose(2, 0, 1)[None], dtype=np.float32)
 
 

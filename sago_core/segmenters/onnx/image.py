@@ -47,7 +47,11 @@ class Decoded:
 
 
 class OnnxImageSegmenter:
-    """The shared predictor; subclasses supply the family's frame, encoder feeds and decoder feeds."""
+    """The shared predictor; subclasses supply the family's frame, encoder feeds and decoder feeds.
+
+    Families whose decoder takes no ``mask_input`` (onnx-community SAM2, EfficientSAM, the SAM2 video
+    decoder) ignore ``mask_prompt``.
+    """
 
     name = "onnx"
     family = ""
@@ -98,11 +102,12 @@ class OnnxImageSegmenter:
         """Masks ``[M, H, W]`` bool and scores ``[M]`` best first, for clicks ``points [P, 2]`` with
         ``labels [P]`` (1/0), a ``box [4]`` x0,y0,x1,y1 and/or a prior ``mask_prompt [H, W]`` in [0, 1]."""
         state = self._require_image()
-        n_points = 0 if points is None else len(np.asarray(points).reshape(-1, 2))
+        n_points = 0
         if points is not None:
-            check_shape(np.asarray(points).reshape(n_points, -1), ["P", 2], "points")
+            n_points = check_shape(np.asarray(points), ["P", 2], "points")["P"]
             if labels is None:
                 raise PromptError("predict: points given without labels")
+            check_shape(np.asarray(labels), [n_points], "labels")
         if n_points == 0 and box is None:
             raise PromptError("predict: needs at least one click or a box")
         if mask_prompt is not None:

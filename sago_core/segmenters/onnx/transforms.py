@@ -65,7 +65,8 @@ def to_uint8_rgb(rgb: np.ndarray) -> np.ndarray:
 
 
 def resize(img: np.ndarray, width: int, height: int, nearest: bool = False) -> np.ndarray:
-    """Bilinear (or nearest) resize of an ``[h, w]`` or ``[h, w, C]`` array to ``height x width``."""
+    """Bilinear (or nearest) resize of an ``[h, w]`` or ``[h, w, C]`` array to ``height x width``
+    (bilinear with half-pixel centres, like torch's ``interpolate(align_corners=False)``)."""
     import cv2  # opencv is a dependency; kept out of module import time
 
     if img.shape[1] == width and img.shape[0] == height:
@@ -73,15 +74,26 @@ def resize(img: np.ndarray, width: int, height: int, nearest: bool = False) -> n
     return cv2.resize(img, (width, height), interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR)
 
 
+def resize_image(img: np.ndarray, width: int, height: int) -> np.ndarray:
+    """An image resized for a model input: area-averaged when shrinking (the exporters' reference
+    pipelines resize with antialiasing: PIL for SAM1, torchvision for SAM2), bilinear when enlarging."""
+    import cv2
+
+    if img.shape[1] == width and img.shape[0] == height:
+        return img
+    shrink = width < img.shape[1] and height < img.shape[0]
+    return cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
 def sam2_image(rgb: np.ndarray, size: int = MODEL_SIZE) -> np.ndarray:
     """SAM2's input ``[1, 3, size, size]`` float32: plain resize, /255, ImageNet mean/std."""
-    img = resize(to_uint8_rgb(rgb), size, size).astype(np.float32) / 255.0
+    img = resize_image(to_uint8_rgb(rgb), size, size).astype(np.float32) / 255.0
     return np.ascontiguousarray(((img - SAM2_MEAN) / SAM2_STD).transpose(2, 0, 1)[None], dtype=np.float32)
 
 
 def sam1_resized(rgb: np.ndarray, frame: Frame) -> np.ndarray:
     """The longest-side-resized image ``[h, w, 3]`` float32 in [0, 255] (SAM1's ``--use-preprocess`` input)."""
-    return resize(to_uint8_rgb(rgb), frame.content_w, frame.content_h).astype(np.float32)
+    return resize_image(to_uint8_rgb(rgb), frame.content_w, frame.content_h).astype(np.float32)
 
 
 def sam1_image(rgb: np.ndarray, frame: Frame) -> np.ndarray:
