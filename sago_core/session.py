@@ -118,7 +118,8 @@ class SegmentJob:
     """One segmentation run of one client (running in its own worker thread).
 
     Attributes:
-        masks: ``[C, H, W]`` bool prompt-view candidates once computed; ``mask_index`` the one used.
+        masks: ``[C, H, W]`` bool prompt-view candidates once computed; ``mask_index`` the one used
+            (asked for, or 0: the segmenter's best).
         steps: the views tried so far (the drones' flights), appended live.
         view: the scene as it was drawn when the job started (what it segments).
         status: "queued", "running", "done", "cancelled" or "failed" (then ``error`` says why).
@@ -536,7 +537,8 @@ class Session:
                 job.prompt_rgb = getattr(render, "rgb", None)
                 if len(job.masks) == 0:
                     raise PromptError("the segmenter found no object at the prompt")
-                job.mask_index = int(np.clip(job.mask_index if job.mask_index is not None else 0, 0, len(job.masks) - 1))
+                picked = job.mask_index is not None
+                job.mask_index = int(np.clip(job.mask_index, 0, len(job.masks) - 1)) if picked else 0
                 listener.on_masks(job)
                 if job.cancel.is_set():
                     job.status = "cancelled"
@@ -554,7 +556,9 @@ class Session:
                     segmenter=segmenter,
                     on_step=on_step,
                     cancel=job.cancel,
-                    prompt_mask=job.masks[job.mask_index],
+                    # Unpicked: the planner runs its own prompt view (the built-in segmenter keeps the
+                    # click's 3D cues from it; an m_0 handed in arrives without them).
+                    prompt_mask=job.masks[job.mask_index] if picked else None,
                 )
             job.result = result
             if result.cancelled or job.cancel.is_set():

@@ -53,13 +53,19 @@ class FakePlanner:
         self.steps, self.delay = steps, delay
         self.calls = 0
         self.views_after_cancel = 0
+        self.prompt_masks: list[np.ndarray | None] = []
 
     def masks(self, scene, camera, prompt, config, segmenter):
         h, w = camera.height, camera.width
-        return np.ones((2, h, w), bool), np.array([0.9, 0.5]), None
+        masks = np.ones((2, h, w), bool)
+        masks[1, :, : w // 2] = False
+        return masks, np.array([0.9, 0.5]), None
 
     def segment(self, scene, camera, prompt, config, *, segmenter, on_step, cancel, prompt_mask):
         self.calls += 1
+        self.prompt_masks.append(prompt_mask)
+        if prompt_mask is None:
+            prompt_mask = np.ones((camera.height, camera.width), bool)
         uv, depth = camera.project(scene.means)
         pos = prompt.points[prompt.labels == 1]
         target = pos[0] if len(pos) else prompt.box.reshape(2, 2).mean(0)
@@ -86,7 +92,7 @@ class FakePlanner:
 def make_session(planner: FakePlanner | None = None, **kw) -> tuple[Session, np.ndarray, FakePlanner]:
     scene, labels = make_scene(**kw)
     planner = planner or FakePlanner()
-    session = Session(scene, segment_fn=planner.segment, masks_fn=planner.masks, config_fn=lambda s: s)
+    session = Session(scene, segment_fn=planner.segment, masks_fn=planner.masks, config_fn=lambda s, up: s)
     return session, labels, planner
 
 
@@ -97,7 +103,7 @@ def run(session: Session, client: int, prompt: Prompt, **kw):
 
 
 def test_click_makes_an_object_of_the_clicked_gaussians():
-    session, labels, _ = make_session()
+    session, labels, planner = make_session()
     steps = []
     job = run(session, 1, click_on(CENTERS[0]), listener=JobListener(on_step=lambda j, s: steps.append(len(s.candidates))))
     assert job.status == "done", job.error
@@ -108,6 +114,7 @@ def test_click_makes_an_object_of_the_clicked_gaussians():
     assert len(np.intersect1d(obj.rows, session.state.background)) == 0
     assert len(obj.rows) + len(session.state.background) == session.pool.n
     assert len(steps) == 3 and job.masks.shape == (2, 256, 256) and job.mask_index == 0
+    assert planner.prompt_masks == [None]  # no pick: the planner takes its own best mask
     assert session.history()[0] == [f"segment object {job.object_id}"]
 
 
@@ -267,6 +274,16 @@ def test_gizmo_pose_round_trip():
     wxyz, pos = pose_to_gizmo(pose, pivot)
     np.testing.assert_allclose(quat_to_rotmat(wxyz), quat_to_rotmat(q), atol=1e-12)
     np.testing.assert_allclose(pos, [3.0, 0.0, 1.0], atol=1e-12)
+
+
+def test_picking_another_prompt_mask_reruns_with_it():
+    session, _, planner = make_session()
+    first = run(session, 1, click_on(CENTERS[0]))
+    job = session.resegment(1, mask_index=1)
+    assert job.wait(10) and job.status == "done", job.error
+    assert job.mask_index == 1 and np.array_equal(planner.prompt_masks[-1], job.masks[1]) and not job.masks[1].all()
+    assert len(session.state.objects) == 1 and session.history()[0] == [f"segment object {job.object_id}"]
+    assert first.status == "done"
 
 
 def test_resegment_with_a_negative_click_replaces_the_last_result():
