@@ -258,8 +258,16 @@ def test_embedding_is_computed_once_per_view(folders):
     for u in (50.0, 150.0, 250.0):
         seg.predict(np.array([[u, 100.0]]), np.array([1]))
     assert len(rec.calls) == 1
-    seg.set_image(make_view(200, 300))
+    other = make_view(200, 300)
+    seg.set_image(other)
     assert len(rec.calls) == 2
+    seg.set_image(view)  # a recent view comes back from the cache (the planner re-sets its winner)
+    masks, _ = seg.predict(np.array([[50.0, 100.0]]), np.array([1]))
+    assert len(rec.calls) == 2 and masks[0][100, 50]
+    for _ in range(seg.cache_views):
+        seg.set_image(make_view(200, 300))
+    seg.set_image(view)
+    assert len(rec.calls) == 3 + seg.cache_views, "the cache is bounded"
 
 
 def test_predict_before_set_image_says_what_to_call(folders):

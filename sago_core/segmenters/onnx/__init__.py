@@ -31,17 +31,19 @@ _CLASSES: dict[str, type[OnnxImageSegmenter]] = {
 
 
 def load_segmenter(models: str | Path | Mapping[str, str | Path], family: str | None = None,
-                   providers: Sequence[Any] | None = None, *, refine: bool = True) -> OnnxImageSegmenter:
+                   providers: Sequence[Any] | None = None, *, refine: bool = True, cache_views: int = 4) -> OnnxImageSegmenter:
     """A ``Segmenter`` over the ONNX files in a folder, one file, or a ``{role: path}`` mapping.
 
     The family is recognised from the graphs' input/output names. ``family`` narrows it: "sam2" takes
     any SAM2 export (the video modules first, for their memory, then samexporter's, then
     onnx-community's); "sam2-video", "sam2-image" (samexporter), "sam2-hf", "sam1" (or "sam",
     "mobilesam") and "efficientsam" take one. ``providers`` defaults to CUDA then CPU.
+    ``refine``: feed the best low-res logits back once (decoders with ``mask_input``);
+    ``cache_views``: how many recent views keep their embedding (about 17-22 MB each for SAM2).
     Raises ``ModelError`` saying which files were found and what was expected.
     """
     ms = load_models(models, family, providers)
-    return _CLASSES[ms.family](ms, refine=refine)
+    return _CLASSES[ms.family](ms, refine=refine, cache_views=cache_views)
 
 
 def text_to_box(models_dir_or_detector: str | Path | TextDetector, rgb: np.ndarray, phrase: str) -> tuple[float, float, float, float]:

@@ -57,10 +57,13 @@ class OnnxImageSegmenter:
     family = ""
     takes_mask_input = False
 
-    def __init__(self, models: ModelSet, *, refine: bool = True) -> None:
+    def __init__(self, models: ModelSet, *, refine: bool = True, cache_views: int = 4) -> None:
         self.models = models
         self.refine = refine
+        self.cache_views = max(1, cache_views)
         self._state: ViewState | None = None
+        # The last few views' embeddings: the planner tries several pitches, then re-sets the winner.
+        self._cache: list[ViewState] = []
         self.last_timings_ms: dict[str, float] = {}
 
     @property
@@ -82,14 +85,17 @@ class OnnxImageSegmenter:
 
     # -- protocol -------------------------------------------------------------------------------------
     def set_image(self, view: SegmenterView, memory: Any | None = None) -> None:
-        """Encodes ``view.rgb`` ``[H, W, 3]`` (skipped when it is the view already set)."""
+        """Encodes ``view.rgb`` ``[H, W, 3]``, unless the same view object was set recently."""
         check_shape(view.rgb, ["H", "W", 3], "view.rgb")
-        if self._state is not None and self._state.view is view:
+        cached = next((st for st in self._cache if st.view is view), None)
+        if cached is not None:
+            self._state = cached
             return
         t0 = time.perf_counter()
         h, w = view.rgb.shape[:2]
         frame = self._frame(h, w)
         self._state = ViewState(view, frame, self._encode(view.rgb, frame))
+        self._cache = [self._state, *self._cache][: self.cache_views]
         self.last_timings_ms = {"encode": (time.perf_counter() - t0) * 1e3}
 
     def predict(

@@ -94,8 +94,8 @@ class Sam2VideoSegmenter(OnnxImageSegmenter):
     name = "sam2"
     family = "sam2-video"
 
-    def __init__(self, models, *, refine: bool = True, max_recent: int = 6) -> None:
-        super().__init__(models, refine=refine)
+    def __init__(self, models, *, refine: bool = True, cache_views: int = 4, max_recent: int = 6) -> None:
+        super().__init__(models, refine=refine, cache_views=cache_views)
         self.max_recent = max_recent
         self._encoded_memory: dict[tuple[int, bytes], MemoryFrame] = {}
 
@@ -103,7 +103,8 @@ class Sam2VideoSegmenter(OnnxImageSegmenter):
         return VideoMemory(max_recent=self.max_recent)
 
     def _encode(self, rgb: np.ndarray, frame: tf.Frame) -> dict[str, np.ndarray]:
-        self._encoded_memory.clear()
+        if len(self._encoded_memory) > 16:  # bounded; it only needs to span one view's remembers
+            self._encoded_memory.clear()
         return self.models.graphs["image_encoder"].run({"input": tf.sam2_image(rgb)})
 
     def set_image(self, view: SegmenterView, memory: Any | None = None) -> None:
