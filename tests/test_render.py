@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 
@@ -295,3 +296,18 @@ def test_import_loads_no_heavy_backend():
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_auto_backend_without_a_gpu_driver_does_not_import_torch():
+    code = (
+        "import sys, numpy as np; from sago_core import GaussianScene, look_at; from sago_core.render import render;"
+        "s = GaussianScene(np.zeros((1, 3)), np.array([[1.0, 0, 0, 0]]), np.full((1, 3), -2.0), np.zeros(1), np.zeros((1, 1, 3)));"
+        "out = render(s, look_at([0, 0, -2], [0, 0, 0], [0, -1, 0], width=8, height=8));"
+        "print(out.alpha.max() > 0, 'torch' in sys.modules)"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    has_driver = any(os.path.exists(p) for p in ("/dev/nvidiactl", "/proc/driver/nvidia/version", "/dev/kfd"))
+    assert res.stdout.split()[0] == "True"
+    if not has_driver:
+        assert res.stdout.split()[1] == "False"

@@ -11,7 +11,9 @@ lazily: importing this module imports neither numba nor torch.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
+import os
 import sys
 from typing import Literal
 
@@ -29,9 +31,14 @@ __all__ = ["BackendName", "RenderBackend", "RenderOutput", "get_backend", "rende
 _BACKENDS: dict[str, RenderBackend] = {}
 
 
+@functools.cache
 def _cuda_available() -> bool:
-    if "torch" not in sys.modules and importlib.util.find_spec("torch") is None:
-        return False
+    """Whether torch sees a CUDA device. Importing torch takes seconds, so only where a driver exists."""
+    if "torch" not in sys.modules:
+        if importlib.util.find_spec("torch") is None:
+            return False
+        if not any(os.path.exists(p) for p in ("/dev/nvidiactl", "/proc/driver/nvidia/version", "/dev/kfd")):
+            return False
     import torch
 
     return bool(torch.cuda.is_available())
