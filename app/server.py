@@ -104,8 +104,12 @@ class SagoApp:
         self._shown = (0, 0)
         self._tabs: dict[int, _Tab] = {}
         self._help = (STATIC / "help.md").read_text()
-        self._redraw(session.state)
-        session.subscribe(self._redraw)
+        self._redraw()
+        # Session listeners may run under the session lock: only flag here, draw in our own thread.
+        self._dirty, self._stopping = threading.Event(), threading.Event()
+        session.subscribe(lambda state: self._dirty.set())
+        self._redrawer = threading.Thread(target=self._redraw_loop, name="sago-redraw", daemon=True)
+        self._redrawer.start()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         self.server.scene.on_click()(lambda e: self._prompt_click(e, None))
@@ -118,13 +122,28 @@ class SagoApp:
         return f"http://{self.options.host}:{self.server.get_port()}"
 
     def stop(self) -> None:
+        self._stopping.set()
+        self._dirty.set()
+        self._redrawer.join(timeout=10)
         self.server.stop()
 
     # -- drawing the shared scene ----------------------------------------------------------------------
-    def _redraw(self, state: EditState) -> None:
-        """Brings the server-scope nodes to ``state``: re-sends splats only where rows changed."""
+    def _redraw_loop(self) -> None:
+        while not self._stopping.is_set():
+            self._dirty.wait()
+            self._dirty.clear()
+            if self._stopping.is_set():
+                return
+            try:
+                self._redraw()
+            except Exception:  # keep drawing later states
+                log.exception("redraw failed")
+
+    def _redraw(self) -> None:
+        """Brings the server-scope nodes to the session's latest state: re-sends splats only where rows
+        changed."""
         with self._draw_lock:
-            state = self.session.state  # listeners may fire out of order: draw the latest
+            state = self.session.state
             prev = self._drawn
             pool = self.session.pool
             if prev is None or prev.scene_version != state.scene_version or prev.background is not state.background:
@@ -261,8 +280,8 @@ class SagoApp:
 
     def _refresh_panel(self, tab: _Tab) -> None:
         """Object list, selection, history and counts of one tab from the session (draw lock held)."""
-        g, state = tab.gui, self._drawn
-        if not g or state is None:
+        g, state = tab.gui, self.session.state
+        if not g:
             return
         client = self.session.client(tab.client.client_id)
         shown, total = self._shown

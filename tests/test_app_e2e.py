@@ -18,7 +18,7 @@ import pytest
 sync_api = pytest.importorskip("playwright.sync_api")
 
 from app.server import AppOptions, SagoApp  # noqa: E402
-from sago_core.scene.io import load_scene  # noqa: E402
+from sago_core.scene.io import load_scene, save_scene  # noqa: E402
 from sago_core.scene.synthetic import make_scene  # noqa: E402
 from sago_core.session import Session  # noqa: E402
 
@@ -276,11 +276,18 @@ def test_two_tabs_click_at_once(app, tab, browser, demo):
         page_b.close()
 
 
-def test_upload_bad_file_keeps_scene(app, tab, tmp_path):
+def test_upload_bad_file_keeps_scene_good_file_replaces_it(app, tab, demo, tmp_path):
     page, client = tab
     bad = tmp_path / "broken.ply"
     bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\nend_header\n\x00\x01")
     n, version = app.session.pool.n, app.session.state.scene_version
-    page.locator("input[type=file]").first.set_input_files(str(bad))
+    upload = page.locator("input[type=file]").first
+    upload.set_input_files(str(bad))
     wait_for(lambda: page.get_by_text("the current scene stays", exact=False).count() > 0, 30, "the error message")
     assert app.session.pool.n == n and app.session.state.scene_version == version
+    good = tmp_path / "part.splat"
+    save_scene(demo.scene.subset(np.arange(0, demo.scene.n, 4)), good)
+    upload.set_input_files(str(good))
+    wait_for(lambda: app.session.state.scene_version == version + 1, 60, "the upload to load")
+    assert app.session.pool.n == len(range(0, demo.scene.n, 4))
+    wait_for(lambda: page.get_by_text(f"{app.session.pool.n:,} of {app.session.pool.n:,}", exact=False).count() > 0, 30, "the new count")
