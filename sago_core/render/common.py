@@ -38,6 +38,7 @@ T_MIN = 1e-4
 SIGMA_CUTOFF2 = 9.0
 TILE = 16
 JACOBIAN_CLAMP = 1.3
+BOX_SLACK = 1e-3  # pixels added to box half-widths so float32 rounding never drops a pixel the test accepts
 
 
 @dataclass(eq=False)
@@ -177,6 +178,6 @@ def empty_output(width: int, height: int, background: np.ndarray, want_index: bo
 
 
 def half_extent(cov_diag: np.ndarray, cutoff: np.ndarray) -> np.ndarray:
-    """Half-width of the axis-aligned box around the ellipse d^2 <= cutoff along one image axis, plus a
-    hair so that float32 rounding never drops a pixel the fragment test accepts."""
-    return np.sqrt(np.maximum(cutoff, 0.0) * cov_diag) + 1e-3
+    """Half-width of the axis-aligned box around the ellipse d^2 <= cutoff along one image axis (plus
+    BOX_SLACK), from the 2D covariance's diagonal entry ``cov_diag``."""
+    return np.sqrt(np.maximum(cutoff, 0.0) * cov_diag) + BOX_SLACK

@@ -33,7 +33,7 @@ from numba import njit, prange
 from ..cameras import Camera
 from ..scene.model import GaussianScene
 from ..scene.sh import sh_basis
-from .common import ALPHA_MAX, LOWPASS, NEAR, T_MIN, TILE, empty_output, jacobian_limits, scene_cache
+from .common import ALPHA_MAX, BOX_SLACK, LOWPASS, NEAR, T_MIN, TILE, empty_output, jacobian_limits, scene_cache
 from .types import RenderOutput
 
 _sh_basis = njit(cache=True)(sh_basis)
@@ -44,7 +44,6 @@ _F2 = np.float32(2.0)
 _HALF = np.float32(0.5)
 _ALPHA_MAX = np.float32(ALPHA_MAX)
 _T_MIN = np.float32(T_MIN)
-_EDGE = 1e-3  # box slack so float32 rounding never drops a pixel the fragment test accepts
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
 _RADIX_BITS = 11
 
@@ -106,8 +105,8 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
             det = a * c - b * b
             if det <= 0.0:
                 continue
-            ext_u = math.sqrt(cut * a) + _EDGE
-            ext_v = math.sqrt(cut * c) + _EDGE
+            ext_u = math.sqrt(cut * a) + BOX_SLACK
+            ext_v = math.sqrt(cut * c) + BOX_SLACK
             j0 = max(math.ceil(u - ext_u - 0.5), 0)
             j1 = min(math.floor(u + ext_u - 0.5), width - 1)
             i0 = max(math.ceil(v - ext_v - 0.5), 0)

@@ -22,10 +22,8 @@ import torch
 from ..cameras import Camera
 from ..scene.model import GaussianScene
 from ..scene.sh import sh_basis
-from .common import ALPHA_MAX, LOWPASS, NEAR, T_MIN, empty_output, jacobian_limits, scene_cache
+from .common import ALPHA_MAX, BOX_SLACK, LOWPASS, NEAR, T_MIN, empty_output, jacobian_limits, scene_cache
 from .types import RenderOutput
-
-_EDGE = 1e-3  # the same box slack as the CPU renderers
 
 
 class TorchBackend:
@@ -109,8 +107,8 @@ def render_torch(t: dict, idx: torch.Tensor, camera: Camera, background: np.ndar
     det = a * c - b * b
     u = camera.fx * x / z + camera.cx
     v = camera.fy * y / z + camera.cy
-    ext_u = torch.sqrt(cutoff.clamp_min(0) * a) + _EDGE
-    ext_v = torch.sqrt(cutoff.clamp_min(0) * c) + _EDGE
+    ext_u = torch.sqrt(cutoff.clamp_min(0) * a) + BOX_SLACK
+    ext_v = torch.sqrt(cutoff.clamp_min(0) * c) + BOX_SLACK
     j0 = torch.ceil(u - ext_u - 0.5).clamp_min(0)
     j1 = torch.floor(u + ext_u - 0.5).clamp_max(w - 1)
     i0 = torch.ceil(v - ext_v - 0.5).clamp_min(0)
