@@ -365,3 +365,17 @@ def test_onnxruntime_loads_only_when_used():
     code = "import sys, sago_core, sago_core.segmenters.onnx; print('onnxruntime' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_variant_files_are_opened_only_when_needed(tmp_path, monkeypatch):
+    og.make_folder(tmp_path, "sam2-hf")
+    onnx_dir = tmp_path / "onnx"
+    (onnx_dir / "vision_encoder_q4f16.onnx").write_bytes(b"never opened while the plain files suffice")
+    opened = []
+    real = loader.open_graph
+    monkeypatch.setattr(loader, "open_graph", lambda p, providers=None: (opened.append(p.name), real(p, providers))[1])
+    assert load_segmenter(tmp_path).models.family == "sam2-hf"
+    assert "vision_encoder_q4f16.onnx" not in opened
+    (onnx_dir / "vision_encoder.onnx").rename(onnx_dir / "vision_encoder_fp16.onnx")
+    (onnx_dir / "vision_encoder_q4f16.onnx").unlink()
+    assert load_segmenter(tmp_path).models.graphs["encoder"].path.name == "vision_encoder_fp16.onnx"

@@ -5,6 +5,7 @@ onnxruntime is imported here, on first use, and nowhere else in sago.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -178,12 +179,30 @@ def pick_family(graphs: list[Graph], family: str | None, candidates: Sequence[st
     raise ModelError("\n".join(msg))
 
 
+# Quantised / half-precision variants that exporters ship beside the plain files (onnx-community's
+# onnx/ folder holds a dozen). File names only decide what is opened first, never what a graph is.
+_VARIANT = re.compile(r"[._-](fp16|int8|uint8|q4|q4f16|quantized|bnb4)$", re.IGNORECASE)
+
+
 def load_models(models: str | Path | Mapping[str, str | Path], family: str | None = None,
                 providers: Sequence[Any] | None = None, candidates: Sequence[str] = SEGMENTER_FAMILIES) -> ModelSet:
-    """Opens the model files and recognises one family among ``candidates``."""
-    graphs, _ = open_graphs(models, providers)
-    source = str(models) if not isinstance(models, Mapping) else ", ".join(str(Path(p).name) for p in models.values())
-    return pick_family(graphs, family, candidates, source)
+    """Opens the model files and recognises one family among ``candidates``.
+
+    In a folder, variant files (``*_fp16.onnx``, ``*.int8.onnx``, ...) are opened only when the plain
+    ones do not make a complete set, to spare loading every variant.
+    """
+    if isinstance(models, Mapping):
+        graphs, _ = open_graphs(models, providers)
+        return pick_family(graphs, family, candidates, ", ".join(str(Path(p).name) for p in models.values()))
+    files = model_files(models)
+    plain = [f for f in files if not _VARIANT.search(f.stem)]
+    graphs = [open_graph(p, providers) for p in plain]
+    if len(plain) < len(files):
+        try:
+            return pick_family(graphs, family, candidates, str(models))
+        except ModelError:
+            graphs += [open_graph(p, providers) for p in files if p not in plain]
+    return pick_family(graphs, family, candidates, str(models))
 
 
 def describe_models(models_dir: str | Path) -> str:
