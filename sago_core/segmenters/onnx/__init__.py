@@ -3,7 +3,19 @@ SAM2, the SAM2 video modules with a memory bank per drone) and Grounding DINO te
 
 Front doors: ``load_segmenter``, ``describe_models``, ``text_to_box``, ``run_bench``. onnxruntime is
 imported on first use, never at ``import sago_core``. GPU: ONNX Runtime's CUDA provider is used first
-when the installed build and the machine have one.
+when the installed build (``onnxruntime-gpu``) and the machine have one.
+
+A models folder holds the ``.onnx`` files of one or more exports (and ``onnx/``, onnx-community's
+layout); the family is read from the graphs, not the file names:
+
+* SAM2 / SAM2.1: samexporter's ``export_sam2`` encoder + decoder pair;
+* SAM / MobileSAM: samexporter's encoder (with or without ``--use-preprocess``) + segment-anything's
+  ``scripts/export_onnx_model.py`` decoder (multimask or single-mask);
+* EfficientSAM: its split encoder/decoder export;
+* onnx-community SAM2 (transformers.js): ``vision_encoder.onnx`` + ``prompt_encoder_mask_decoder.onnx``;
+* SAM2 with memory: pagarcia/sam2-onnx-cpp's ``image_encoder``, ``image_decoder``,
+  ``memory_attention``, ``memory_encoder`` (its legacy set); preferred when present;
+* text prompts: X-AnyLabeling's Grounding DINO export plus the BERT ``tokenizer.json``.
 """
 
 from __future__ import annotations
