@@ -75,6 +75,7 @@ class _Tab:
     gizmo_for: int | None = None
     candidates: Any = None
     highlight: Any = None
+    highlight_for: int | None = None
     paths: dict[str, list[np.ndarray]] = field(default_factory=dict)  # drone -> positions it flew to
     path_nodes: dict[str, Any] = field(default_factory=dict)
     orbit_center: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -303,6 +304,8 @@ class SagoApp:
     # -- selection and the gizmo -----------------------------------------------------------------------
     def _select(self, tab: _Tab, object_id: int | None) -> None:
         self.session.select(tab.client.client_id, object_id)
+        if tab.highlight_for != object_id:
+            self._remove(tab, "highlight")
         with self._draw_lock:
             self._refresh_panel(tab)
 
@@ -480,6 +483,7 @@ class SagoApp:
         if len(pts) > 20_000:
             pts = pts[np.random.default_rng(0).choice(len(pts), 20_000, replace=False)]
         size = 0.01 * float(np.percentile(np.linalg.norm(pts, axis=1), 90) + 1e-6)
+        tab.highlight_for = object_id
         tab.highlight = tab.client.scene.add_point_cloud(
             f"/objects/{object_id}/highlight", (pts * obj.pose.scale).astype(np.float32), (40, 220, 90), point_size=size, point_shape="circle"
         )

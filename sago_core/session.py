@@ -196,6 +196,25 @@ def object_pivot(scene: GaussianScene) -> np.ndarray:
     return np.median(scene.means.astype(np.float64), axis=0)
 
 
+def compose_view(state: EditState, pool: GaussianScene) -> SceneView:
+    """The background plus every visible object with its pose baked in, as one scene."""
+    if not any(o.visible for o in state.objects) and len(state.background) == pool.n:
+        # Nothing cut out yet (the first click): the pool itself, no copy of a large scene.
+        return SceneView(state, pool, state.background, np.full(pool.n, -1, dtype=np.int64), {})
+    parts, rows, owners, poses = [pool.subset(state.background)], [state.background], [np.full(len(state.background), -1)], {}
+    for obj in state.objects:
+        if not obj.visible:
+            continue
+        part = pool.subset(obj.rows)
+        parts.append(part if obj.pose.is_identity else transform_scene(part, obj.pose))
+        rows.append(obj.rows)
+        owners.append(np.full(len(obj.rows), obj.id))
+        poses[obj.id] = obj.pose
+    scene = GaussianScene.concatenate(parts)
+    scene.indices = pool.indices[np.concatenate(rows)]
+    return SceneView(state, scene, np.concatenate(rows).astype(np.int64), np.concatenate(owners).astype(np.int64), poses)
+
+
 def _union(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.union1d(a, b).astype(np.int64)
 
@@ -351,18 +370,7 @@ class Session:
             state, pool = self._state, self._pool
             if self._view_cache is not None and self._view_cache.state is state:
                 return self._view_cache
-        parts, rows, owners, poses = [pool.subset(state.background)], [state.background], [np.full(len(state.background), -1)], {}
-        for obj in state.objects:
-            if not obj.visible:
-                continue
-            part = pool.subset(obj.rows)
-            parts.append(part if obj.pose.is_identity else transform_scene(part, obj.pose))
-            rows.append(obj.rows)
-            owners.append(np.full(len(obj.rows), obj.id))
-            poses[obj.id] = obj.pose
-        scene = GaussianScene.concatenate(parts)
-        scene.indices = pool.indices[np.concatenate(rows)]
-        view = SceneView(state, scene, np.concatenate(rows).astype(np.int64), np.concatenate(owners).astype(np.int64), poses)
+        view = compose_view(state, pool)
         with self._lock:
             if self._state is state:
                 self._view_cache = view
