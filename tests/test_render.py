@@ -311,3 +311,25 @@ def test_auto_backend_without_a_gpu_driver_does_not_import_torch():
     assert res.stdout.split()[0] == "True"
     if not has_driver:
         assert res.stdout.split()[1] == "False"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_broken_gaussians_are_skipped_not_crashed(backend):
+    scene = random_scene(200, 4, seed=8)
+    good = render(scene, CAMERAS[0], backend=backend)
+    means = np.concatenate([scene.means, [[np.nan, 0, 0], [0.0, 0.0, -1e30], [0.1, 0.1, 0.1], [0.2, 0.0, 0.0], [1e20, 1e20, 1.0]]])
+    log_scales = np.concatenate([scene.log_scales, np.full((5, 3), -2.0)])
+    log_scales[-3, 0] = np.inf
+    sh = np.concatenate([scene.sh, np.zeros((5, 4, 3))])
+    sh[-2, 1, 0] = np.nan
+    broken = GaussianScene(
+        means=means,
+        quats=np.concatenate([scene.quats, np.tile([1.0, 0, 0, 0], (5, 1))]),
+        log_scales=log_scales,
+        opacity_logits=np.concatenate([scene.opacity_logits, np.full(5, 4.0)]),
+        sh=sh,
+    )
+    out = render(broken, CAMERAS[0], backend=backend, want_index=True)
+    # The huge-but-finite ones lie behind the camera or far off to the side; the NaN/inf ones are dropped.
+    np.testing.assert_allclose(out.rgb, good.rgb, atol=1e-6)
+    assert np.isfinite(out.rgb).all() and np.isfinite(out.depth).all()

@@ -48,7 +48,8 @@ class SceneCache:
     Attributes:
         cov3d: ``[N, 6]`` float32 world covariance, upper triangle (xx, xy, xz, yy, yz, zz).
         opacity: ``[N]`` float32 sigmoid of the logits.
-        cutoff: ``[N]`` float32 largest d^2 that still gets a fragment; -1 where opacity < 1/255.
+        cutoff: ``[N]`` float32 largest d^2 that still gets a fragment; -1 where opacity < 1/255 or any
+            of the Gaussian's values is NaN or infinite (it is never drawn).
         colors0: ``[N, 3]`` float32 colours when the scene has SH degree 0 (then they are view-independent),
             else ``None``.
     """
@@ -93,16 +94,17 @@ def scene_cache(scene: GaussianScene) -> SceneCache:
     if cached is not None and cached.key == key:
         return cached
     opacity = scene.opacities
+    with np.errstate(over="ignore", invalid="ignore"):  # non-finite input is flagged just below
+        cov3d = covariances_3d(scene.quats, scene.log_scales)
+    cutoff = fragment_cutoff(opacity)
+    # A Gaussian with a NaN or infinite value anywhere is never drawn (by any backend).
+    finite = np.isfinite(scene.means).all(1) & np.isfinite(cov3d).all(1) & np.isfinite(opacity)
+    finite &= np.isfinite(scene.sh.reshape(scene.n, -1)).all(1)
+    cutoff[~finite] = -1.0
     colors0 = None
     if scene.sh.shape[1] == 1:
         colors0 = np.maximum(SH_C0 * scene.sh[:, 0, :] + np.float32(0.5), np.float32(0.0)).astype(np.float32)
-    cached = SceneCache(
-        cov3d=covariances_3d(scene.quats, scene.log_scales),
-        opacity=opacity,
-        cutoff=fragment_cutoff(opacity),
-        colors0=colors0,
-        key=key,
-    )
+    cached = SceneCache(cov3d=cov3d, opacity=opacity, cutoff=cutoff, colors0=colors0, key=key)
     _CACHE[scene] = cached
     return cached
 

@@ -71,7 +71,7 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
                 continue
             px, py, pz = means[g, 0], means[g, 1], means[g, 2]
             z = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
-            if z <= NEAR:
+            if not z > NEAR:
                 continue
             x = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
             y = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
@@ -103,14 +103,17 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
             b = m00 * t10 + m01 * t11 + m02 * t12
             c = m10 * t10 + m11 * t11 + m12 * t12 + LOWPASS
             det = a * c - b * b
-            if det <= 0.0:
+            if not det > 0.0:
                 continue
             ext_u = math.sqrt(cut * a) + BOX_SLACK
             ext_v = math.sqrt(cut * c) + BOX_SLACK
-            j0 = max(math.ceil(u - ext_u - 0.5), 0)
-            j1 = min(math.floor(u + ext_u - 0.5), width - 1)
-            i0 = max(math.ceil(v - ext_v - 0.5), 0)
-            i1 = min(math.floor(v + ext_v - 0.5), height - 1)
+            if not (math.isfinite(u) and math.isfinite(v) and math.isfinite(ext_u) and math.isfinite(ext_v)):
+                continue
+            # Clamped while still floats, so that far-off values convert to int safely.
+            j0 = max(math.ceil(max(u - ext_u - 0.5, -1.0)), 0)
+            j1 = min(math.floor(min(u + ext_u - 0.5, width)), width - 1)
+            i0 = max(math.ceil(max(v - ext_v - 0.5, -1.0)), 0)
+            i1 = min(math.floor(min(v + ext_v - 0.5, height)), height - 1)
             if j0 > j1 or i0 > i1:
                 continue
             ok[r] = True
