@@ -379,3 +379,10 @@ def test_variant_files_are_opened_only_when_needed(tmp_path, monkeypatch):
     (onnx_dir / "vision_encoder.onnx").rename(onnx_dir / "vision_encoder_fp16.onnx")
     (onnx_dir / "vision_encoder_q4f16.onnx").unlink()
     assert load_segmenter(tmp_path).models.graphs["encoder"].path.name == "vision_encoder_fp16.onnx"
+
+
+def test_describe_models_reports_an_unreadable_file_instead_of_failing(folders, tmp_path):
+    og.make_folder(tmp_path, "sam1")
+    (tmp_path / "half_downloaded.onnx").write_bytes(b"\x08\x07")
+    text = describe_models(tmp_path)
+    assert "half_downloaded.onnx: not a readable ONNX model" in text and "segmenter: sam1" in text

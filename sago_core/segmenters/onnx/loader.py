@@ -206,9 +206,17 @@ def load_models(models: str | Path | Mapping[str, str | Path], family: str | Non
 
 
 def describe_models(models_dir: str | Path) -> str:
-    """A report for ``sago info --models``: each file, what it fits (or what is off), and the usable sets."""
-    graphs, folder = open_graphs(models_dir)
+    """A report for ``sago info --models``: each file, what it fits (or what is off, or why it could not
+    be read), and the usable sets."""
+    files = model_files(models_dir)
+    folder = Path(models_dir) if Path(models_dir).is_dir() else None
     lines = [f"models: {Path(models_dir)}"]
+    graphs = []
+    for path in files:
+        try:
+            graphs.append(open_graph(path))
+        except ModelError as e:
+            lines.append(f"{path.relative_to(folder) if folder else path.name}: {str(e).split(': ', 1)[-1]}")
     for g in graphs:
         size_mb = g.path.stat().st_size / 1e6
         fits = ", ".join(f"{f} {r}" for f, r in g.roles) or "no known interface"
@@ -227,5 +235,5 @@ def describe_models(models_dir: str | Path) -> str:
     tok = folder is not None and (folder / TOKENIZER_FILE).is_file()
     lines.append("text prompts: " + ("yes" if text and tok else
                                      "no (" + ("missing " + TOKENIZER_FILE if text else "no Grounding DINO graph") + ")"))
-    lines.append("providers: " + ", ".join(graphs[0].session.get_providers()))
+    lines.append("providers: " + (", ".join(graphs[0].session.get_providers()) if graphs else "-"))
     return "\n".join(lines)
