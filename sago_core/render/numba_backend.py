@@ -4,9 +4,10 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
 
 1. ``_project`` (parallel over Gaussians): EWA projection, colour from SH, pixel and tile boxes, packed
    into one 64-byte row per Gaussian (the rasteriser then touches one cache line per Gaussian).
-2. ``_depth_order`` (parallel over chunks): a stable LSD radix sort of the visible Gaussians by their
-   float32 depth bits; they enter in increasing scene index, so ties keep index order, i.e. the order
-   of the int64 (depth bits, index) key.
+2. ``_depth_order``: a stable LSD radix sort of the visible Gaussians by their float32 depth bits; they
+   enter in increasing scene index, so ties keep index order, i.e. the order of the int64 (depth bits,
+   index) key. Serial on purpose: each parallel region waits for every thread, and on a busy machine
+   a region can wait a whole scheduler slice, so the pipeline keeps to four of them.
 3. ``_bin_count`` / ``_bin_fill`` (parallel over chunks): a stable counting sort into 16x16 tiles, so
    each tile's list stays in depth order.
 4. ``_raster`` (parallel over tiles, handed out one at a time): walks a tile's list front to back. Each
@@ -152,60 +153,53 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
                 rows[r, _B] = colors0[g, 2]
 
 
-@njit(parallel=True, cache=True)
-def _depth_order(depth, ok, scratch, nchunks):
-    """Positions of the visible entries, stably sorted by depth: a parallel LSD radix sort of the float32
-    bits (per-chunk histograms keep it stable). ``scratch`` is ``[4, M]`` int32 work space and holds the
-    result."""
-    m = ok.shape[0]
-    bits = depth.view(np.uint32)
-    step = (m + nchunks - 1) // nchunks
-    found = np.zeros(nchunks, np.int64)
-    los = np.full(nchunks, 0xFFFFFFFF, np.int64)
-    his = np.zeros(nchunks, np.int64)
-    for ch in prange(nchunks):
-        for r in range(ch * step, min(m, (ch + 1) * step)):
-            if ok[r]:
-                b = np.int64(bits[r])
-                found[ch] += 1
-                los[ch] = min(los[ch], b)
-                his[ch] = max(his[ch], b)
-    nvis = found.sum()
-    lo = los.min()
-    span = his.max() - lo
-    offsets = np.cumsum(found) - found
+@njit(cache=True)
+def _depth_order(depth, ok, scratch):
+    """Positions of the visible entries, stably sorted by depth (LSD radix sort on the float32 bits);
+    ``scratch`` is ``[4, M]`` int32 work space and holds the result."""
+    nvis = 0
+    for r in range(ok.shape[0]):
+        if ok[r]:
+            nvis += 1
     keys = scratch[0, :nvis].view(np.uint32)
     vals = scratch[1, :nvis]
-    for ch in prange(nchunks):
-        s = offsets[ch]
-        for r in range(ch * step, min(m, (ch + 1) * step)):
-            if ok[r]:
-                keys[s] = np.int64(bits[r]) - lo  # positive floats: bit patterns are ordered like values
-                vals[s] = r
-                s += 1
+    bits = depth.view(np.uint32)
+    s = 0
+    lo = np.uint32(0xFFFFFFFF)
+    hi = np.uint32(0)
+    for r in range(ok.shape[0]):
+        if ok[r]:
+            b = bits[r]
+            keys[s] = b
+            vals[s] = r
+            lo = min(lo, b)
+            hi = max(hi, b)
+            s += 1
+    if nvis == 0:
+        return vals
+    for s in range(nvis):
+        keys[s] -= lo  # positive floats: the bit patterns are ordered like the values
+    span = hi - lo
     keys2 = scratch[2, :nvis].view(np.uint32)
     vals2 = scratch[3, :nvis]
     nb = 1 << _RADIX_BITS
-    vstep = (nvis + nchunks - 1) // nchunks
+    mask = np.uint32(nb - 1)
     shift = 0
-    while shift < 32 and (span >> shift) > 0:
-        hist = np.zeros((nchunks, nb), np.int64)
-        for ch in prange(nchunks):
-            for s in range(ch * vstep, min(nvis, (ch + 1) * vstep)):
-                hist[ch, (np.int64(keys[s]) >> shift) & (nb - 1)] += 1
+    while shift < 32 and (span >> np.uint32(shift)) > 0:
+        hist = np.zeros(nb, np.int64)
+        for s in range(nvis):
+            hist[(keys[s] >> np.uint32(shift)) & mask] += 1
         tot = 0
         for d in range(nb):
-            for ch in range(nchunks):
-                cnt = hist[ch, d]
-                hist[ch, d] = tot
-                tot += cnt
-        for ch in prange(nchunks):
-            for s in range(ch * vstep, min(nvis, (ch + 1) * vstep)):
-                d = (np.int64(keys[s]) >> shift) & (nb - 1)
-                p = hist[ch, d]
-                hist[ch, d] = p + 1
-                keys2[p] = keys[s]
-                vals2[p] = vals[s]
+            cnt = hist[d]
+            hist[d] = tot
+            tot += cnt
+        for s in range(nvis):
+            d = (keys[s] >> np.uint32(shift)) & mask
+            p = hist[d]
+            hist[d] = p + 1
+            keys2[p] = keys[s]
+            vals2[p] = vals[s]
         keys, keys2 = keys2, keys
         vals, vals2 = vals2, vals
         shift += _RADIX_BITS
@@ -436,7 +430,7 @@ def render_numba(
             rows, depth, tiles, ok,
         )  # fmt: skip
         lap("project")
-        order = _depth_order(depth, ok, ws.get("sort", (4, m), np.int32), nchunks)
+        order = _depth_order(depth, ok, ws.get("sort", (4, m), np.int32))
         lap("sort")
         if order.shape[0] == 0:
             return empty_output(camera.width, camera.height, background, want_index)
