@@ -37,3 +37,11 @@ def test_bench_scene_is_in_view_and_repeatable():
     assert np.all(z > 0.5)
     out = render(a, cam.resized(64, 64))
     assert (out.alpha > 0.5).mean() > 0.5  # the surfaces fill most of the frame
+
+
+def test_bench_refuses_big_torch_runs_on_cpu(capsys):
+    torch = pytest.importorskip("torch")
+    if torch.cuda.is_available():
+        pytest.skip("has a GPU")
+    assert main(["bench", "render", "--backend", "torch"]) == 2
+    assert "no CUDA device" in capsys.readouterr().err

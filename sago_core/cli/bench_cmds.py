@@ -42,7 +42,7 @@ def _register_render(bench_sub) -> None:
     p.add_argument("--sizes", default="100k,300k,1M", help="Gaussian counts, comma-separated (k and M suffixes)")
     p.add_argument("--res", default="256,512", help="square image sizes in pixels, comma-separated")
     p.add_argument("--runs", type=int, default=5, help="timed renders per configuration (median reported)")
-    p.add_argument("--backend", default="numba", choices=("numba", "torch", "numpy"), help="backend to time")
+    p.add_argument("--backend", default="numba", choices=("numba", "torch"), help="backend to time")
     p.add_argument("--no-reference", action="store_true", help="skip the numpy reference comparison")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=run_render_bench)
@@ -157,6 +157,12 @@ def run_render_bench(args: argparse.Namespace) -> int:
     if not sizes or not resolutions or min(resolutions) < 16 or args.runs < 1:
         raise SagoError("bench render: need at least one size, resolutions >= 16 and --runs >= 1")
     backend = get_backend(args.backend)
+    on_cpu = getattr(getattr(backend, "device", None), "type", None) == "cpu"
+    if args.backend == "torch" and on_cpu and max(sizes) > 20_000:
+        raise SagoError(
+            "bench render: the torch backend would run on CPU here (no CUDA device), where it needs "
+            "gigabytes per render; try --sizes 5k --res 128, or use it on a GPU machine"
+        )
     timed_phases = args.backend == "numba"
     if timed_phases:
         import numba
@@ -267,9 +273,9 @@ def _compare_with_reference(scenes, resolutions, results, backend) -> None:
     full_ref = ref_s * (res * res) / (64 * 64)
     diff = float(np.abs(ref.rgb - fast.rgb).max())
     print(f"\nnumpy reference, {n:,} Gaussians, 64x64 centre crop of {res}x{res}: {ref_s:.2f} s; "
-          f"{backend.name} on the same crop {fast_s * 1e3:.1f} ms ({ref_s / fast_s:.0f}x, max |rgb diff| {diff:.1e})")  # fmt: skip
-    print(f"numpy reference extrapolated to the full {res}x{res} frame by pixel area: {full_ref:.0f} s -> "
-          f"{backend.name} full frame {results[(n, res)] * 1e3:.1f} ms is {full_ref / results[(n, res)]:.0f}x faster")  # fmt: skip
+          f"{backend.name} on the same crop {fast_s * 1e3:.1f} ms ({ref_s / fast_s:.3g}x, max |rgb diff| {diff:.1e})")  # fmt: skip
+    print(f"numpy reference extrapolated to the full {res}x{res} frame by pixel area: {full_ref:.3g} s -> "
+          f"{backend.name} full frame {results[(n, res)] * 1e3:.1f} ms is {full_ref / results[(n, res)]:.3g}x faster")  # fmt: skip
 
 
 # -- bench segmenter ---------------------------------------------------------------------------------------
