@@ -419,9 +419,12 @@ def render_numba(
     w2c = camera.world_to_camera
     colors0 = cache.colors0 if cache.colors0 is not None else np.zeros((0, 3), np.float32)
     m = idx.shape[0]
-    nchunks = 8 * numba.get_num_threads()  # work items per parallel pass: a stalled thread holds up less
+    nchunks = 8 * numba.get_num_threads()  # work items of the binning passes
     with _workspace() as ws:
-        rows, depth, tiles, ok = ws.get("rows", (m, _NCOL), np.float32), ws.get("depth", (m,), np.float32), ws.get("tiles", (m, 4), np.int16), ws.get("ok", (m,), np.bool_)  # fmt: skip
+        rows = ws.get("rows", (m, _NCOL), np.float32)
+        depth = ws.get("depth", (m,), np.float32)
+        tiles = ws.get("tiles", (m, 4), np.int16)
+        ok = ws.get("ok", (m,), np.bool_)
         _project(
             scene.means, cache.cov3d, cache.cutoff, cache.opacity, scene.sh, colors0, idx,
             np.ascontiguousarray(w2c[:3, :3]), np.ascontiguousarray(w2c[:3, 3]), camera.position,
