@@ -142,11 +142,14 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
                 n = math.sqrt(dx * dx + dy * dy + dz * dz)
                 n = 1.0 / n if n > 1e-12 else 0.0
                 _sh_basis(dx * n, dy * n, dz * n, basis)
-                for ci in range(3):
-                    acc = 0.0
-                    for kk in range(k):
-                        acc += basis[kk] * sh[g, kk, ci]
-                    rows[r, _R + ci] = max(acc + 0.5, 0.0)
+                acc_r = acc_g = acc_b = 0.0
+                for kk in range(k):  # sh[g] is [K, 3]: read it in memory order
+                    acc_r += basis[kk] * sh[g, kk, 0]
+                    acc_g += basis[kk] * sh[g, kk, 1]
+                    acc_b += basis[kk] * sh[g, kk, 2]
+                rows[r, _R] = max(acc_r + 0.5, 0.0)
+                rows[r, _G] = max(acc_g + 0.5, 0.0)
+                rows[r, _B] = max(acc_b + 0.5, 0.0)
             else:
                 rows[r, _R] = colors0[g, 0]
                 rows[r, _G] = colors0[g, 1]
