@@ -4,8 +4,8 @@ pure helpers (subset normalisation, sort keys, pixel boxes).
 The rendering rule, stated once (the numpy reference in ``reference.py`` is its executable form):
 
 * a Gaussian is projected with EWA splatting: ``cov2d = J W cov3d W^T J^T + LOWPASS * I``, with the
-  view-space x/z and y/z clamped to 1.3x the image's half-extent for the Jacobian (as INRIA and gsplat
-  do, so Gaussians far off-screen do not blow up); it is dropped when its camera z <= NEAR;
+  view-space x/z and y/z clamped for the Jacobian to 0.3 half-extents beyond the image edges (as INRIA
+  and gsplat do, so Gaussians far off-screen do not blow up); it is dropped when its camera z <= NEAR;
 * a pixel centre (j + 0.5, i + 0.5) at Mahalanobis distance d (under ``cov2d``) receives a fragment when
   d^2 <= ``cutoff``, the smaller of 9 (3 sigma) and 2 ln(255 * opacity) (where alpha drops to 1/255);
   alpha = min(ALPHA_MAX, opacity * exp(-d^2 / 2));
@@ -52,6 +52,7 @@ class SceneCache:
             of the Gaussian's values is NaN or infinite (it is never drawn).
         colors0: ``[N, 3]`` float32 colours when the scene has SH degree 0 (then they are view-independent),
             else ``None``.
+        key: identities of the scene arrays it was computed from (a replaced array invalidates it).
     """
 
     cov3d: np.ndarray
