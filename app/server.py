@@ -100,7 +100,7 @@ class SagoApp:
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         self._draw_lock = threading.RLock()  # the drawn nodes follow the session one state at a time
         self._drawn: EditState | None = None
-        self._background: Any = None
+        self._bg_counts = (0, 0)
         self._nodes: dict[int, _ObjectNode] = {}
         self._shown = (0, 0)
         self._tabs: dict[int, _Tab] = {}
@@ -151,7 +151,7 @@ class SagoApp:
                 part = pool.subset(state.background)
                 idx = display_subset(part, self.options.max_splats)
                 b = splat_buffers(part.subset(idx))
-                self._background = self.server.scene.add_gaussian_splats(
+                self.server.scene.add_gaussian_splats(
                     "/scene", b.centers, b.covariances, b.rgbs, b.opacities, scale=1.0 / b.k
                 )
                 self._bg_counts = (len(idx), part.n)
@@ -225,6 +225,7 @@ class SagoApp:
         with gui.add_folder("Objects"):
             g["objects"] = gui.add_dropdown("Selected", (NONE,))
             g["name"] = gui.add_text("Name", "")
+            g["rename"] = gui.add_button("Rename", icon="pencil")
             g["visible"] = gui.add_checkbox("Visible", True)
             g["duplicate"] = gui.add_button("Duplicate", icon="copy")
             g["delete"] = gui.add_button("Delete", icon="trash", color="red")
@@ -260,7 +261,7 @@ class SagoApp:
         g["cancel"].on_click(user(lambda: s.cancel(cid)))
         g["pick"].on_click(user(lambda: s.resegment(cid, mask_index=int(g["pick"].value) - 1, listener=self._listener(tab))))
         g["objects"].on_update(user(lambda: self._select(tab, _id_of(g["objects"].value))))
-        g["name"].on_update(user(lambda: self._on_selected(tab, lambda oid: s.rename(oid, g["name"].value))))
+        g["rename"].on_click(user(lambda: self._on_selected(tab, lambda oid: s.rename(oid, g["name"].value))))
         g["visible"].on_update(user(lambda: self._on_selected(tab, lambda oid: s.set_visible(oid, g["visible"].value))))
         g["duplicate"].on_click(user(lambda: self._on_selected(tab, lambda oid: self._select(tab, s.duplicate(oid)))))
         g["delete"].on_click(user(lambda: self._on_selected(tab, s.delete)))
@@ -384,9 +385,15 @@ class SagoApp:
 
     # -- live overlays ---------------------------------------------------------------------------------
     def _listener(self, tab: _Tab) -> JobListener:
-        g = tab.gui
+        g, cid = tab.gui, tab.client.client_id
+
+        def current(job: SegmentJob) -> bool:
+            """A replaced job may still report its last view: only the tab's latest one draws."""
+            return self.session.client(cid).job is job
 
         def on_masks(job: SegmentJob) -> None:
+            if not current(job):
+                return
             g["cancel"].disabled = False
             g["status"].content = f"Segmenting: {len(job.masks)} prompt-view mask(s), using mask {job.mask_index + 1}."
             if job.prompt_rgb is not None:
@@ -396,9 +403,12 @@ class SagoApp:
                 g["pick"].visible = len(job.masks) > 1
 
         def on_step(job: SegmentJob, step: Step) -> None:
-            self._draw_step(tab, job, step)
+            if current(job):
+                self._draw_step(tab, job, step)
 
         def on_done(job: SegmentJob) -> None:
+            if not current(job):
+                return
             g["cancel"].disabled = True
             self._remove(tab, "candidates")
             if job.status == "done":

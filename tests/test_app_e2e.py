@@ -172,6 +172,12 @@ def test_click_segment_drag_duplicate_delete_undo_export(app, tab, demo, tmp_pat
     shift = moved.pose.translation - start_pose.translation
     assert shift @ axis > 0.03 and app.session.history()[0][-1].startswith("move")
 
+    # viser's label is not tied to its input: find the input in the label's row.
+    name_box = page.locator("label", has_text="Name").locator("xpath=ancestor::div[2]").locator("input").first
+    name_box.fill("red ball")
+    page.get_by_role("button", name="Rename").click()
+    wait_for(lambda: app.session.state.object(job.object_id).name == "red ball", 15, "rename")
+
     n_objects = len(app.session.state.objects)
     page.get_by_role("button", name="Duplicate").click()
     wait_for(lambda: len(app.session.state.objects) == n_objects + 1, 15, "duplicate")
@@ -187,6 +193,7 @@ def test_click_segment_drag_duplicate_delete_undo_export(app, tab, demo, tmp_pat
     with page.expect_download(timeout=60_000) as dl:
         link.click()
     path = tmp_path / dl.value.suggested_filename
+    assert path.name == "scene.ply"
     dl.value.save_as(path)
     back = load_scene(path)
     edited = app.session.edited_scene()
@@ -269,9 +276,10 @@ def test_two_tabs_click_at_once(app, tab, browser, demo):
         assert iou(ra, np.flatnonzero(demo.labels == ball)) > 0.8 and iou(rb, np.flatnonzero(demo.labels == box)) > 0.7
         assert {o.id for o in app.session.state.objects} == {ja.object_id, jb.object_id}
         # Edits are shared: each tab's object list holds both objects.
+        ids = {o.id for o in app.session.state.objects}
         for c in (client_a, client_b):
-            options = app._tabs[c.client_id].gui["objects"].options
-            assert {o.id for o in app.session.state.objects} <= {int(x.split(":")[0]) for x in options if ":" in x}
+            dropdown = app._tabs[c.client_id].gui["objects"]
+            wait_for(lambda: ids <= {int(x.split(":")[0]) for x in dropdown.options if ":" in x}, 15, "both objects listed")
     finally:
         page_b.close()
 
