@@ -333,3 +333,17 @@ def test_broken_gaussians_are_skipped_not_crashed(backend):
     # The huge-but-finite ones lie behind the camera or far off to the side; the NaN/inf ones are dropped.
     np.testing.assert_allclose(out.rgb, good.rgb, atol=1e-6)
     assert np.isfinite(out.rgb).all() and np.isfinite(out.depth).all()
+
+
+def test_concurrent_renders_from_threads_agree():
+    # The app renders from a thread pool: the shared work arrays must not be shared by two renders.
+    from concurrent.futures import ThreadPoolExecutor
+
+    scene = random_scene(500, 4, seed=12)
+    cams = [CAMERAS[i % len(CAMERAS)] for i in range(6)]
+    expected = [render(scene, c, backend="numba", want_index=True) for c in cams]
+    with ThreadPoolExecutor(3) as pool:
+        got = list(pool.map(lambda c: render(scene, c, backend="numba", want_index=True), cams))
+    for a, b in zip(got, expected):
+        np.testing.assert_array_equal(a.rgb, b.rgb)
+        np.testing.assert_array_equal(a.index, b.index)
