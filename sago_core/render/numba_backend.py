@@ -294,10 +294,11 @@ def _raster(start, lists, rows, idx, width, height, tiles_x, bg, want_index):
             cbl = rows[r, _B]
             z = rows[r, _Z]
             inv_ca = _F1 / ca
+            box_bits = ((2 << (bx1 - x0)) - 1) ^ ((1 << (bx0 - x0)) - 1)  # the box's columns in a row mask
             for i in range(by0, by1 + 1):
                 li = i - y0
                 m = live[li]
-                if m == 0:
+                if m & box_bits == 0:  # no open pixel under this Gaussian in this row
                     continue
                 dy = np.float32(i) + _HALF - v
                 # The row's pixels with d^2 <= cut: a dx^2 + 2 b dy dx + (c dy^2 - cut) <= 0.
