@@ -107,7 +107,7 @@ def mask_frustum_filter(
     quats: np.ndarray | None = None,
     log_scales: np.ndarray | None = None,
     depth: np.ndarray | None = None,
-    occlusion_margin: float = 0.03,
+    occlusion_margin: float = 0.01,
 ) -> np.ndarray:
     """Which Gaussians the view keeps: ``[N]`` bool.
 
@@ -121,8 +121,8 @@ def mask_frustum_filter(
         offscreen: what happens to Gaussians projecting outside the image or behind the camera: "drop",
             "keep", or "border" (keep only if the dilated mask touches the image border; a drone view).
         depth: ``[H, W]`` rendered depth of this view, or None. When given, a Gaussian whose centre lies
-            behind the rendered surface at its pixel by more than ``occlusion_margin`` (relative to that
-            depth) is kept whatever the mask says.
+            behind the rendered surface at its pixel by more than ``occlusion_margin`` (world units) is
+            kept whatever the mask says.
     """
     sizes = check_shape(means, ["N", 3], "means")
     msizes = check_shape(mask, ["H", "W"], "mask")
@@ -155,9 +155,9 @@ def mask_frustum_filter(
     return keep
 
 
-def hidden_behind(means: np.ndarray, camera: Camera, depth: np.ndarray, margin: float = 0.03) -> np.ndarray:
+def hidden_behind(means: np.ndarray, camera: Camera, depth: np.ndarray, margin: float = 0.01) -> np.ndarray:
     """``[N]`` bool: centres ``means`` ``[N, 3]`` on-screen in ``camera`` that lie behind the rendered
-    surface ``depth`` ``[H, W]`` at their pixel by more than ``margin`` (relative to that depth)."""
+    surface ``depth`` ``[H, W]`` at their pixel by more than ``margin`` (world units, along z)."""
     check_shape(means, ["N", 3], "means")
     check_shape(depth, [camera.height, camera.width], "depth")
     h, w = depth.shape
@@ -167,7 +167,7 @@ def hidden_behind(means: np.ndarray, camera: Camera, depth: np.ndarray, margin: 
     out = np.zeros(len(means), dtype=bool)
     if on.any():
         surf = depth[uv[on, 1].astype(np.int64), uv[on, 0].astype(np.int64)]
-        out[on] = (surf > 0) & (z[on] > surf * (1.0 + margin))
+        out[on] = (surf > 0) & (z[on] > surf + margin)
     return out
 
 

@@ -17,7 +17,8 @@ class SegmentConfig:
 
     MFF:
         mff: "center" (projected centre in the mask) or "splat" (3-sigma ellipse overlaps it).
-        expand: mask expansion e in pixels (at the working resolution).
+        expand: mask expansion e in pixels (at the working resolution) in the prompt view.
+        drone_expand: mask expansion in drone views; None: the same as ``expand``.
     Views:
         prompt_size: long side of the prompt-view render (the user's camera is scaled down to it).
         drone_size: side of the square drone renders (cheap: the paper uses 512).
@@ -35,9 +36,12 @@ class SegmentConfig:
             "miou" (the paper: IoU with m_0 >= sigma).
         check_alpha: alpha above which the rendered-back candidates count as covered.
         occlusion_aware: never prune a Gaussian hidden behind a drone render's surface.
-        occlusion_margin: how far behind the surface (relative to its depth) counts as hidden.
-        confirm: keep only Gaussians inside at least one accepted drone mask (drops the far part of the
-            prompt cone that no drone saw) when some view was accepted.
+        occlusion_margin: how far behind the surface counts as hidden, as a share of the object's size
+            (the extent of m_0's pixels back-projected with the rendered depth).
+        confirm: keep only Gaussians seen inside at least one accepted drone mask (drops the far part of
+            the prompt cone that no drone saw) when some view was accepted.
+        confirm_visible: "seen" also means not hidden behind that view's surface (by confirm_margin x
+            the occlusion margin): drops background splats hidden under the object in every view.
         pixel_vote: also prune a candidate that is the dominant Gaussian of more opaque pixels outside
             the view's mask than inside (large background splats whose centre sits in the mask's band).
         center_update: "mean" of the candidates' centres from step 2 on (the paper), or "median".
@@ -47,6 +51,7 @@ class SegmentConfig:
 
     mff: MffMode = "center"
     expand: int = 3
+    drone_expand: int | None = 0
     prompt_size: int = 512
     drone_size: int = 256
     check_size: int = 160
@@ -63,8 +68,10 @@ class SegmentConfig:
     coverage_min: float = 0.8
     check_alpha: float = 0.3
     occlusion_aware: bool = True
-    occlusion_margin: float = 0.03
+    occlusion_margin: float = 0.05
     confirm: bool = True
+    confirm_visible: bool = True
+    confirm_margin: float = 6.0
     pixel_vote: bool = True
     center_update: Literal["mean", "median"] = "mean"
     up: tuple[float, float, float] | None = None
@@ -81,8 +88,8 @@ class SegmentConfig:
             raise ValueError(f"SegmentConfig.check: expected 'coverage' or 'miou', got {self.check!r}")
         if self.planner not in ("nbv", "none", "ring"):
             raise ValueError(f"SegmentConfig.planner: expected 'nbv', 'ring' or 'none', got {self.planner!r}")
-        if self.expand < 0:
-            raise ValueError(f"SegmentConfig.expand: must be >= 0, got {self.expand}")
+        if self.expand < 0 or (self.drone_expand is not None and self.drone_expand < 0):
+            raise ValueError(f"SegmentConfig.expand/drone_expand: must be >= 0, got {self.expand}/{self.drone_expand}")
         for d in self.drones:
             if d not in ("cw", "ccw"):
                 raise ValueError(f"SegmentConfig.drones: expected 'cw'/'ccw', got {d!r}")

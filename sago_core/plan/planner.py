@@ -107,15 +107,19 @@ def check_value(alpha: np.ndarray, m0: np.ndarray, kind: str, alpha_threshold: f
     return inter / max(float(np.logical_or(s, m0).sum()), 1.0)
 
 
+def mask_points(camera: Camera, render: RenderOutput, mask: np.ndarray) -> np.ndarray:
+    """``[P, 3]`` points back-projected from the mask's opaque pixels with the rendered depth."""
+    ok = mask & (render.alpha > 0.5) & (render.depth > 0)
+    i, j = np.nonzero(ok)
+    uv = np.stack([j + 0.5, i + 0.5], 1).astype(np.float64)
+    return camera.unproject(uv, render.depth[i, j].astype(np.float64))
+
+
 def mask_center(camera: Camera, render: RenderOutput, mask: np.ndarray) -> np.ndarray | None:
     """``[3]`` mean of the points back-projected from the mask's pixels with the rendered depth (c_0), or
     None when no masked pixel has depth."""
-    ok = mask & (render.alpha > 0.5) & (render.depth > 0)
-    if not ok.any():
-        return None
-    i, j = np.nonzero(ok)
-    uv = np.stack([j + 0.5, i + 0.5], 1).astype(np.float64)
-    return camera.unproject(uv, render.depth[i, j].astype(np.float64)).mean(0)
+    pts = mask_points(camera, render, mask)
+    return pts.mean(0) if len(pts) else None
 
 
 def core_gaussians(render: RenderOutput, mask: np.ndarray, erode: int) -> np.ndarray:
@@ -178,6 +182,7 @@ class Planner:
         self.scene, self.cfg, self.seg = scene, config, segmenter
         self.backend, self.on_step, self.cancel = backend, on_step, cancel
         self.clock = _Clock()
+        self.drone_expand = config.expand if config.drone_expand is None else config.drone_expand
         self.steps: list[Step] = []
         self.cancelled = False
         self.last_view: SegmenterView | None = None
@@ -198,7 +203,8 @@ class Planner:
             self.cancelled = True
         return self.cancelled
 
-    def mff(self, candidates: np.ndarray, camera: Camera, mask: np.ndarray, offscreen: str, depth, local: dict) -> np.ndarray:
+    def mff(self, candidates: np.ndarray, camera: Camera, mask: np.ndarray, offscreen: str, depth, local: dict,
+            expand: int) -> np.ndarray:
         s = self.scene
         return self.clock.run(
             "filter",
@@ -207,13 +213,13 @@ class Planner:
             s.means[candidates],
             camera,
             mask,
-            expand=self.cfg.expand,
+            expand=expand,
             mode=self.cfg.mff,
             offscreen=offscreen,
             quats=s.quats[candidates] if self.cfg.mff == "splat" else None,
             log_scales=s.log_scales[candidates] if self.cfg.mff == "splat" else None,
             depth=depth,
-            occlusion_margin=self.cfg.occlusion_margin,
+            occlusion_margin=self.margin,
         )
 
     # -- the prompt view -------------------------------------------------------------------------------
@@ -253,16 +259,18 @@ class Planner:
             raise PromptError(f"prompt: the {self.seg.name} segmenter found no object at the prompt")
         self.prompt_cam = cam
         self.m0_check = resize_mask(m0, *self._check_size(cam))
+        pts = mask_points(cam, r0, m0)
+        size = float(np.linalg.norm(np.ptp(np.percentile(pts, [5, 95], axis=0), axis=0))) if len(pts) > 1 else 0.0
+        # Hidden means behind the surface by a share of the object's size, whatever its distance.
+        self.margin = max(cfg.occlusion_margin * size, 1e-6)
         local = {}
-        keep0 = self.mff(np.arange(scene.n), cam, m0, "drop", None, local)
+        keep0 = self.mff(np.arange(scene.n), cam, m0, "drop", None, local, cfg.expand)
         if cfg.pixel_vote:
             keep0[np.unique(r0.index[r0.index >= 0])] &= ~seen_outside(r0.index, r0.alpha, m0, np.unique(r0.index[r0.index >= 0]))
         a0 = np.flatnonzero(keep0).astype(np.int64)
         self.core = core_gaussians(r0, m0, cfg.expand)
         self.click_point = self._click_point(cam, r0, pv.prompt)
-        c0 = mask_center(cam, r0, m0)
-        if c0 is None:
-            c0 = scene.means[a0].mean(0) if len(a0) else camera.position + camera.forward
+        c0 = pts.mean(0) if len(pts) else (scene.means[a0].mean(0) if len(a0) else camera.position + camera.forward)
         up = _up_axis(scene, camera, cfg)
         self.frame, radius, pitch0 = OrbitFrame.from_camera(camera, c0, up)
         lo, hi = cfg.pitch_range_deg
@@ -343,13 +351,13 @@ class Planner:
         view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=self.scene, subset=self.A)
         t0 = time.perf_counter()
         dp = drone_view_prompt(cam, r.alpha, r.depth, self.scene.means[self.A], self.scene.means[self.core],
-                               self.click_point, max_points=8, occlusion_margin=cfg.occlusion_margin)
+                               self.click_point, max_points=8, occlusion_margin=self.margin)
         local["plan"] = (time.perf_counter() - t0) * 1000.0
         self.clock.run("segment", local, self.seg.set_image, view, drone.memory)
         self.last_view = view
         masks, _ = self.clock.run("segment", local, self.seg.predict, dp.points, dp.labels, dp.box, dp.mask_prompt)
         mask = np.asarray(masks[0], dtype=bool)
-        keep = self.mff(self.A, cam, mask, "border", r.depth if cfg.occlusion_aware else None, local)
+        keep = self.mff(self.A, cam, mask, "border", r.depth if cfg.occlusion_aware else None, local, self.drone_expand)
         if cfg.pixel_vote:
             keep &= ~self.clock.run("filter", local, seen_outside, r.index, r.alpha, mask, self.A)
         return _Trial(cam, DronePose(center, self.radius, yaw, pitch), view, mask, keep, local)
@@ -367,10 +375,11 @@ class Planner:
 
     def _accept(self, drone: DroneState, trial: _Trial) -> None:
         cand = self.A
+        # Confirmed: projected inside an accepted drone mask (the far part of the prompt cone never is).
         means = self.scene.means[cand]
-        # Confirmed: seen (not hidden) inside an accepted drone mask.
-        inside = mask_frustum_filter(means, trial.camera, trial.mask, expand=self.cfg.expand, offscreen="drop")
-        inside &= ~hidden_behind(means, trial.camera, trial.view.depth, self.cfg.occlusion_margin)
+        inside = mask_frustum_filter(means, trial.camera, trial.mask, expand=self.drone_expand, offscreen="drop")
+        if self.cfg.confirm_visible:
+            inside &= ~hidden_behind(means, trial.camera, trial.view.depth, self.cfg.confirm_margin * self.margin)
         self.confirmed[cand[inside & trial.keep]] = True
         self.A = cand[trial.keep]
         self.any_accepted = True

@@ -46,7 +46,7 @@ def _visible(uv: np.ndarray, z: np.ndarray, depth: np.ndarray, margin: float) ->
     out = np.zeros(len(uv), dtype=bool)
     if on.any():
         s = depth[uv[on, 1].astype(int), uv[on, 0].astype(int)]
-        out[on] = (s > 0) & (z[on] <= s * (1.0 + margin))
+        out[on] = (s > 0) & (z[on] <= s + margin)
     return out
 
 
@@ -60,7 +60,7 @@ def drone_view_prompt(
     *,
     max_points: int = 8,
     n_negatives: int = 4,
-    occlusion_margin: float = 0.03,
+    occlusion_margin: float = 0.01,
 ) -> DronePrompt:
     """Prompts for the render of the candidates from a drone's ``camera``.
 
@@ -70,6 +70,7 @@ def drone_view_prompt(
         candidate_means: ``[M, 3]`` centres of the current candidates.
         core_means: ``[C, 3]`` centres of the core, the Gaussians confidently seen inside m_0.
         click_point: ``[3]`` the 3D point under the user's click, or None (a box prompt).
+        occlusion_margin: how far behind the rendered surface (world units) a point counts as hidden.
 
     Returns the box of the projected candidates (2nd-98th percentiles), positives at the projected click
     and at visible core Gaussians spread over the object, negatives at empty pixels inside the box (the

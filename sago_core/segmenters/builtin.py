@@ -28,20 +28,34 @@ class BuiltinConfig:
     Attributes:
         knn: neighbours per Gaussian in the graph.
         link_factor: a link is kept when shorter than this times the median 4th-neighbour distance.
-        color_tols: colour differences (Euclidean RGB in [0, 1]) a link may bridge, one mask each; the
-            first is returned first.
+        color_tols: colour differences (Euclidean RGB in [0, 1]) a link may bridge: the ladder of
+            granularities tried in the prompt view, plus geometry alone (no colour limit).
+        max_cut_ratio: a region counts as well cut from its surroundings when fewer links leave it than
+            this share of its inner links. The best cut colour granularity is the first mask; geometry
+            alone when none is well cut.
+        max_size_ratio: no link between splats whose largest scales differ by more than this factor.
+        max_size_factor: splats whose largest scale exceeds this factor times the median of the splats
+            under the prompt take no part in growing (coarse background beside a fine object).
+        n_masks: masks returned in the prompt view.
         min_opacity: Gaussians below it take no part in growing (floaters).
         domain_factor: in the prompt view, the grown region stays within a ball around the seeds of this
             many times the view's half-diagonal at the seeds' depth.
+        domain_start: the ball starts at this many half-diagonals and doubles while the chosen region
+            reaches its rim (small objects stay cheap in big scenes).
         seed_px: pixels around a click whose dominant Gaussians become seeds.
         mask_alpha: alpha above which the region's render counts as mask.
     """
 
     knn: int = 10
     link_factor: float = 2.0
-    color_tols: tuple[float, ...] = (0.2, 0.12, 0.3)
+    color_tols: tuple[float, ...] = (0.06, 0.09, 0.12, 0.16, 0.2, 0.25, 0.3, 0.4)
+    max_cut_ratio: float = 0.06
+    max_size_ratio: float = 2.5
+    max_size_factor: float = 2.5
+    n_masks: int = 3
     min_opacity: float = 0.05
     domain_factor: float = 1.0
+    domain_start: float = 0.25
     seed_px: int = 1
     mask_alpha: float = 0.5
 
@@ -63,11 +77,19 @@ class _Graph:
     scene_id: int
 
 
-def knn_graph(points: np.ndarray, colors: np.ndarray, k: int, link_factor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def knn_graph(
+    points: np.ndarray,
+    colors: np.ndarray,
+    k: int,
+    link_factor: float,
+    sizes: np.ndarray | None = None,
+    max_size_ratio: float = math.inf,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Links between each of ``points`` ``[G, 3]`` and its ``k`` nearest neighbours, kept when shorter
-    than ``link_factor`` x the median 4th-neighbour distance: ``(src [E], dst [E], colour diff [E])``."""
-    sizes = check_shape(points, ["G", 3], "points")
-    check_shape(colors, ["G", 3], "colors", sizes)
+    than ``link_factor`` x the median 4th-neighbour distance and, given splat ``sizes`` ``[G]``, when
+    the two sizes differ by at most ``max_size_ratio``: ``(src [E], dst [E], colour diff [E])``."""
+    dims = check_shape(points, ["G", 3], "points")
+    check_shape(colors, ["G", 3], "colors", dims)
     from scipy.spatial import cKDTree
 
     g = len(points)
@@ -82,6 +104,11 @@ def knn_graph(points: np.ndarray, colors: np.ndarray, k: int, link_factor: float
     ok = dist < link_factor * max(r4, 1e-12)
     src = np.repeat(np.arange(g), k)[ok.ravel()]
     dst = nbr.ravel()[ok.ravel()]
+    if sizes is not None and math.isfinite(max_size_ratio):
+        # A coarse background splat beside the fine ones of an object: a scale seam, not a link.
+        ratio = sizes[src] / np.maximum(sizes[dst], 1e-12)
+        keep = (ratio <= max_size_ratio) & (ratio >= 1.0 / max_size_ratio)
+        src, dst = src[keep], dst[keep]
     cdiff = np.linalg.norm(colors[src] - colors[dst], axis=1).astype(np.float32)
     return src.astype(np.int64), dst.astype(np.int64), cdiff
 
@@ -97,6 +124,15 @@ def components(n_nodes: int, src: np.ndarray, dst: np.ndarray, allowed: np.ndarr
     _, comp = connected_components(adj, directed=False)
     comp[blocked] = -1
     return comp
+
+
+def cut_ratio(src: np.ndarray, dst: np.ndarray, region: np.ndarray) -> float:
+    """Links leaving ``region`` ``[G]`` bool per link inside it, over the links ``src``/``dst`` ``[E]``
+    (colour ignored): small for a whole object touching others at a contact, large for a texture patch
+    cut out of its object."""
+    a, b = region[src], region[dst]
+    inner = int(np.count_nonzero(a & b))
+    return float((np.count_nonzero(a) + np.count_nonzero(b) - 2 * inner) / max(inner, 1))
 
 
 def grow(comp: np.ndarray, seeds: np.ndarray) -> np.ndarray:
@@ -163,47 +199,105 @@ class BuiltinSegmenter:
         pos_ids = self._ids_at(pts[labs == 1])
         neg_ids = self._ids_at(pts[labs == 0])
         mem = self.memory
-        remembered = mem is not None and len(mem.inside) > 0
+        if mem is not None and len(mem.inside) > 0:
+            return self._drone_view()
         seed_sets: list[np.ndarray] = []
-        if remembered:
-            seed_sets.append(np.union1d(mem.inside, pos_ids) if len(pos_ids) else mem.inside)
-        elif len(pos_ids):
+        if len(pos_ids):
             seed_sets.append(pos_ids)
         elif box is not None:
             seed_sets.extend(self._box_seeds(np.asarray(box, dtype=np.float64)))
         if not seed_sets:
             empty = np.zeros((1, h, w), dtype=bool)
             return empty, np.zeros(1)
-        domain = self._domain(np.concatenate(seed_sets), remembered, box)
+        # Grow in a small ball around the seeds first; widen it while the chosen region reaches its rim.
+        radius = cfg.domain_start
+        while True:
+            domain, centre, r_world = self._domain(np.concatenate(seed_sets), radius)
+            graph, results = self._regions_in(domain, seed_sets, neg_ids)
+            if not results:
+                return np.zeros((1, h, w), dtype=bool), np.zeros(1)
+            order, scores = self._rank(graph, results, box)
+            far = np.sqrt(((scene.means[graph.nodes[results[order[0]][0]]] - centre) ** 2).sum(1).max())
+            if far < 0.85 * r_world or radius >= cfg.domain_factor:
+                break
+            radius = min(2 * radius, cfg.domain_factor)
+        picked = []
+        for i in order[: cfg.n_masks]:
+            region = graph.nodes[results[i][0]]
+            picked.append((self._silhouette(region), region, scores[i]))
+        self._regions = [(m, reg) for m, reg, _ in picked]
+        return np.stack([m for m, _, _ in picked]), np.array([sc for _, _, sc in picked])
+
+    def _regions_in(self, domain: np.ndarray, seed_sets: list[np.ndarray], neg_ids: np.ndarray):
+        """The graph over ``domain`` and the distinct regions grown from each seed set at each colour
+        tolerance (then geometry alone): ``[(region [G] bool, cut ratio, coloured?)]``."""
+        cfg, scene = self.cfg, self.view.scene
         graph = self._graph_for(domain)
         local = np.full(scene.n, -1, np.int64)
         local[graph.nodes] = np.arange(len(graph.nodes))
         in_domain = np.zeros(len(graph.nodes), dtype=bool)
         in_domain[local[domain][local[domain] >= 0]] = True
         blocked = ~in_domain
-        for ids in (neg_ids, mem.outside if mem is not None else np.zeros(0, np.int64)):
-            loc = local[ids]
-            blocked[loc[loc >= 0]] = True
+        loc = local[neg_ids]
+        blocked[loc[loc >= 0]] = True
+        if math.isfinite(cfg.max_size_factor):
+            # Splats much coarser than those under the prompt are background (a table's, a wall's).
+            size = scene.log_scales[graph.nodes].max(axis=1)
+            seeds_all = local[np.concatenate(seed_sets)]
+            ref = float(np.median(size[seeds_all[seeds_all >= 0]]))
+            blocked |= size > ref + math.log(cfg.max_size_factor)
         results = []
         seen: set[tuple[int, int]] = set()
-        # Drone views ask for one mask (like SAM's multimask_output=False); the prompt view gets several.
-        for tol in cfg.color_tols if not remembered else cfg.color_tols[:1]:
-            comp = components(len(graph.nodes), graph.src, graph.dst, graph.cdiff < tol, blocked)
+        n_nodes = len(graph.nodes)
+        free = ~blocked[graph.src] & ~blocked[graph.dst]
+        free_src, free_dst = graph.src[free], graph.dst[free]
+        for tol in (*cfg.color_tols, math.inf):
+            allowed = graph.cdiff < tol if math.isfinite(tol) else np.ones(len(graph.src), dtype=bool)
+            comp = components(n_nodes, graph.src, graph.dst, allowed, blocked)
             for seeds in seed_sets:
                 loc = local[seeds]
-                region = graph.nodes[grow(comp, loc[loc >= 0])]
-                key = (len(region), int(region.sum()))
-                if not len(region) or key in seen:
+                reg = grow(comp, loc[loc >= 0])
+                key = (int(reg.sum()), int(np.flatnonzero(reg).sum()))
+                if not key[0] or key in seen:
                     continue
                 seen.add(key)
-                mask = self._silhouette(region)
-                results.append((mask, region, self._score(mask, box)))
-        if not results:
-            return np.zeros((1, h, w), dtype=bool), np.zeros(1)
-        if box is not None and not remembered:
-            results.sort(key=lambda t: -t[2])
-        self._regions = [(m, reg) for m, reg, _ in results]
-        return np.stack([m for m, _, _ in results]), np.array([s for _, _, s in results])
+                results.append((reg, cut_ratio(free_src, free_dst, reg), math.isfinite(tol)))
+        return graph, results
+
+    def _rank(self, graph: _Graph, results: list, box: np.ndarray | None) -> tuple[list[int], list[float]]:
+        """Order of ``results`` (best first) and their scores."""
+        cfg, v = self.cfg, self.view
+        if box is not None:
+            # A box: the region whose visible pixels fill the box and stay inside it, best cut first.
+            member = np.zeros(v.scene.n + 1, dtype=bool)
+            scores = []
+            for reg, phi, _ in results:
+                ids = graph.nodes[reg]
+                member[ids] = True
+                scores.append(self._box_score(member[v.index], box) * (1.0 - min(phi, 1.0)))
+                member[ids] = False
+            return sorted(range(len(results)), key=lambda i: -scores[i]), scores
+        # The granularity best cut from its surroundings (fewest links leaving it per inner link): a whole
+        # object rather than a texture patch. Geometry alone (no colour) only when no colour granularity
+        # is well cut: it reaches everything touching.
+        coloured = [i for i, r in enumerate(results) if r[2]]
+        best = min(coloured, key=lambda i: results[i][1]) if coloured else None
+        if best is None or results[best][1] > cfg.max_cut_ratio:
+            best = next((i for i, r in enumerate(results) if not r[2]), best)
+        order = [best] + sorted((i for i in range(len(results)) if i != best), key=lambda i: results[i][1])
+        return order, [1.0 - min(r[1], 1.0) for r in results]
+
+    def _drone_view(self) -> tuple[np.ndarray, np.ndarray]:
+        """A drone view: the remembered region's Gaussians where they are visible (one mask)."""
+        v, mem = self.view, self.memory
+        scene = v.scene
+        region = mem.inside if v.subset is None else np.intersect1d(mem.inside, v.subset, assume_unique=True)
+        member = np.zeros(scene.n + 1, dtype=bool)
+        member[region] = True
+        mask = member[v.index] & (v.alpha > 0.3)
+        mask = ~dilate_mask(~dilate_mask(mask, 1), 1)  # close pinholes between splats
+        self._regions = [(mask, region)]
+        return mask[None], np.ones(1)
 
     # -- pieces ----------------------------------------------------------------------------------------
     def _ids_at(self, uv: np.ndarray) -> np.ndarray:
@@ -221,32 +315,29 @@ class BuiltinSegmenter:
         return np.unique(np.concatenate(out)).astype(np.int64) if out else np.zeros(0, np.int64)
 
     def _box_seeds(self, box: np.ndarray) -> list[np.ndarray]:
-        """Seed sets on a 3x3 grid over the box's inner part: each may start a different object."""
+        """Seed sets on a 5x5 grid over the box: each may start a different object."""
         x0, y0, x1, y1 = box
         sets = []
-        for fy in (0.5, 0.3, 0.7):
-            for fx in (0.5, 0.3, 0.7):
+        for fy in (0.5, 0.3, 0.7, 0.15, 0.85):
+            for fx in (0.5, 0.3, 0.7, 0.15, 0.85):
                 ids = self._ids_at(np.array([[x0 + fx * (x1 - x0), y0 + fy * (y1 - y0)]]))
                 if len(ids):
                     sets.append(ids)
         return sets
 
-    def _domain(self, seeds: np.ndarray, remembered: bool, box: np.ndarray | None) -> np.ndarray:
-        """Scene positions that may join the region: the rendered Gaussians, opaque enough; in a prompt
-        view also within a ball around the seeds sized by the view at their depth."""
+    def _domain(self, seeds: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Scene positions that may join the region: the rendered Gaussians, opaque enough, within a ball
+        around the seeds of ``radius`` x the view's half-diagonal at their depth; with the ball's centre
+        ``[3]`` and radius in world units."""
         v, cfg, scene = self.view, self.cfg, self.view.scene
         dom = np.arange(scene.n) if v.subset is None else np.asarray(v.subset, dtype=np.int64)
         dom = dom[scene.opacity_logits[dom] > math.log(cfg.min_opacity / (1 - cfg.min_opacity))]
-        if remembered:
-            return dom
         cam = v.camera
         c = np.median(scene.means[seeds], axis=0)
         z = float(cam.to_camera(c[None])[0, 2])
-        half = 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * max(z, 1e-6)
-        if box is not None:
-            half = min(half, 0.5 * math.hypot((box[2] - box[0]) / cam.fx, (box[3] - box[1]) / cam.fy) * max(z, 1e-6) * 1.5)
+        r = radius * 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * max(z, 1e-6)
         d2 = ((scene.means[dom] - c) ** 2).sum(1)
-        return dom[d2 <= (cfg.domain_factor * half) ** 2]
+        return dom[d2 <= r * r], c, r
 
     def _graph_for(self, domain: np.ndarray) -> _Graph:
         """The kNN graph over a node set holding ``domain`` (reused when the cached one already holds it)."""
@@ -258,7 +349,9 @@ class BuiltinSegmenter:
             if member[domain].all():
                 return g
         nodes = np.unique(domain)
-        src, dst, cdiff = knn_graph(scene.means[nodes], scene.base_colors[nodes], self.cfg.knn, self.cfg.link_factor)
+        size = np.exp(scene.log_scales[nodes].max(axis=1))
+        src, dst, cdiff = knn_graph(scene.means[nodes], scene.base_colors[nodes], self.cfg.knn, self.cfg.link_factor,
+                                    size, self.cfg.max_size_ratio)
         self._graph = _Graph(nodes, src, dst, cdiff, id(scene))
         return self._graph
 
@@ -273,16 +366,14 @@ class BuiltinSegmenter:
         return (r.alpha > self.cfg.mask_alpha) | member[v.index]
 
     @staticmethod
-    def _score(mask: np.ndarray, box: np.ndarray | None) -> float:
-        """How well a mask answers a box: IoU of its bounding box with the box (1 without a box)."""
-        if box is None:
-            return 1.0
-        ys, xs = np.nonzero(mask)
-        if not len(xs):
+    def _box_score(mask: np.ndarray, box: np.ndarray) -> float:
+        """How well a visible mask ``[H, W]`` answers a box: the share of the box it fills times the share
+        of it inside the box."""
+        h, w = mask.shape
+        x0, y0 = max(int(box[0]), 0), max(int(box[1]), 0)
+        x1, y1 = min(int(math.ceil(box[2])), w), min(int(math.ceil(box[3])), h)
+        inside = float(mask[y0:y1, x0:x1].sum())
+        total = float(mask.sum())
+        if total == 0 or x1 <= x0 or y1 <= y0:
             return 0.0
-        mb = np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], dtype=np.float64)
-        ix = max(0.0, min(mb[2], box[2]) - max(mb[0], box[0]))
-        iy = max(0.0, min(mb[3], box[3]) - max(mb[1], box[1]))
-        inter = ix * iy
-        union = (mb[2] - mb[0]) * (mb[3] - mb[1]) + (box[2] - box[0]) * (box[3] - box[1]) - inter
-        return inter / max(union, 1e-9)
+        return inside / ((x1 - x0) * (y1 - y0)) * inside / total
