@@ -43,6 +43,7 @@ class BuiltinConfig:
         domain_start: the ball starts at this many half-diagonals and doubles while the chosen region
             reaches its rim (small objects stay cheap in big scenes).
         seed_px: pixels around a click whose dominant Gaussians become seeds.
+        seed_neighbours: the splats nearest the seeds' centre (among those that may grow) join them.
         mask_alpha: alpha above which the region's render counts as mask.
     """
 
@@ -57,6 +58,7 @@ class BuiltinConfig:
     domain_factor: float = 1.0
     domain_start: float = 0.25
     seed_px: int = 1
+    seed_neighbours: int = 8
     mask_alpha: float = 0.5
 
 
@@ -231,6 +233,8 @@ class BuiltinSegmenter:
     def _regions_in(self, domain: np.ndarray, seed_sets: list[np.ndarray], neg_ids: np.ndarray):
         """The graph over ``domain`` and the distinct regions grown from each seed set at each colour
         tolerance (then geometry alone): ``[(region [G] bool, cut ratio, coloured?)]``."""
+        from scipy.spatial import cKDTree
+
         cfg, scene = self.cfg, self.view.scene
         graph = self._graph_for(domain)
         local = np.full(scene.n, -1, np.int64)
@@ -242,10 +246,23 @@ class BuiltinSegmenter:
         blocked[loc[loc >= 0]] = True
         if math.isfinite(cfg.max_size_factor):
             # Splats much coarser than those under the prompt are background (a table's, a wall's).
+            # The reference is the splats around the prompt, not the one under it (often a big one).
             size = scene.log_scales[graph.nodes].max(axis=1)
-            seeds_all = local[np.concatenate(seed_sets)]
-            ref = float(np.median(size[seeds_all[seeds_all >= 0]]))
+            centre = np.median(scene.means[np.concatenate(seed_sets)], axis=0)
+            _, near = cKDTree(scene.means[graph.nodes]).query(centre, k=min(64, len(graph.nodes)))
+            ref = float(np.median(size[np.atleast_1d(near)]))
             blocked |= size > ref + math.log(cfg.max_size_factor)
+        # Seeds are the splats nearest the prompted point that may grow (the one under the pixel may be
+        # a big blocked one).
+        open_nodes = np.flatnonzero(~blocked)
+        if not len(open_nodes):
+            return graph, []
+        tree = cKDTree(scene.means[graph.nodes[open_nodes]])
+        seed_locals = []
+        for seeds in seed_sets:
+            _, near = tree.query(np.median(scene.means[seeds], axis=0), k=min(cfg.seed_neighbours, len(open_nodes)))
+            loc = local[seeds]
+            seed_locals.append(np.union1d(loc[loc >= 0], open_nodes[np.atleast_1d(near)]))
         results = []
         seen: set[tuple[int, int]] = set()
         n_nodes = len(graph.nodes)
@@ -254,9 +271,8 @@ class BuiltinSegmenter:
         for tol in (*cfg.color_tols, math.inf):
             allowed = graph.cdiff < tol if math.isfinite(tol) else np.ones(len(graph.src), dtype=bool)
             comp = components(n_nodes, graph.src, graph.dst, allowed, blocked)
-            for seeds in seed_sets:
-                loc = local[seeds]
-                reg = grow(comp, loc[loc >= 0])
+            for loc in seed_locals:
+                reg = grow(comp, loc)
                 key = (int(reg.sum()), int(np.flatnonzero(reg).sum()))
                 if not key[0] or key in seen:
                     continue
