@@ -117,8 +117,15 @@ def screen_point(app, page, client, point: np.ndarray) -> tuple[float, float]:
     cam = app._client_camera(client)
     uv, z = cam.project(np.asarray(point, dtype=np.float64)[None])
     assert z[0] > 0 and 0 <= uv[0, 0] < cam.width and 0 <= uv[0, 1] < cam.height, "point not on screen"
-    box = page.locator("canvas").first.bounding_box()
+    box = canvas_box(page)
     return box["x"] + uv[0, 0] * box["width"] / cam.width, box["y"] + uv[0, 1] * box["height"] / cam.height
+
+
+def canvas_box(page) -> dict:
+    """The 3D canvas on the page (asked once per page: each query waits for a software-rendered frame)."""
+    if not hasattr(page, "_sago_canvas"):
+        page._sago_canvas = page.locator("canvas").first.bounding_box()
+    return page._sago_canvas
 
 
 def object_center(demo, name: str) -> tuple[int, np.ndarray]:
@@ -164,9 +171,8 @@ def test_click_segment_drag_duplicate_delete_undo_export(app, tab, demo, tmp_pat
     x1, y1 = screen_point(app, page, client, grab + 0.15 * axis)
     page.mouse.move(x0, y0)
     page.mouse.down()
-    for t in np.linspace(0, 1, 12):
+    for t in np.linspace(0.25, 1, 4):  # each move costs a software-rendered frame
         page.mouse.move(x0 + t * (x1 - x0), y0 + t * (y1 - y0))
-        time.sleep(0.05)
     page.mouse.up()
     moved = wait_for(lambda: app.session.state.object(job.object_id).pose is not start_pose and app.session.state.object(job.object_id), 15, "the drag to commit")
     shift = moved.pose.translation - start_pose.translation
@@ -210,7 +216,7 @@ def test_box_prompt(app, tab, demo):
     uv, _ = cam.project(pts.astype(np.float64))
     lo, hi = np.percentile(uv, 1, axis=0), np.percentile(uv, 99, axis=0)
     pad = 0.08 * (hi - lo)
-    box = page.locator("canvas").first.bounding_box()
+    box = canvas_box(page)
     sx, sy = box["width"] / cam.width, box["height"] / cam.height
     (x0, y0), (x1, y1) = (lo - pad) * [sx, sy], (hi + pad) * [sx, sy]
     page.keyboard.down("Shift")
