@@ -277,8 +277,7 @@ class Planner:
         self.theta0 = float(np.clip(math.degrees(pitch0), lo, hi))
         self.radius, self.c0 = radius, c0
         self.A = a0
-        self.confirmed = np.zeros(scene.n, dtype=bool)
-        self.any_accepted = False
+        self.accepted: list[_Trial] = []
         self.emit(
             Step("prompt", 0.0, math.degrees(pitch0), True, scene.n - len(a0), len(a0), 1.0, cam, mask=m0,
                  thumbnail=_thumb(r0.rgb), timings_ms=dict(local), candidates=a0)
@@ -293,8 +292,8 @@ class Planner:
         elif cfg.planner == "ring":
             self._run_ring(drones)
         selected = self.A
-        if cfg.confirm and self.any_accepted:
-            selected = selected[self.confirmed[selected]]
+        if cfg.confirm and self.accepted and not self.cancelled:
+            selected = selected[self._confirmed()]
         total = (time.perf_counter() - t_start) * 1000.0
         timings = dict(self.clock.totals)
         timings["plan"] = max(total - sum(timings.values()), 0.0)
@@ -374,18 +373,25 @@ class Planner:
         return value >= (self.cfg.coverage_min if self.cfg.check == "coverage" else self.cfg.sigma)
 
     def _accept(self, drone: DroneState, trial: _Trial) -> None:
-        cand = self.A
-        # Confirmed: projected inside an accepted drone mask (the far part of the prompt cone never is).
-        means = self.scene.means[cand]
-        inside = mask_frustum_filter(means, trial.camera, trial.mask, expand=self.drone_expand, offscreen="drop")
-        if self.cfg.confirm_visible:
-            inside &= ~hidden_behind(means, trial.camera, trial.view.depth, self.cfg.confirm_margin * self.margin)
-        self.confirmed[cand[inside & trial.keep]] = True
-        self.A = cand[trial.keep]
-        self.any_accepted = True
+        self.A = self.A[trial.keep]
+        self.accepted.append(trial)
         if self.last_view is not trial.view:  # a model segmenter re-encodes: only when needed
             self.seg.set_image(trial.view, drone.memory)
         self.seg.remember(drone.memory, trial.mask)
+
+    def _confirmed(self) -> np.ndarray:
+        """``[M]`` bool over the final candidates: projected inside some accepted drone mask (the far part
+        of the prompt cone never is) and, with ``confirm_visible``, not hidden there. Visibility is judged
+        on a render of the final candidates: an occluder pruned later no longer hides anything."""
+        means = self.scene.means[self.A]
+        out = np.zeros(len(self.A), dtype=bool)
+        for trial in self.accepted:
+            inside = mask_frustum_filter(means, trial.camera, trial.mask, expand=self.drone_expand, offscreen="drop")
+            if self.cfg.confirm_visible:
+                depth = self.render(trial.camera, self.A, trial.timings).depth
+                inside &= ~hidden_behind(means, trial.camera, depth, self.cfg.confirm_margin * self.margin)
+            out |= inside
+        return out
 
     def _record(self, drone: DroneState, trial: _Trial, accepted: bool) -> None:
         self.emit(
