@@ -6,6 +6,7 @@ backends that need them.
 
 from .cameras import Camera, OrbitFrame, look_at, orbit_camera
 from .errors import CameraError, ModelError, PromptError, SagoError, SceneFormatError
+from .plan import SegmentConfig, segment
 from .prompts import Prompt
 from .scene.model import GaussianScene
 
@@ -19,6 +20,8 @@ __all__ = [
     "PromptError",
     "SagoError",
     "SceneFormatError",
+    "SegmentConfig",
     "look_at",
     "orbit_camera",
+    "segment",
 ]

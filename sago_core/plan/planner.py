@@ -270,7 +270,9 @@ class Planner:
         a0 = np.flatnonzero(keep0).astype(np.int64)
         self.core = core_gaussians(r0, m0, cfg.expand)
         self.click_point = self._click_point(cam, r0, pv.prompt)
-        c0 = pts.mean(0) if len(pts) else (scene.means[a0].mean(0) if len(a0) else camera.position + camera.forward)
+        c0 = mask_center(cam, r0, m0)
+        if c0 is None:  # no masked pixel has depth: fall back on the candidates
+            c0 = scene.means[a0].mean(0) if len(a0) else camera.position + camera.forward
         up = _up_axis(scene, camera, cfg)
         self.frame, radius, pitch0 = OrbitFrame.from_camera(camera, c0, up)
         lo, hi = cfg.pitch_range_deg
