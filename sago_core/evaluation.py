@@ -37,7 +37,7 @@ def default_variants(ablations: bool) -> list[Variant]:
     out = [Variant("sago (built-in)", base)]
     if not ablations:
         return out
-    paper = base.with_(check="miou", sigma=0.95, occlusion_aware=False, confirm=False)
+    paper = base.with_(check="miou", sigma=0.95, occlusion_aware=False, confirm=False, pixel_vote=False, drone_expand=None)
     out += [
         Variant("no NBV (prompt view only)", base.with_(planner="none")),
         Variant("fixed ring ±45/90/135° @30° (SAGO-Web)", base.with_(planner="ring")),
@@ -48,6 +48,9 @@ def default_variants(ablations: bool) -> list[Variant]:
         Variant("check mIoU, σ = 0.90", base.with_(check="miou", sigma=0.90)),
         Variant("occlusion-aware pruning off", base.with_(occlusion_aware=False)),
         Variant("confirmation by a drone off", base.with_(confirm=False)),
+        Variant("visible confirmation off (any projection confirms)", base.with_(confirm_visible=False)),
+        Variant("pixel vote off", base.with_(pixel_vote=False)),
+        Variant("e = 3 in drone views too (paper)", base.with_(drone_expand=None)),
         Variant("3D growing, no drones", base, method="grow3d"),
         Variant("perfect masks (labels)", base, segmenter="oracle"),
         Variant("perfect masks, paper literal (mIoU≥0.95)", paper, segmenter="oracle"),
