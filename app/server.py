@@ -259,7 +259,7 @@ class SagoApp:
         g["mff"].on_update(user(lambda: s.update_settings(cid, mff=g["mff"].value)))
         g["expand"].on_update(user(lambda: s.update_settings(cid, expand=int(g["expand"].value))))
         g["cancel"].on_click(user(lambda: s.cancel(cid)))
-        g["pick"].on_click(user(lambda: s.resegment(cid, mask_index=int(g["pick"].value) - 1, listener=self._listener(tab))))
+        g["pick"].on_click(user(lambda: self._restart(tab, mask_index=int(g["pick"].value) - 1)))
         g["objects"].on_update(user(lambda: self._select(tab, _id_of(g["objects"].value))))
         g["rename"].on_click(user(lambda: self._on_selected(tab, lambda oid: s.rename(oid, g["name"].value))))
         g["visible"].on_update(user(lambda: self._on_selected(tab, lambda oid: s.set_visible(oid, g["visible"].value))))
@@ -376,12 +376,21 @@ class SagoApp:
         self._guarded(tab, lambda: self._start(tab, camera, Prompt(box=box)))
 
     def _start(self, tab: _Tab, camera: Camera, prompt: Prompt) -> None:
-        self._clear_overlays(tab)
-        self.session.segment(tab.client.client_id, camera, prompt, listener=self._listener(tab))
+        self._launch(tab, lambda: self.session.segment(tab.client.client_id, camera, prompt, listener=self._listener(tab)))
 
     def _restart(self, tab: _Tab, **kw: Any) -> None:
+        self._launch(tab, lambda: self.session.resegment(tab.client.client_id, listener=self._listener(tab), **kw))
+
+    def _launch(self, tab: _Tab, start) -> None:
+        """Clears the tab's overlays and starts a job; the panel says it runs before the job can end."""
         self._clear_overlays(tab)
-        self.session.resegment(tab.client.client_id, listener=self._listener(tab), **kw)
+        g = tab.gui
+        g["cancel"].disabled, g["status"].content = False, "Segmenting: rendering the prompt view..."
+        try:
+            start()
+        except Exception:
+            g["cancel"].disabled, g["status"].content = True, "Click an object to cut it out."
+            raise
 
     # -- live overlays ---------------------------------------------------------------------------------
     def _listener(self, tab: _Tab) -> JobListener:
@@ -392,11 +401,7 @@ class SagoApp:
             return self.session.client(cid).job is job
 
         def on_masks(job: SegmentJob) -> None:
-            if not current(job):
-                return
-            g["cancel"].disabled = False
-            g["status"].content = f"Segmenting: {len(job.masks)} prompt-view mask(s), using mask {job.mask_index + 1}."
-            if job.prompt_rgb is not None:
+            if current(job) and job.prompt_rgb is not None:
                 g["masks"].image = candidate_strip(job.prompt_rgb, job.masks, job.mask_index)
                 g["masks"].visible = True
                 g["pick"].options = tuple(str(i + 1) for i in range(len(job.masks)))
@@ -464,6 +469,9 @@ class SagoApp:
         if step.drone == "prompt":
             cand = step.candidates if step.candidates is not None and len(step.candidates) else slice(None)
             tab.orbit_center = job.view.scene.means[cand].mean(0)
+            if step.mask is not None and step.thumbnail is not None:  # m_0 now; every candidate at the end
+                tab.gui["masks"].image = candidate_strip(step.thumbnail, step.mask[None], 0)
+                tab.gui["masks"].visible = True
         elif step.accepted:
             path = tab.paths.setdefault(step.drone, [job.camera.position])
             path.append(position)

@@ -118,8 +118,9 @@ class SegmentJob:
     """One segmentation run of one client (running in its own worker thread).
 
     Attributes:
-        masks: ``[C, H, W]`` bool prompt-view candidates once computed; ``mask_index`` the one used
-            (asked for, or 0: the segmenter's best).
+        masks: ``[C, H, W]`` bool prompt-view candidates (granularities, best first) in ``camera``'s
+            pixels, once known; ``mask_index`` the one used (0 unless one was picked).
+        prompt_rgb: ``[h, w, 3]`` uint8 render of the prompt view, once known.
         steps: the views tried so far (the drones' flights), appended live.
         view: the scene as it was drawn when the job started (what it segments).
         status: "queued", "running", "done", "cancelled" or "failed" (then ``error`` says why).
@@ -136,7 +137,6 @@ class SegmentJob:
     cancel: threading.Event = field(default_factory=threading.Event)
     done: threading.Event = field(default_factory=threading.Event)
     masks: np.ndarray | None = None
-    scores: np.ndarray | None = None
     prompt_rgb: np.ndarray | None = None
     steps: list[Step] = field(default_factory=list)
     view: SceneView | None = None
@@ -155,8 +155,9 @@ class SegmentJob:
 class JobListener:
     """What the app hears from a running job; every callback runs in the job's worker thread.
 
-    ``on_masks(job)`` once the prompt-view candidates exist, ``on_step(job, step)`` after every view
-    (``step.candidates`` are positions into ``job.view.scene``), ``on_done(job)``.
+    ``on_step(job, step)`` after every view (``step.candidates`` are positions into
+    ``job.view.scene``), ``on_masks(job)`` once the prompt-view candidates are in ``job.masks`` (when
+    the planner returns, also after a cancel), ``on_done(job)`` last.
     """
 
     on_masks: Callable[[SegmentJob], None] = lambda job: None
@@ -229,12 +230,6 @@ def _default_segment(*args, **kwargs) -> Segmentation:
     return segment(*args, **kwargs)
 
 
-def _default_masks(*args, **kwargs):
-    from .plan import prompt_view_masks
-
-    return prompt_view_masks(*args, **kwargs)
-
-
 def _default_config(settings: SegmentSettings, up: np.ndarray | None) -> Any:
     from .plan import SegmentConfig
 
@@ -244,8 +239,8 @@ def _default_config(settings: SegmentSettings, up: np.ndarray | None) -> Any:
 class Session:
     """One scene being edited by any number of clients. All public methods are thread-safe.
 
-    ``segment_fn``, ``masks_fn`` and ``config_fn`` default to ``sago_core.plan``'s ``segment``,
-    ``prompt_view_masks`` and ``SegmentConfig``; tests pass fakes. ``segmenters`` maps a name to a
+    ``segment_fn`` and ``config_fn`` default to ``sago_core.plan``'s ``segment`` and ``SegmentConfig``;
+    tests pass fakes. ``segmenters`` maps a name to a
     loaded 2D segmenter (``"built-in"`` -> None lets the planner use its own). ``up`` ``[3]`` is the
     scene's world up axis when known (None: the planner estimates it).
     """
@@ -256,12 +251,11 @@ class Session:
         *,
         segmenters: dict[str, Any] | None = None,
         segment_fn: Callable[..., Segmentation] = _default_segment,
-        masks_fn: Callable[..., tuple[np.ndarray, np.ndarray, Any]] = _default_masks,
         config_fn: Callable[[SegmentSettings, np.ndarray | None], Any] = _default_config,
         up: np.ndarray | None = None,
     ) -> None:
         self._lock = threading.RLock()
-        self._segment_fn, self._masks_fn, self._config_fn = segment_fn, masks_fn, config_fn
+        self._segment_fn, self._config_fn = segment_fn, config_fn
         self.segmenters: dict[str, Any] = {BUILTIN: None, **(segmenters or {})}
         # A model segmenter keeps per-image state between set_image and predict: one run at a time each.
         self._segmenter_locks = {name: threading.Lock() for name in self.segmenters}
@@ -483,12 +477,15 @@ class Session:
         *,
         listener: JobListener | None = None,
         mask_index: int | None = None,
+        masks: np.ndarray | None = None,
+        prompt_rgb: np.ndarray | None = None,
     ) -> SegmentJob:
         """Starts a 3D segmentation in a worker thread and returns its job at once.
 
         The client's running job is cancelled first. With the client's mode "add"/"subtract", the
         result refines the client's selected object; else it becomes a new object. ``mask_index`` picks
-        a prompt-view candidate (default: the segmenter's best).
+        one of ``masks`` ``[C, H, W]`` (an earlier job's candidates for this view) as m_0 instead of the
+        segmenter's best.
         """
         prompt.check_inside(camera)
         with self._lock:
@@ -497,7 +494,7 @@ class Session:
             if client.settings.mode != "new" and target is None:
                 raise EditError(f"mode {client.settings.mode!r} needs a selected object")
             previous = client.job
-            job = SegmentJob(self._next_job, client_id, camera, prompt, client.settings, target, mask_index)
+            job = SegmentJob(self._next_job, client_id, camera, prompt, client.settings, target, mask_index, masks=masks, prompt_rgb=prompt_rgb)
             self._next_job += 1
             client.job = job
         if previous is not None:
@@ -524,7 +521,13 @@ class Session:
                 client = self.client(client_id)
                 if last.target is not None:
                     client.selected = last.target
-        return self.segment(client_id, last.camera, prompt, listener=listener, mask_index=mask_index)
+        if mask_index is not None:
+            if last.masks is None:
+                raise EditError("the last prompt has no candidate masks to pick from")
+            if not 0 <= mask_index < len(last.masks):
+                raise EditError(f"mask {mask_index + 1} does not exist; the last prompt has {len(last.masks)}")
+            return self.segment(client_id, last.camera, prompt, listener=listener, mask_index=mask_index, masks=last.masks, prompt_rgb=last.prompt_rgb)
+        return self.segment(client_id, last.camera, prompt, listener=listener)
 
     def _run(self, job: SegmentJob, previous: SegmentJob | None, listener: JobListener) -> None:
         start = time.perf_counter()
@@ -539,23 +542,15 @@ class Session:
             name = job.settings.segmenter
             config = self._config_fn(job.settings, self.up)
             segmenter = self.segmenters[name]
+            picked = job.mask_index is not None
+
+            def on_step(step: Step) -> None:
+                job.steps.append(step)
+                if step.drone == "prompt" and job.prompt_rgb is None:
+                    job.prompt_rgb = step.thumbnail
+                listener.on_step(job, step)
+
             with self._segmenter_locks[name]:
-                masks, scores, render = self._masks_fn(view.scene, job.camera, job.prompt, config, segmenter)
-                job.masks, job.scores = np.asarray(masks, dtype=bool), np.asarray(scores)
-                job.prompt_rgb = getattr(render, "rgb", None)
-                if len(job.masks) == 0:
-                    raise PromptError("the segmenter found no object at the prompt")
-                picked = job.mask_index is not None
-                job.mask_index = int(np.clip(job.mask_index, 0, len(job.masks) - 1)) if picked else 0
-                listener.on_masks(job)
-                if job.cancel.is_set():
-                    job.status = "cancelled"
-                    return
-
-                def on_step(step: Step) -> None:
-                    job.steps.append(step)
-                    listener.on_step(job, step)
-
                 result = self._segment_fn(
                     view.scene,
                     job.camera,
@@ -564,11 +559,15 @@ class Session:
                     segmenter=segmenter,
                     on_step=on_step,
                     cancel=job.cancel,
-                    # Unpicked: the planner runs its own prompt view (the built-in segmenter keeps the
-                    # click's 3D cues from it; an m_0 handed in arrives without them).
+                    # Unpicked, the planner cuts the prompt view itself (the built-in segmenter keeps
+                    # the click's 3D region from it; an m_0 handed in arrives without it).
                     prompt_mask=job.masks[job.mask_index] if picked else None,
                 )
             job.result = result
+            if job.masks is None:
+                job.masks = np.asarray(result.prompt_masks, dtype=bool)
+            job.mask_index = job.mask_index if picked else 0
+            listener.on_masks(job)
             if result.cancelled or job.cancel.is_set():
                 job.status = "cancelled"
                 return

@@ -55,17 +55,14 @@ class FakePlanner:
         self.views_after_cancel = 0
         self.prompt_masks: list[np.ndarray | None] = []
 
-    def masks(self, scene, camera, prompt, config, segmenter):
-        h, w = camera.height, camera.width
-        masks = np.ones((2, h, w), bool)
-        masks[1, :, : w // 2] = False
-        return masks, np.array([0.9, 0.5]), None
-
     def segment(self, scene, camera, prompt, config, *, segmenter, on_step, cancel, prompt_mask):
         self.calls += 1
         self.prompt_masks.append(prompt_mask)
-        if prompt_mask is None:
-            prompt_mask = np.ones((camera.height, camera.width), bool)
+        h, w = camera.height, camera.width
+        candidates = np.ones((2, h, w), bool)
+        candidates[1, :, : w // 2] = False
+        if prompt_mask is not None:
+            candidates = prompt_mask[None]
         uv, depth = camera.project(scene.means)
         pos = prompt.points[prompt.labels == 1]
         target = pos[0] if len(pos) else prompt.box.reshape(2, 2).mean(0)
@@ -75,10 +72,12 @@ class FakePlanner:
         selected = np.flatnonzero(np.linalg.norm(scene.means - center, axis=1) < 0.85)
         for neg in prompt.points[prompt.labels == 0]:
             selected = selected[np.linalg.norm(uv[selected] - neg, axis=1) > 15]
-        steps = []
+        steps = [Step("prompt", 0.0, 0.0, True, 0, len(selected), 1.0, camera, mask=candidates[0],
+                      thumbnail=np.zeros((h, w, 3), np.uint8), candidates=selected)]
+        on_step(steps[0])
         for i in range(self.steps):
             if cancel.is_set():
-                return Segmentation(selected, scene.n, prompt_mask, prompt_mask[None], steps, {}, cancelled=True)
+                return Segmentation(selected, scene.n, candidates[0], candidates, steps, {}, cancelled=True)
             time.sleep(self.delay)
             step = Step("cw" if i % 2 else "ccw", 30.0 * i, 0.0, True, 0, len(selected), 1.0, camera,
                         coverage=(i + 1) / self.steps, candidates=selected)
@@ -86,13 +85,13 @@ class FakePlanner:
             on_step(step)
             if cancel.is_set():
                 self.views_after_cancel += 1
-        return Segmentation(selected, scene.n, prompt_mask, prompt_mask[None], steps, {}, cancelled=False)
+        return Segmentation(selected, scene.n, candidates[0], candidates, steps, {}, cancelled=False)
 
 
 def make_session(planner: FakePlanner | None = None, **kw) -> tuple[Session, np.ndarray, FakePlanner]:
     scene, labels = make_scene(**kw)
     planner = planner or FakePlanner()
-    session = Session(scene, segment_fn=planner.segment, masks_fn=planner.masks, config_fn=lambda s, up: s)
+    session = Session(scene, segment_fn=planner.segment, config_fn=lambda s, up: s)
     return session, labels, planner
 
 
@@ -113,7 +112,8 @@ def test_click_makes_an_object_of_the_clicked_gaussians():
     assert (got == 0).mean() > 0.95 and len(obj.rows) > 0.8 * (labels == 0).sum()
     assert len(np.intersect1d(obj.rows, session.state.background)) == 0
     assert len(obj.rows) + len(session.state.background) == session.pool.n
-    assert len(steps) == 3 and job.masks.shape == (2, 256, 256) and job.mask_index == 0
+    assert len(steps) == 4 and job.masks.shape == (2, 256, 256) and job.mask_index == 0
+    assert job.prompt_rgb.shape == (256, 256, 3)
     assert planner.prompt_masks == [None]  # no pick: the planner takes its own best mask
     assert session.history()[0] == [f"segment object {job.object_id}"]
 
@@ -203,7 +203,8 @@ def test_cancel_stops_within_one_view_and_commits_nothing():
     session.cancel(1)
     assert job.wait(5)
     assert job.status == "cancelled" and job.object_id is None
-    assert planner.views_after_cancel <= 1 and len(job.steps) < 20
+    assert planner.views_after_cancel <= 1 and len(job.steps) < 21
+    assert job.masks is not None  # the candidates still come back for the panel
     assert session.state is before and session.history() == ([], [])
 
 
@@ -284,6 +285,8 @@ def test_picking_another_prompt_mask_reruns_with_it():
     assert job.mask_index == 1 and np.array_equal(planner.prompt_masks[-1], job.masks[1]) and not job.masks[1].all()
     assert len(session.state.objects) == 1 and session.history()[0] == [f"segment object {job.object_id}"]
     assert first.status == "done"
+    with pytest.raises(EditError, match="mask 5 does not exist"):
+        session.resegment(1, mask_index=4)
 
 
 def test_resegment_with_a_negative_click_replaces_the_last_result():
