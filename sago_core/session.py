@@ -125,6 +125,7 @@ class SegmentJob:
         view: the scene as it was drawn when the job started (what it segments).
         status: "queued", "running", "done", "cancelled" or "failed" (then ``error`` says why).
         object_id: the object created or refined, once committed.
+        committed: the state its commit produced (to tell whether it is still the latest edit).
     """
 
     id: int
@@ -144,7 +145,7 @@ class SegmentJob:
     status: str = "queued"
     error: str | None = None
     object_id: int | None = None
-    undo_depth: int | None = None
+    committed: EditState | None = None
     seconds: float = 0.0
 
     def wait(self, timeout: float) -> bool:
@@ -240,9 +241,9 @@ class Session:
     """One scene being edited by any number of clients. All public methods are thread-safe.
 
     ``segment_fn`` and ``config_fn`` default to ``sago_core.plan``'s ``segment`` and ``SegmentConfig``;
-    tests pass fakes. ``segmenters`` maps a name to a
-    loaded 2D segmenter (``"built-in"`` -> None lets the planner use its own). ``up`` ``[3]`` is the
-    scene's world up axis when known (None: the planner estimates it).
+    tests pass fakes. ``segmenters`` maps a name to a loaded 2D segmenter (``"built-in"`` -> None lets
+    the planner use its own). ``up`` ``[3]`` is the scene's world up axis when known (None: the planner
+    estimates it).
     """
 
     def __init__(
@@ -516,7 +517,7 @@ class Session:
             if extra_point is not None:
                 u, v, label = extra_point
                 prompt = Prompt(np.vstack([prompt.points, [[u, v]]]), np.append(prompt.labels, label), prompt.box, prompt.text)
-            if last.undo_depth is not None and len(self._undo) == last.undo_depth:
+            if last.committed is not None and self._state is last.committed:
                 self.undo()
                 client = self.client(client_id)
                 if last.target is not None:
@@ -632,7 +633,7 @@ class Session:
                 objects = [dataclasses.replace(o, rows=rows_all, pivot=object_pivot(self._pool.subset(rows_all))) if o.id == oid else o for o in objects]
                 label = f"add to {target.name}"
             self._commit(label, dataclasses.replace(state, background=background, objects=tuple(objects), next_id=next_id))
-            job.undo_depth = len(self._undo)
+            job.committed = self._state
             return oid
 
     def _commit_subtract(self, job: SegmentJob, state: EditState, pieces: dict[int, tuple[np.ndarray, Pose]]) -> int:
@@ -648,7 +649,7 @@ class Session:
         else:
             new = state.without(target.id)
         self._commit(f"subtract from {target.name}", dataclasses.replace(new, background=background))
-        job.undo_depth = len(self._undo)
+        job.committed = self._state
         return target.id
 
     # -- export ----------------------------------------------------------------------------------------

@@ -42,7 +42,7 @@ def test_click_and_box_cut_out_the_labelled_object(demo):
             if other != t.object_id:
                 assert iou(rows, demo.object_indices(other)) < 0.1
         assert job.steps[0].drone == "prompt" and {s.drone for s in job.steps[1:]} <= {"cw", "ccw"}
-        assert all(s.candidates is None or s.candidates.max() < job.view.scene.n for s in job.steps)
+        assert all(s.candidates is None or len(s.candidates) == 0 or s.candidates.max() < job.view.scene.n for s in job.steps)
 
 
 def test_cancel_stops_the_real_planner_within_a_view(demo):
