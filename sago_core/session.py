@@ -200,9 +200,19 @@ def object_pivot(scene: GaussianScene) -> np.ndarray:
 
 def compose_view(state: EditState, pool: GaussianScene) -> SceneView:
     """The background plus every visible object with its pose baked in, as one scene."""
-    if not any(o.visible for o in state.objects) and len(state.background) == pool.n:
-        # Nothing cut out yet (the first click): the pool itself, no copy of a large scene.
-        return SceneView(state, pool, state.background, np.full(pool.n, -1, dtype=np.int64), {})
+    visible = [o for o in state.objects if o.visible]
+    if all(o.pose.is_identity for o in visible):
+        # Objects cut out but not moved, none hidden, copied or deleted (the usual case between clicks):
+        # every pool row drawn once where it lies, so the pool itself is the view (no copy of a large
+        # scene).
+        owners = np.full(pool.n, -1, dtype=np.int64)
+        uses = np.zeros(pool.n, dtype=np.int32)
+        uses[state.background] += 1
+        for obj in visible:
+            owners[obj.rows] = obj.id
+            uses[obj.rows] += 1
+        if np.all(uses == 1):
+            return SceneView(state, pool, np.arange(pool.n, dtype=np.int64), owners, {o.id: o.pose for o in visible})
     parts, rows, owners, poses = [pool.subset(state.background)], [state.background], [np.full(len(state.background), -1)], {}
     for obj in state.objects:
         if not obj.visible:

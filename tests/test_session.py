@@ -357,3 +357,26 @@ def test_load_replaces_scene_and_cancels_jobs():
     session.load(new_scene)
     assert job.wait(5) and job.status == "cancelled"
     assert session.state.scene_version == 1 and session.pool.n == 150 and session.history() == ([], [])
+
+
+def test_view_maps_every_drawn_gaussian_to_its_row_and_owner():
+    from sago_core.session import compose_view
+
+    session, labels, _ = make_session()
+    a = run(session, 1, click_on(CENTERS[0])).object_id
+    fast = session.view()
+    assert fast.scene is session.pool  # cut but unmoved: no copy
+    assert np.all(fast.owners[session.state.object(a).rows] == a) and np.all(fast.owners[session.state.background] == -1)
+    session.move(a, Pose(translation=[0.0, 1.0, 0.0]))
+    moved = session.view()
+    assert moved.scene is not session.pool and moved.scene.n == session.pool.n
+    part = moved.owners == a
+    np.testing.assert_allclose(moved.scene.means[part], session.pool.means[moved.rows[part]] + [0, 1, 0], atol=1e-6)
+    np.testing.assert_array_equal(moved.scene.means[~part], session.pool.means[moved.rows[~part]])
+    session.undo()
+    # Clicking the cut (unmoved) object again moves its Gaussians into the new object.
+    b = run(session, 1, click_on(CENTERS[0])).object_id
+    assert [o.id for o in session.state.objects] == [b] and np.mean(labels[session.state.object(b).rows] == 0) > 0.95
+    session.duplicate(b)
+    dup = compose_view(session.state, session.pool)
+    assert dup.scene.n == session.pool.n + len(session.state.object(b).rows)
