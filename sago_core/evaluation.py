@@ -37,9 +37,11 @@ def default_variants(ablations: bool) -> list[Variant]:
     out = [Variant("sago (built-in)", base)]
     if not ablations:
         return out
-    paper = base.with_(check="miou", sigma=0.95, occlusion_aware=False, confirm=False, pixel_vote=False, drone_expand=None)
+    paper = base.with_(check="miou", sigma=0.95, occlusion_aware=False, confirm=False, pixel_vote=False, drone_expand=None,
+                       start_from_region=False)
     out += [
-        Variant("no NBV (prompt view only)", base.with_(planner="none")),
+        Variant("no NBV (prompt view only)", base.with_(planner="none", start_from_region=False)),
+        Variant("candidates from the whole frustum (paper), not the segmenter's region", base.with_(start_from_region=False)),
         Variant("fixed ring ±45/90/135° @30° (SAGO-Web)", base.with_(planner="ring")),
         Variant("splat-based MFF", base.with_(mff="splat")),
         Variant("e = 0", base.with_(expand=0)),

@@ -42,6 +42,9 @@ class SegmentConfig:
             the prompt cone that no drone saw) when some view was accepted.
         confirm_visible: "seen" also means not hidden behind that view's surface (by confirm_margin x
             the occlusion margin): drops background splats hidden under the object in every view.
+        start_from_region: when the segmenter offers the 3D region behind m_0 (``region_of(mask)``, as
+            the built-in one does), the candidates start as that region within the prompt view's MFF
+            instead of the whole mask-shaped frustum; the drones then prune it.
         pixel_vote: also prune a candidate that is the dominant Gaussian of more opaque pixels outside
             the view's mask than inside (large background splats whose centre sits in the mask's band).
         center_update: "mean" of the candidates' centres from step 2 on (the paper), or "median".
@@ -72,6 +75,7 @@ class SegmentConfig:
     confirm: bool = True
     confirm_visible: bool = True
     confirm_margin: float = 6.0
+    start_from_region: bool = True
     pixel_vote: bool = True
     center_update: Literal["mean", "median"] = "mean"
     up: tuple[float, float, float] | None = None

@@ -265,6 +265,12 @@ class Planner:
         self.margin = max(cfg.occlusion_margin * size, 1e-6)
         local = {}
         keep0 = self.mff(np.arange(scene.n), cam, m0, "drop", None, local, cfg.expand)
+        region_of = getattr(self.seg, "region_of", None)  # a segmenter that knows the 3D region behind m_0
+        region = region_of(m0) if cfg.start_from_region and region_of is not None else None
+        if region is not None:
+            inside = np.zeros(scene.n, dtype=bool)
+            inside[region] = True
+            keep0 &= inside
         if cfg.pixel_vote:
             keep0[np.unique(r0.index[r0.index >= 0])] &= ~seen_outside(r0.index, r0.alpha, m0, np.unique(r0.index[r0.index >= 0]))
         a0 = np.flatnonzero(keep0).astype(np.int64)
