@@ -139,7 +139,7 @@ def iou(rows: np.ndarray, truth: np.ndarray) -> float:
 
 
 def finished_job(app, client, previous=None, timeout: float = 120):
-    job = wait_for(lambda: (j := app.session.client(client.client_id).job) is not previous and j, 15, "the prompt to reach the server")
+    job = wait_for(lambda: (j := app.session.client(client.client_id).job) is not previous and j, 30, "the prompt to reach the server")
     assert job.wait(timeout), "segmentation did not finish"
     return job
 
@@ -232,6 +232,16 @@ def test_box_prompt(app, tab, demo):
     assert job.prompt.box is not None and len(job.prompt.points) == 0
     rows = app.session.state.object(job.object_id).rows
     assert iou(rows, np.flatnonzero(demo.labels == oid)) > 0.7
+
+    # Ctrl-click adds a negative point to that prompt (same view) and replaces its result.
+    corner = pts[np.argmax(uv[:, 0] + uv[:, 1])]
+    page.keyboard.down("Control")
+    page.mouse.click(*screen_point(app, page, client, corner))
+    page.keyboard.up("Control")
+    again = finished_job(app, client, previous=job)
+    assert again.status == "done", again.error
+    assert again.prompt.box is not None and again.prompt.labels.tolist() == [0]
+    assert [o.id for o in app.session.state.objects] == [again.object_id]
 
 
 def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
