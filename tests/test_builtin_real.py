@@ -10,6 +10,8 @@ from sago_core.cameras import look_at
 from sago_core.plan import segment
 from sago_core.prompts import Prompt
 
+pytestmark = pytest.mark.slow  # two full segmentations of ~100k-Gaussian scenes
+
 DATA = Path(os.environ.get("SAGO_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 UP = np.array([0.0, -1.0, 0.0])
 
@@ -52,13 +54,14 @@ def test_guitar_click_keeps_the_guitar_and_not_its_stand(guitar):
     floor, top = np.percentile(h, [1, 99])
     sel = h[res.selected]
     assert len(res.selected) > 0.1 * scene.n
-    # The stand's feet and base stand on the floor; the guitar hangs above them.
-    assert np.mean(sel < floor + 0.05 * (top - floor)) < 0.01
+    # The stand's feet and base stand on the floor; the guitar hangs above them: few of the Gaussians
+    # there are selected.
+    low = h < floor + 0.05 * (top - floor)
+    assert np.isin(np.flatnonzero(low), res.selected).mean() < 0.1
     # The neck (the upper part of the scene) comes with the body.
     assert np.percentile(sel, 98) > floor + 0.4 * (top - floor)
 
 
-@pytest.mark.xfail(reason="known weakness: bright flame patches of the guitar's top are left out", strict=False)
 def test_guitar_click_covers_the_clicked_body(guitar):
     from sago_core.render import render
 
