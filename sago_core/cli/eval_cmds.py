@@ -1,6 +1,7 @@
 """``sago eval``: the planner over the generated benchmark scenes, one table per target and a summary.
 
-    sago eval [--quick] [--ablations] [--prompts click,box] [--out TABLE.md] [--json RESULTS.json]
+    sago eval [--quick] [--ablations] [--prompts click,box] [--variants NAMES] [--kinds KINDS]
+              [--out TABLE.md] [--json RESULTS.json]
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ def register(sub) -> None:
     p.add_argument("--ablations", action="store_true", help="also the ablation rows (no NBV, ring, splat, e, sigma, ...)")
     p.add_argument("--prompts", default="click,box", help="prompt kinds to run: click, box or both (default)")
     p.add_argument("--variants", help="comma-separated substrings: keep only the rows whose name contains one")
+    p.add_argument("--kinds", help="comma-separated target kinds (occluded, touching, thin, ...): keep only those cases")
     p.add_argument("--out", help="also write the tables (markdown) here")
     p.add_argument("--json", help="also write every result as JSON here")
     p.set_defaults(func=run)
@@ -37,6 +39,11 @@ def run(args) -> int:
     cases = benchmark_targets()
     if args.quick:
         cases = [c for c in cases if c.preset in QUICK_PRESETS]
+    if args.kinds:
+        kinds = {k.strip() for k in args.kinds.split(",") if k.strip()}
+        cases = [c for c in cases if c.kind in kinds]
+        if not cases:
+            raise SagoError(f"--kinds: no benchmark case is of kind {args.kinds!r}")
     variants = default_variants(args.ablations)
     if args.variants:
         keys = [k.strip() for k in args.variants.split(",") if k.strip()]
