@@ -155,3 +155,17 @@ def test_prompt_on_empty_pixels_or_outside_the_image_is_a_prompt_error(demo):
         segment(synth.scene, cam, Prompt.click((j + 0.5) * cam.width / 64, (i + 0.5) * cam.height / 64), _config(synth), segmenter=seg)
     with pytest.raises(PromptError, match="outside"):
         segment(synth.scene, cam, Prompt.click(cam.width + 5, 10), _config(synth), segmenter=seg)
+
+
+def test_a_picked_prompt_mask_is_used_as_m0(demo):
+    from sago_core.plan import prompt_view_masks
+    from sago_core.segmenters.builtin import BuiltinSegmenter
+
+    synth, target = demo
+    cfg = _config(synth)
+    masks, scores, _ = prompt_view_masks(synth.scene, target.prompt_camera, Prompt.click(*target.click), cfg, BuiltinSegmenter())
+    assert masks.shape[1:] == (target.prompt_camera.height, target.prompt_camera.width) and len(scores) == len(masks)
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), cfg, prompt_mask=masks[0])
+    assert (res.prompt_mask == masks[0]).mean() > 0.99
+    gt = synth.object_indices(target.object_id)
+    assert len(np.intersect1d(res.selected, gt)) / len(np.union1d(res.selected, gt)) > 0.85

@@ -244,16 +244,15 @@ class Planner:
     def run(self, camera: Camera, prompt: Prompt, prompt_mask: np.ndarray | None) -> Segmentation:
         t_start = time.perf_counter()
         cfg, scene = self.cfg, self.scene
-        pv = self.prompt_view(camera, prompt) if prompt_mask is None else None
-        if pv is None:
-            prompt.check_inside(camera)
-            cam = working_camera(camera, cfg.prompt_size)
-            local: dict[str, float] = {}
-            r = self.render(cam, None, local, want_index=True)
-            m0 = resize_mask(np.asarray(prompt_mask, dtype=bool), cam.width, cam.height)
-            view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene, subset=None)
-            self.clock.run("segment", local, self.seg.set_image, view, None)
-            pv = PromptView(cam, r, m0[None], np.ones(1), prompt.scaled(cam.width / camera.width, cam.height / camera.height))
+        pv = self.prompt_view(camera, prompt)
+        if prompt_mask is not None:
+            # The user's pick: the segmenter's own candidate when it is that mask (so a segmenter's 3D
+            # region behind it stays known), else the mask as given.
+            m0 = resize_mask(np.asarray(prompt_mask, dtype=bool), pv.camera.width, pv.camera.height)
+            ious = [(m & m0).sum() / max((m | m0).sum(), 1) for m in pv.masks]
+            best = int(np.argmax(ious))
+            m0 = pv.masks[best] if ious[best] > 0.9 else m0
+            pv = PromptView(pv.camera, pv.render, np.concatenate([m0[None], pv.masks]), np.concatenate([[1.0], pv.scores]), pv.prompt)
         cam, r0, m0 = pv.camera, pv.render, pv.masks[0]
         if not m0.any():
             raise PromptError(f"prompt: the {self.seg.name} segmenter found no object at the prompt")
