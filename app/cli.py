@@ -16,7 +16,7 @@ def register(sub) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback only)")
     p.add_argument("--port", type=int, default=8080, help="port (the next free one if taken)")
     p.add_argument("--models", type=Path, help="folder of ONNX segmenter files (SAM/SAM2 exports) to offer")
-    p.add_argument("--up", choices=sorted(UP_AXES), help="world up axis of SCENE (default: -y for files, the planner estimates it)")
+    p.add_argument("--up", choices=sorted(UP_AXES), help="world up axis of SCENE (default: estimated from the ground plane, else -y)")
     p.add_argument("--max-splats", type=int, default=400_000, help="most Gaussians per node sent to the browser")
     p.add_argument("--max-upload-mb", type=int, default=1024, help="largest scene file accepted from the browser")
     p.set_defaults(func=run)
@@ -39,8 +39,12 @@ def build_app(args: argparse.Namespace):
     else:
         from sago_core.scene.io import load_scene
 
+        from sago_core.scene.up import estimate_up
+
         scene = load_scene(args.scene)
-        view = fit_view(scene, up if up is not None else np.array([0.0, -1.0, 0.0]))
+        if up is None:
+            up = estimate_up(scene)
+        view = fit_view(scene, up)
     segmenters = {}
     if args.models is not None:
         from sago_core.segmenters.onnx import load_segmenter
@@ -53,7 +57,7 @@ def build_app(args: argparse.Namespace):
         port=args.port,
         max_splats=args.max_splats,
         max_upload_mb=args.max_upload_mb,
-        up=up if up is not None else np.array([0.0, -1.0, 0.0]),
+        up=up,
         initial_view=view,
     )
     return SagoApp(session, options)

@@ -523,8 +523,16 @@ class SagoApp:
                     scene = load_scene(path)
                 except SagoError as e:
                     raise SagoError(f"{str(e).replace(str(path), file.name)}; the current scene stays") from None
+            from sago_core.scene.up import estimate_up
+
+            up = estimate_up(scene)
             self._clear_overlays(tab)
-            self.session.load(scene)
+            self.session.load(scene, up=up)
+            eye, target = fit_view(scene, up)
+            for other in list(self._tabs.values()):  # every tab now looks at the new scene
+                other.client.camera.up_direction = tuple(float(x) for x in up)
+                other.client.camera.position = tuple(float(x) for x in eye)
+                other.client.camera.look_at = tuple(float(x) for x in target)
         finally:
             note.remove()
         tab.client.add_notification("Scene loaded", f"{file.name}: {scene.n:,} Gaussians", auto_close_seconds=4.0)

@@ -59,6 +59,17 @@ def test_served_page_and_port_released_after_stop(tmp_path):
         s.bind(("127.0.0.1", port))  # free again
 
 
+def test_up_is_estimated_when_not_given(tmp_path):
+    path = tmp_path / "small.ply"
+    save_scene(small_scene(), path)
+    app = build_app(argparse.Namespace(scene=path, host="127.0.0.1", port=0, models=None, up=None, max_splats=50, max_upload_mb=1))
+    try:
+        assert app.options.up.shape == (3,) and abs(np.linalg.norm(app.options.up) - 1) < 1e-6
+        np.testing.assert_array_equal(app.session.up, app.options.up)
+    finally:
+        app.stop()
+
+
 @pytest.mark.parametrize("flag", ["--max-splats", "--max-upload-mb"])
 def test_size_limits_are_integers(flag):
     with pytest.raises(SystemExit):
