@@ -526,10 +526,10 @@ class SagoApp:
             from sago_core.scene.up import estimate_up
 
             up = estimate_up(scene)
-            self._clear_overlays(tab)
             self.session.load(scene, up=up)
             eye, target = fit_view(scene, up)
             for other in list(self._tabs.values()):  # every tab now looks at the new scene
+                self._clear_overlays(other)
                 other.client.camera.up_direction = tuple(float(x) for x in up)
                 other.client.camera.position = tuple(float(x) for x in eye)
                 other.client.camera.look_at = tuple(float(x) for x in target)
