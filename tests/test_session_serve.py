@@ -56,7 +56,9 @@ def test_served_page_and_port_released_after_stop(tmp_path):
     finally:
         app.stop()
     with socket.socket() as s:
-        s.bind(("127.0.0.1", port))  # free again
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # ignore TIME_WAIT; fails if still listening
+        s.bind(("127.0.0.1", port))
+        s.listen()
 
 
 def test_up_is_estimated_when_not_given(tmp_path):
