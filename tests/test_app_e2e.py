@@ -274,6 +274,13 @@ def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
     page.get_by_role("button", name="Cancel").click()
     assert job.wait(10), "cancel did not stop the run within a view"
     assert job.status == "cancelled" and app.session.state.objects == ()
+    # The cancelled run still offers its prompt-view candidates: pick the second one.
+    assert len(job.masks) >= 2
+    slow.delay = 0.0
+    page.get_by_role("button", name="2", exact=True).click()
+    again = finished_job(app, client, previous=job)
+    assert again.status == "done" and again.mask_index == 1, again.error
+    np.testing.assert_array_equal(again.masks[1], job.masks[1])
 
 
 def test_two_tabs_click_at_once(app, tab, browser, demo):
