@@ -369,3 +369,25 @@ def make_folder(root: Path, family: str) -> Path:
     else:
         raise ValueError(family)
     return root
+
+
+class Spy:
+    """Wraps a graph's onnxruntime session and records the feeds of every run."""
+
+    def __init__(self, session):
+        self.session = session
+        self.calls: list[dict[str, np.ndarray]] = []
+
+    def run(self, names, feeds):
+        self.calls.append({k: np.array(v) for k, v in feeds.items()})
+        return self.session.run(names, feeds)
+
+    def get_providers(self):
+        return self.session.get_providers()
+
+
+def spy(seg, role: str) -> Spy:
+    """Replaces the session of ``seg``'s graph ``role`` with a recording ``Spy`` and returns it."""
+    graph = seg.models.graphs[role]
+    graph.session = Spy(graph.session)
+    return graph.session

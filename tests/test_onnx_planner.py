@@ -19,19 +19,6 @@ from sago_core.segmenters.onnx import load_segmenter  # noqa: E402
 CONFIG = SegmentConfig(prompt_size=256, drone_size=128, yaw_steps_deg=(90.0,), pitches_deg=(None,))
 
 
-class Spy:
-    def __init__(self, session):
-        self.session = session
-        self.calls: list[dict[str, np.ndarray]] = []
-
-    def run(self, names, feeds):
-        self.calls.append({k: np.array(v) for k, v in feeds.items()})
-        return self.session.run(names, feeds)
-
-    def get_providers(self):
-        return self.session.get_providers()
-
-
 @pytest.fixture(scope="module")
 def demo():
     return make_scene("demo")
@@ -40,7 +27,7 @@ def demo():
 def spied(folder, roles):
     seg = load_segmenter(folder)
     for role in roles:
-        seg.models.graphs[role].session = Spy(seg.models.graphs[role].session)
+        og.spy(seg, role)
     return seg
 
 

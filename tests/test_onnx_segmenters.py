@@ -35,25 +35,6 @@ def make_view(h: int, w: int, color=(0.5, 0.5, 0.5)) -> SegmenterView:
     return SegmenterView(rgb, Camera(w, h, 500.0, 500.0, w / 2, h / 2, np.eye(4)))
 
 
-class Spy:
-    """Records the feeds of every run of a graph's session."""
-
-    def __init__(self, session):
-        self.session = session
-        self.calls: list[dict[str, np.ndarray]] = []
-
-    def run(self, names, feeds):
-        self.calls.append({k: np.array(v) for k, v in feeds.items()})
-        return self.session.run(names, feeds)
-
-    def get_providers(self):
-        return self.session.get_providers()
-
-
-def spy(seg, role: str) -> Spy:
-    graph = seg.models.graphs[role]
-    graph.session = Spy(graph.session)
-    return graph.session
 
 
 def expected_half_extent(family: str, h: int, w: int) -> tuple[float, float]:
@@ -118,7 +99,7 @@ def test_sam1_single_click_offers_masks_1_to_3_and_several_points_mask_0_first(f
 
 def test_sam1_appends_padding_point_without_box_only(folders):
     seg = load_segmenter(folders["sam1"])
-    rec = spy(seg, "decoder")
+    rec = og.spy(seg, "decoder")
     seg.set_image(make_view(300, 600))
     seg.predict(np.array([[100.0, 50.0]]), np.array([1]))
     seg.predict(box=np.array([10.0, 20.0, 200.0, 120.0]))
@@ -145,7 +126,7 @@ def test_box_prompt_segments_around_box_centre(folders, family):
 
 def test_sam2_box_is_two_corners_labelled_2_and_3_in_the_1024_frame(folders):
     seg = load_segmenter(folders["sam2"])
-    rec = spy(seg, "decoder")
+    rec = og.spy(seg, "decoder")
     seg.set_image(make_view(300, 500))
     seg.predict(np.array([[50.0, 40.0]]), np.array([0]), box=np.array([100.0, 60.0, 300.0, 200.0]))
     c = rec.calls[0]
@@ -157,7 +138,7 @@ def test_sam2_box_is_two_corners_labelled_2_and_3_in_the_1024_frame(folders):
 
 def test_hf_box_goes_to_input_boxes_and_clicks_to_int64_labels(folders):
     seg = load_segmenter(folders["sam2-hf"])
-    rec = spy(seg, "decoder")
+    rec = og.spy(seg, "decoder")
     seg.set_image(make_view(300, 500))
     seg.predict(np.array([[50.0, 40.0]]), np.array([1]), box=np.array([100.0, 60.0, 300.0, 200.0]))
     c = rec.calls[0]
@@ -170,7 +151,7 @@ def test_hf_box_goes_to_input_boxes_and_clicks_to_int64_labels(folders):
 @pytest.mark.parametrize("family", ["sam2", "sam1"])
 def test_best_low_res_logits_are_fed_back_as_mask_input(folders, family):
     seg = load_segmenter(folders[family])
-    rec = spy(seg, "decoder")
+    rec = og.spy(seg, "decoder")
     seg.set_image(make_view(300, 500))
     seg.predict(np.array([[200.0, 150.0]]), np.array([1]))
     assert len(rec.calls) == 2
@@ -215,7 +196,7 @@ def test_has_mask_input_scalar_quirk(tmp_path):
     og.sam2_encoder(tmp_path / "enc.onnx")
     og.sam2_decoder(tmp_path / "dec.onnx", has_mask_rank=0)
     seg = load_segmenter(tmp_path)
-    rec = spy(seg, "decoder")
+    rec = og.spy(seg, "decoder")
     seg.set_image(make_view(100, 100))
     masks, _ = seg.predict(np.array([[50.0, 50.0]]), np.array([1]))
     assert masks[0][50, 50]
@@ -242,7 +223,7 @@ def test_sam1_preprocessing_pads_bottom_right_after_longest_side_resize(folders)
 
 def test_sam1_preprocess_encoder_gets_the_resized_hwc_image(folders):
     seg = load_segmenter(folders["sam1-hwc"])
-    rec = spy(seg, "encoder")
+    rec = og.spy(seg, "encoder")
     seg.set_image(make_view(640, 360, color=(1.0, 0.0, 0.0)))
     img = rec.calls[0]["input_image"]
     assert img.shape == (1024, 576, 3)
@@ -251,7 +232,7 @@ def test_sam1_preprocess_encoder_gets_the_resized_hwc_image(folders):
 
 def test_embedding_is_computed_once_per_view(folders):
     seg = load_segmenter(folders["sam2"])
-    rec = spy(seg, "encoder")
+    rec = og.spy(seg, "encoder")
     view = make_view(200, 300)
     seg.set_image(view)
     seg.set_image(view)

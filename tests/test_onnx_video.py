@@ -19,19 +19,6 @@ H, W = 240, 320
 CLICK = (np.array([[160.0, 120.0]]), np.array([1]))
 
 
-class Spy:
-    def __init__(self, session):
-        self.session = session
-        self.calls: list[dict[str, np.ndarray]] = []
-
-    def run(self, names, feeds):
-        self.calls.append({k: np.array(v) for k, v in feeds.items()})
-        return self.session.run(names, feeds)
-
-    def get_providers(self):
-        return self.session.get_providers()
-
-
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
     return og.make_folder(tmp_path_factory.mktemp("video"), "sam2-video")
@@ -41,7 +28,7 @@ def folder(tmp_path_factory):
 def seg(folder):
     s = load_segmenter(folder)
     for role in ("image_encoder", "memory_attention", "memory_encoder"):
-        s.models.graphs[role].session = Spy(s.models.graphs[role].session)
+        og.spy(s, role)
     return s
 
 
