@@ -347,3 +347,19 @@ def test_concurrent_renders_from_threads_agree():
     for a, b in zip(got, expected):
         np.testing.assert_array_equal(a.rgb, b.rgb)
         np.testing.assert_array_equal(a.index, b.index)
+
+
+@pytest.mark.parametrize("k", [1, 16])
+def test_serial_and_parallel_numba_paths_agree(k, monkeypatch):
+    # Small renders run on one thread, large ones in parallel: both must give the same image.
+    import sago_core.render.numba_backend as nb
+
+    scene = random_scene(3000, k, seed=21)
+    cam = CAMERAS[1]
+    subset = np.arange(0, scene.n, 2)
+    serial = render(scene, cam, subset=subset, backend="numba", want_index=True)
+    monkeypatch.setattr(nb, "SERIAL_MAX", 0)
+    parallel = render(scene, cam, subset=subset, backend="numba", want_index=True)
+    for f in ("rgb", "alpha", "depth", "index"):
+        np.testing.assert_array_equal(getattr(serial, f), getattr(parallel, f))
+    assert serial.alpha.max() > 0.9

@@ -16,6 +16,9 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
    marks the pixels still open, so saturated rows cost one test; the tile is left once all are done.
 
 The large work arrays are kept between renders (``_Workspace``; ``release_workspace()`` frees them).
+Renders of at most ``SERIAL_MAX`` Gaussians (the planner's candidate renders) run on the calling thread
+alone: a parallel region wakes the other threads and waits for all of them, which on a loaded machine
+costs a scheduler slice per region, several times the work of a small render.
 numba's on-disk cache does not notice edits to the constants imported from ``common.py``: delete
 ``__pycache__/numba_backend*.nb*`` after changing them.
 """
@@ -47,6 +50,7 @@ _ALPHA_MAX = np.float32(ALPHA_MAX)
 _T_MIN = np.float32(T_MIN)
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
 _RADIX_BITS = 11
+SERIAL_MAX = 50_000  # Gaussians up to which a render runs single-threaded
 
 # Columns of the packed rows: floats, then the pixel box (j0, j1, i0, i1) as int32 bits.
 _U, _V, _CA, _CB, _CC, _CUT, _OP, _R, _G, _B, _Z, _STEP, _J0, _J1, _I0, _I1 = range(16)
@@ -388,6 +392,17 @@ def release_workspace() -> int:
 
 
 @contextlib.contextmanager
+def _threads(n: int):
+    """Runs the kernels inside with at most ``n`` threads (numba's setting is per calling thread)."""
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(n, before))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
+
+@contextlib.contextmanager
 def _workspace():
     """The shared work arrays, or fresh ones while another thread renders."""
     if _SHARED.lock.acquire(blocking=False):
@@ -423,8 +438,9 @@ def render_numba(
     w2c = camera.world_to_camera
     colors0 = cache.colors0 if cache.colors0 is not None else np.zeros((0, 3), np.float32)
     m = idx.shape[0]
-    nchunks = 8 * numba.get_num_threads()  # work items of the binning passes
-    with _workspace() as ws:
+    threads = 1 if m <= SERIAL_MAX else numba.get_num_threads()
+    nchunks = 8 * threads if threads > 1 else 1  # work items of the binning passes
+    with _workspace() as ws, _threads(threads):
         rows = ws.get("rows", (m, _NCOL), np.float32)
         depth = ws.get("depth", (m,), np.float32)
         tiles = ws.get("tiles", (m, 4), np.int16)
