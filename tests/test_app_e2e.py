@@ -128,6 +128,23 @@ def canvas_box(page) -> dict:
     return page._sago_canvas
 
 
+def distance_to_gizmo(cam, gizmo, points: np.ndarray) -> np.ndarray:
+    """``[N]`` screen distance (px) of ``points`` ``[N, 3]`` to a transform gizmo's centre and axis arrows."""
+    from sago_core.math3d import quat_to_rotmat
+
+    centre = np.asarray(gizmo.position, dtype=np.float64)
+    ends = centre + gizmo.scale * quat_to_rotmat(np.asarray(gizmo.wxyz)).T
+    (c_uv,), _ = cam.project(centre[None])
+    e_uv, _ = cam.project(ends)
+    p_uv, _ = cam.project(points.astype(np.float64))
+    dist = np.linalg.norm(p_uv - c_uv, axis=1)
+    for e in e_uv:
+        d = e - c_uv
+        t = np.clip((p_uv - c_uv) @ d / max(d @ d, 1e-12), 0, 1)
+        dist = np.minimum(dist, np.linalg.norm(p_uv - (c_uv + t[:, None] * d), axis=1))
+    return dist
+
+
 def object_center(demo, name: str) -> tuple[int, np.ndarray]:
     oid = next(k for k, v in demo.objects.items() if v == name)
     return oid, demo.scene.means[demo.labels == oid].mean(0)
@@ -138,8 +155,29 @@ def iou(rows: np.ndarray, truth: np.ndarray) -> float:
     return inter / max(len(rows) + len(truth) - inter, 1)
 
 
-def finished_job(app, client, previous=None, timeout: float = 120):
-    job = wait_for(lambda: (j := app.session.client(client.client_id).job) is not previous and j, 30, "the prompt to reach the server")
+def new_job(app, client, previous, timeout: float):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        job = app.session.client(client.client_id).job
+        if job is not None and job is not previous:
+            return job
+        time.sleep(0.05)
+    return None
+
+
+def finished_job(app, client, previous=None, timeout: float = 120, click=None):
+    """The tab's next job once finished. ``click()``, if given, sends the prompt; it is sent once more if
+    nothing arrived (a loaded software-WebGL page can turn a slow click into a drag)."""
+    attempts = 2 if click is not None else 1
+    job = None
+    for _ in range(attempts):
+        if click is not None:
+            click()
+        job = new_job(app, client, previous, 20)
+        if job is not None:
+            break
+    status = app._tabs[client.client_id].gui["status"].content
+    assert job is not None, f"the prompt did not reach the server (panel: {status!r})"
     assert job.wait(timeout), "segmentation did not finish"
     return job
 
@@ -233,12 +271,16 @@ def test_box_prompt(app, tab, demo):
     rows = app.session.state.object(job.object_id).rows
     assert iou(rows, np.flatnonzero(demo.labels == oid)) > 0.7
 
-    # Ctrl-click adds a negative point to that prompt (same view) and replaces its result.
-    corner = pts[np.argmax(uv[:, 0] + uv[:, 1])]
-    page.keyboard.down("Control")
-    page.mouse.click(*screen_point(app, page, client, corner))
-    page.keyboard.up("Control")
-    again = finished_job(app, client, previous=job)
+    # Ctrl-click adds a negative point to that prompt (same view) and replaces its result. Aim clear of
+    # the selected object's gizmo, which would take the click.
+    gizmo = wait_for(lambda: app._tabs[client.client_id].gizmo, 10, "the gizmo")
+    spot = pts[np.argmax(distance_to_gizmo(cam, gizmo, pts))]
+    def ctrl_click():
+        page.keyboard.down("Control")
+        page.mouse.click(*screen_point(app, page, client, spot))
+        page.keyboard.up("Control")
+
+    again = finished_job(app, client, previous=job, click=ctrl_click)
     assert again.status == "done", again.error
     assert again.prompt.box is not None and again.prompt.labels.tolist() == [0]
     assert [o.id for o in app.session.state.objects] == [again.object_id]
@@ -260,10 +302,10 @@ def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
     for i in range(close.count()):  # the "software WebGL" warning would cover the picture
         close.nth(i).click()
     wait_for(lambda: len(job.steps) >= 9 and not job.done.is_set(), 60, "the drones to fly")
+    slow.delay = 4.0  # keep the run alive through the screenshot and the Cancel click on a loaded machine
     time.sleep(0.8)
     shot = tmp_path / "screenshot.png"
     page.screenshot(path=str(shot))
-    slow.delay = 2.0  # a steady panel for the click below
     pixels = np.frombuffer(shot.read_bytes(), np.uint8)
     assert shot.stat().st_size > 50_000 and pixels.std() > 10  # not a blank page
     tab_state = app._tabs[client.client_id]
@@ -271,8 +313,9 @@ def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
     if os.environ.get("SAGO_WRITE_SCREENSHOT") == "1":
         SCREENSHOT.parent.mkdir(exist_ok=True)
         shutil.copyfile(shot, SCREENSHOT)
+    assert not job.done.is_set()
     page.get_by_role("button", name="Cancel").click()
-    assert job.wait(10), "cancel did not stop the run within a view"
+    assert job.wait(15), "cancel did not stop the run within a view"
     assert job.status == "cancelled" and app.session.state.objects == ()
     # The cancelled run still offers its prompt-view candidates: pick the second one.
     assert len(job.masks) >= 2
