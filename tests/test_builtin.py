@@ -96,3 +96,80 @@ def test_graph_pieces_on_two_touching_clusters():
     assert cut_ratio(src, dst, first) < 0.1 < cut_ratio(src, dst, stripes)
     blocked[400:] = True
     assert not grow(components(800, src, dst, np.ones(len(src), bool), blocked), np.array([0]))[400:].any()
+
+
+def _touching_cans(rng):
+    """Two upright cylinders of one colour touching along a line (radius 0.035, axes 0.07 apart), made of
+    flat splats on their sides and tops: ``(scene, labels [N] 0/1)``."""
+    from sago_core.math3d import rotmat_to_quat
+    from sago_core.scene.model import SH_C0, GaussianScene
+
+    r, h, step = 0.035, 0.12, 0.0037
+    pts, nrm, lab = [], [], []
+    for k, cx in enumerate((0.0, 2 * r)):
+        a, z = np.meshgrid(np.arange(0, 2 * np.pi, step / r), np.arange(step / 2, h, step))
+        a = a.ravel() + rng.uniform(-0.3, 0.3, a.size) * step / r
+        side = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], 1)
+        pts.append(side * r + np.stack([np.full(a.size, cx), np.zeros(a.size), z.ravel()], 1))
+        nrm.append(side)
+        g = np.mgrid[-r:r:step, -r:r:step].reshape(2, -1).T
+        g = g[np.linalg.norm(g, axis=1) < r - step / 2]
+        pts.append(np.column_stack([g[:, 0] + cx, g[:, 1], np.full(len(g), h)]))
+        nrm.append(np.tile([0.0, 0.0, 1.0], (len(g), 1)))
+        lab.append(np.full(a.size + len(g), k))
+    pts, nrm, lab = np.concatenate(pts), np.concatenate(nrm), np.concatenate(lab)
+    helper = np.where(np.abs(nrm[:, 2:3]) > 0.9, [[1.0, 0, 0]], [[0, 0, 1.0]])
+    t1 = np.cross(nrm, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    rot = np.stack([t1, np.cross(nrm, t1), nrm], axis=2)  # columns: local x, y, z = normal
+    n = len(pts)
+    colour = np.clip(np.array([0.2, 0.6, 0.25]) + rng.normal(0, 0.02, (n, 3)), 0, 1)
+    scene = GaussianScene(
+        means=pts.astype(np.float32),
+        quats=rotmat_to_quat(rot).astype(np.float32),
+        log_scales=np.log(np.column_stack([np.full(n, 1.1 * step), np.full(n, 1.1 * step), np.full(n, 0.1 * step)])).astype(np.float32),
+        opacity_logits=np.full(n, 4.0, np.float32),
+        sh=((colour - 0.5) / SH_C0)[:, None, :].astype(np.float32),
+    )
+    return scene, lab
+
+
+def test_concave_links_mark_the_contact_of_touching_cans_and_not_their_own_edges():
+    from sago_core.segmenters.builtin import concave_links, splat_normals
+
+    scene, lab = _touching_cans(np.random.default_rng(1))
+    src, dst, _ = knn_graph(scene.means, scene.base_colors, 10, 2.0)
+    normals, flat = splat_normals(scene.quats, scene.log_scales, 0.5)
+    assert flat.all()
+    eye = np.array([0.035, -0.5, 0.25])
+    # Orientation must not lean on the camera for the far sides: nothing counts as seen here.
+    cc = concave_links(scene.means, normals, flat, src, dst, eye, np.zeros(scene.n, bool))
+    cross = lab[src] != lab[dst]
+    # Most links across the contact are concave (the segmenter cuts a band around those, which catches
+    # the rest, see the next test); links along the contact line itself are ambiguous.
+    assert cross.sum() > 50 and cc[cross].mean() > 0.4
+    # A can's own links, its convex rim included, are not concave.
+    assert cc[~cross].mean() < 0.005
+
+
+@pytest.mark.parametrize("prompt", ["click", "box"])
+def test_convex_split_separates_touching_cans_of_one_colour(prompt):
+    from sago_core.cameras import look_at
+    from sago_core.segmenters.builtin import BuiltinConfig
+
+    scene, lab = _touching_cans(np.random.default_rng(2))
+    cam = look_at(np.array([0.05, -0.45, 0.22]), np.array([0.035, 0.0, 0.06]), np.array([0.0, 0.0, 1.0]), width=160, height=160)
+    uv, _ = cam.project(np.array([[0.07, -0.035, 0.06]]))
+    right = np.flatnonzero(lab == 1)
+    lo, _ = cam.project(np.array([[0.035, -0.035, 0.0]]))
+    hi, _ = cam.project(np.array([[0.105, -0.035, 0.12]]))
+    box = np.array([lo[0, 0], hi[0, 1], hi[0, 0], lo[0, 1]])
+    r = render(scene, cam, want_index=True)
+    ious = {}
+    for on in (False, True):
+        seg = BuiltinSegmenter(BuiltinConfig(convex_split=on))
+        seg.set_image(SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene))
+        masks, _ = seg.predict(uv, np.array([1])) if prompt == "click" else seg.predict(box=box)
+        ious[on] = _iou(seg.region_of(masks[0]), right)
+    # Colour and geometry alone take both cans; the crease between them cuts the clicked one out.
+    assert ious[False] < 0.6 and ious[True] > 0.9, ious

@@ -5,7 +5,10 @@ per pixel tells which Gaussians the prompt touches (the seeds); the object is gr
 k-nearest-neighbour graph of the Gaussians (links shorter than ``link_factor`` x the median 4th-neighbour
 distance whose colours differ by less than a tolerance); the mask is the rendered silhouette of the grown
 region (hidden parts included, which is where its Gaussians project). Several colour tolerances give
-several granularities. Per-drone memory keeps the Gaussians inside the accepted masks (seeds of later
+several granularities. With ``convex_split``, each granularity is also cut at concave creases between
+flat splats (LCCP-style local convexity): touching objects of one colour meet at such a crease, so the
+seed's convex-connected piece is offered too when what lies across the crease is a peer, not a part.
+Per-drone memory keeps the Gaussians inside the accepted masks (seeds of later
 views) and those seen outside them (never grown into).
 """
 
@@ -45,6 +48,18 @@ class BuiltinConfig:
         seed_px: pixels around a click whose dominant Gaussians become seeds.
         seed_neighbours: the splats nearest the seeds' centre (among those that may grow) join them.
         mask_alpha: alpha above which the region's render counts as mask.
+        convex_split: also offer each region cut at its concave creases (see ``concave_links``); it is
+            the first mask when it is well cut over the links that are not concave.
+        crease: a link is concave when its oriented normals turn towards each other by more than this
+            (``(n_a - n_b) . unit(p_a - p_b) < -crease``; 0.5 is about a 30 degree fold).
+        smooth_deg: normals within this angle, on a link within this angle of both tangent planes, lie on
+            one smooth surface (orientation is shared over such links).
+        flat_ratio: a splat has a normal (its shortest axis) when that scale is below this share of the
+            middle one.
+        part_ratio: a piece across a crease smaller than this share of the seed's piece is a part of the
+            object (a mug's handle), not a touching peer, and stays.
+        crease_share: a piece is offered only when at least this share of the links (of any colour)
+            between it and the rest of its region run along the crease (concave, or at its band).
     """
 
     knn: int = 10
@@ -60,6 +75,12 @@ class BuiltinConfig:
     seed_px: int = 1
     seed_neighbours: int = 8
     mask_alpha: float = 0.5
+    convex_split: bool = True
+    crease: float = 0.5
+    smooth_deg: float = 30.0
+    flat_ratio: float = 0.5
+    part_ratio: float = 0.3
+    crease_share: float = 0.9
 
 
 @dataclass
@@ -77,6 +98,8 @@ class _Graph:
     dst: np.ndarray
     cdiff: np.ndarray  # [E] colour difference
     scene_id: int
+    normals: np.ndarray | None = None  # [G, 3] unoriented, filled when convexity is used
+    flat: np.ndarray | None = None  # [G] bool
 
 
 def knn_graph(
@@ -113,6 +136,115 @@ def knn_graph(
         src, dst = src[keep], dst[keep]
     cdiff = np.linalg.norm(colors[src] - colors[dst], axis=1).astype(np.float32)
     return src.astype(np.int64), dst.astype(np.int64), cdiff
+
+
+def splat_normals(quats: np.ndarray, log_scales: np.ndarray, flat_ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unoriented unit normals ``[N, 3]`` (each splat's shortest axis) and ``[N]`` bool: flat enough
+    (shortest scale below ``flat_ratio`` x the middle one) for the normal to mean something."""
+    from ..math3d import quat_to_rotmat
+
+    dims = check_shape(quats, ["N", 4], "quats")
+    check_shape(log_scales, ["N", 3], "log_scales", dims)
+    order = np.argsort(log_scales, axis=1)
+    axis = order[:, 0]
+    rot = quat_to_rotmat(quats)
+    normals = rot[np.arange(len(quats)), :, axis].astype(np.float32)
+    ls = np.take_along_axis(log_scales, order, axis=1)
+    return normals, ls[:, 0] < ls[:, 1] + math.log(flat_ratio)
+
+
+def concave_links(
+    points: np.ndarray,
+    normals: np.ndarray,
+    flat: np.ndarray,
+    src: np.ndarray,
+    dst: np.ndarray,
+    eye: np.ndarray,
+    visible: np.ndarray,
+    crease: float = 0.5,
+    smooth_deg: float = 30.0,
+) -> np.ndarray:
+    """``[E]`` bool: links ``src``/``dst`` ``[E]`` between flat splats (``points``, ``normals`` ``[G, 3]``,
+    ``flat`` ``[G]``) that cross a concave crease.
+
+    Normals are oriented per smooth surface (a connected set of splats whose links stay in both tangent
+    planes): away from that surface's centroid where it is curved enough to tell (a can's side, a ball);
+    a flat one towards ``eye`` ``[3]`` (the prompt camera, which sees the outside) when any of its splats
+    is ``visible`` ``[G]`` bool there, else away from the splats it borders. A link is concave when the
+    oriented normals turn towards each other along it: ``(n_a - n_b) . unit(p_a - p_b) < -crease``."""
+    dims = check_shape(points, ["G", 3], "points")
+    check_shape(normals, ["G", 3], "normals", dims)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = len(points)
+    d = points[src] - points[dst]
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    na, nb = normals[src], normals[dst]
+    both = flat[src] & flat[dst]
+    cos_s, sin_s = math.cos(math.radians(smooth_deg)), math.sin(math.radians(smooth_deg))
+    smooth = both & (np.abs((na * nb).sum(1)) > cos_s) & (np.abs((na * d).sum(1)) < sin_s) & (np.abs((nb * d).sum(1)) < sin_s)
+    adj = coo_matrix((np.ones(int(smooth.sum()), np.int8), (src[smooth], dst[smooth])), shape=(g, g))
+    _, comp = connected_components(adj, directed=False)
+    count = np.bincount(comp, minlength=comp.max() + 1).astype(np.float64)
+    centroid = np.stack([np.bincount(comp, points[:, k], len(count)) for k in range(3)], 1) / count[:, None]
+    off = points - centroid[comp]
+    spread = np.sqrt(np.bincount(comp, (off**2).sum(1), len(count)) / count)[comp]
+    along = (normals * off).sum(1)
+    # Curved or flat is decided per surface: two touching cans' sides may join into one surface at the
+    # contact, whose centroid still lies inside both.
+    bent = np.bincount(comp, np.abs(along) / np.maximum(spread, 1e-12), len(count)) / count
+    # A flat surface's centroid lies in its plane: one the camera sees face-on (splats show from behind
+    # too, at a grazing silhouette) faces it; a hidden one (a box's back face) faces away from the
+    # surfaces it borders (the rest of its object).
+    to_eye = eye - points
+    facing_eye = (normals * to_eye).sum(1)
+    head_on = visible & (np.abs(facing_eye) > 0.3 * np.linalg.norm(to_eye, axis=1))
+    seen = np.bincount(comp, head_on, len(count)) >= np.maximum(3, 0.05 * count)
+    other = comp[src] != comp[dst]
+    ends = np.concatenate([comp[src[other]], comp[dst[other]]])
+    across = np.concatenate([dst[other], src[other]])
+    n_across = np.bincount(ends, minlength=len(count)).astype(np.float64)
+    beside = np.stack([np.bincount(ends, points[across, k], len(count)) for k in range(3)], 1) / np.maximum(n_across, 1)[:, None]
+    facing = np.where((seen | (n_across == 0))[comp], facing_eye, (normals * (points - beside[comp])).sum(1))
+    side = np.where(bent[comp] > 0.2, along, facing)
+    oriented = normals * np.where(side < 0, -1.0, 1.0)[:, None].astype(np.float32)
+    turn = ((oriented[src] - oriented[dst]) * d).sum(1)
+    return both & (turn < -crease)
+
+
+def convex_piece(comp_all: np.ndarray, comp_convex: np.ndarray, barrier: np.ndarray, seeds: np.ndarray,
+                 src: np.ndarray, dst: np.ndarray, part_ratio: float) -> np.ndarray:
+    """``[G]`` bool: the seeds' region (``comp_all``) less the pieces of ``comp_convex`` (components with
+    the ``barrier`` ``[G]`` bool nodes along concave creases blocked) that are at least ``part_ratio`` x the
+    size of the seeds' piece: touching peers go, parts (a handle) and crease noise stay. Barrier nodes
+    stay when linked (``src``/``dst`` ``[E]``, the links without concave ones) to what stays."""
+    region = grow(comp_all, seeds)
+    piece = grow(comp_convex, seeds)
+    n = int(piece.sum())
+    if not n:
+        return piece
+    inside = region & (comp_convex >= 0)
+    sizes = np.bincount(comp_convex[inside], minlength=int(comp_convex.max()) + 1)
+    own = np.unique(comp_convex[piece])
+    peers = np.flatnonzero(sizes >= part_ratio * n)
+    peers = peers[~np.isin(peers, own)]
+    keep = inside & ~np.isin(comp_convex, peers)
+    edge = region & barrier
+    for _ in range(2):  # the band is two splats wide
+        touch = np.zeros(len(region), dtype=bool)
+        touch[src[keep[dst] & edge[src]]] = True
+        touch[dst[keep[src] & edge[dst]]] = True
+        keep |= touch
+    return keep
+
+
+def crease_share(src: np.ndarray, dst: np.ndarray, creased: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Share of the links ``src``/``dst`` ``[E]`` between node sets ``a`` and ``b`` ``[G]`` bool that are
+    ``creased`` ``[E]`` bool (1.0 when none link them)."""
+    between = (a[src] & b[dst]) | (b[src] & a[dst])
+    n = int(between.sum())
+    return float((between & creased).sum() / n) if n else 1.0
 
 
 def components(n_nodes: int, src: np.ndarray, dst: np.ndarray, allowed: np.ndarray, blocked: np.ndarray) -> np.ndarray:
@@ -232,7 +364,8 @@ class BuiltinSegmenter:
 
     def _regions_in(self, domain: np.ndarray, seed_sets: list[np.ndarray], neg_ids: np.ndarray):
         """The graph over ``domain`` and the distinct regions grown from each seed set at each colour
-        tolerance (then geometry alone): ``[(region [G] bool, cut ratio, coloured?)]``."""
+        tolerance (then geometry alone), and with ``convex_split`` their convex pieces:
+        ``[(region [G] bool, cut ratio, coloured?, convex piece?)]``."""
         from scipy.spatial import cKDTree
 
         cfg, scene = self.cfg, self.view.scene
@@ -268,17 +401,50 @@ class BuiltinSegmenter:
         n_nodes = len(graph.nodes)
         free = ~blocked[graph.src] & ~blocked[graph.dst]
         free_src, free_dst = graph.src[free], graph.dst[free]
+        concave = self._concave(graph) if cfg.convex_split else None
+        if concave is not None:
+            smooth = free & ~concave
+            smooth_src, smooth_dst = graph.src[smooth], graph.dst[smooth]
+            # A few links along a crease look smooth (normal noise): cut a band two splats wide instead.
+            barrier = np.zeros(n_nodes, dtype=bool)
+            barrier[graph.src[concave]] = barrier[graph.dst[concave]] = True
+            band = free & (barrier[graph.src] | barrier[graph.dst])
+            barrier[graph.src[band]] = barrier[graph.dst[band]] = True
+            creased = (concave | barrier[graph.src] | barrier[graph.dst])[free]
+
+        def offer(reg: np.ndarray, phi_of, coloured: bool, split: bool) -> None:
+            key = (int(reg.sum()), int(np.flatnonzero(reg).sum()))
+            if key[0] and key not in seen:
+                seen.add(key)
+                results.append((reg, phi_of(reg), coloured, split))
+
         for tol in (*cfg.color_tols, math.inf):
             allowed = graph.cdiff < tol if math.isfinite(tol) else np.ones(len(graph.src), dtype=bool)
             comp = components(n_nodes, graph.src, graph.dst, allowed, blocked)
+            comp_cx = None if concave is None else components(n_nodes, graph.src, graph.dst, allowed, blocked | barrier)
             for loc in seed_locals:
-                reg = grow(comp, loc)
-                key = (int(reg.sum()), int(np.flatnonzero(reg).sum()))
-                if not key[0] or key in seen:
-                    continue
-                seen.add(key)
-                results.append((reg, cut_ratio(free_src, free_dst, reg), math.isfinite(tol)))
+                whole = grow(comp, loc)
+                offer(whole, lambda r: cut_ratio(free_src, free_dst, r), math.isfinite(tol), False)
+                if comp_cx is not None and math.isfinite(tol):
+                    # The crease it was cut along is not a leak: judge the piece, and what it was cut
+                    # from (a touching peer must be an object too, not the rest of a concave one), by
+                    # their other links.
+                    piece = convex_piece(comp, comp_cx, barrier, loc, smooth_src, smooth_dst, cfg.part_ratio)
+                    if crease_share(free_src, free_dst, creased, piece, whole & ~piece) < cfg.crease_share:
+                        continue  # cut mostly by colour and blocked splats, not along a crease
+                    offer(piece, lambda r: max(cut_ratio(smooth_src, smooth_dst, r),
+                                               cut_ratio(smooth_src, smooth_dst, whole & ~r)), True, True)
         return graph, results
+
+    def _concave(self, graph: _Graph) -> np.ndarray:
+        """``[E]`` bool: the graph's links across concave creases, normals oriented for this view."""
+        cfg, scene = self.cfg, self.view.scene
+        if graph.normals is None:
+            graph.normals, graph.flat = splat_normals(scene.quats[graph.nodes], scene.log_scales[graph.nodes], cfg.flat_ratio)
+        visible = np.zeros(scene.n + 1, dtype=bool)
+        visible[self.view.index] = True  # index -1 lands on the spare last slot
+        return concave_links(scene.means[graph.nodes], graph.normals, graph.flat, graph.src, graph.dst,
+                             self.view.camera.position, visible[graph.nodes], cfg.crease, cfg.smooth_deg)
 
     def _rank(self, graph: _Graph, results: list, box: np.ndarray | None) -> tuple[list[int], list[float]]:
         """Order of ``results`` (best first) and their scores."""
@@ -287,7 +453,7 @@ class BuiltinSegmenter:
             # A box: the region whose visible pixels fill the box and stay inside it, best cut first.
             member = np.zeros(v.scene.n + 1, dtype=bool)
             scores = []
-            for reg, phi, _ in results:
+            for reg, phi, *_ in results:
                 ids = graph.nodes[reg]
                 member[ids] = True
                 scores.append(self._box_score(member[v.index], box) * (1.0 - min(phi, 1.0)))
@@ -296,9 +462,14 @@ class BuiltinSegmenter:
         # The granularity best cut from its surroundings (fewest links leaving it per inner link): a whole
         # object rather than a texture patch. Geometry alone (no colour) only when no colour granularity
         # is well cut: it reaches everything touching.
-        coloured = [i for i, r in enumerate(results) if r[2]]
+        # A convex piece cut off a touching peer comes first when it is well cut.
+        coloured = [i for i, r in enumerate(results) if r[2] and not r[3]]
+        pieces = [i for i, r in enumerate(results) if r[3]]
         best = min(coloured, key=lambda i: results[i][1]) if coloured else None
-        if best is None or results[best][1] > cfg.max_cut_ratio:
+        piece = min(pieces, key=lambda i: results[i][1]) if pieces else None
+        if piece is not None and results[piece][1] <= cfg.max_cut_ratio:
+            best = piece
+        elif best is None or results[best][1] > cfg.max_cut_ratio:
             best = next((i for i, r in enumerate(results) if not r[2]), best)
         order = [best] + sorted((i for i in range(len(results)) if i != best), key=lambda i: results[i][1])
         return order, [1.0 - min(r[1], 1.0) for r in results]
