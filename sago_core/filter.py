@@ -181,10 +181,17 @@ def seen_outside(index: np.ndarray, alpha: np.ndarray, mask: np.ndarray, ids: np
     sizes = check_shape(index, ["H", "W"], "index")
     check_shape(alpha, ["H", "W"], "alpha", sizes)
     check_shape(mask, ["H", "W"], "mask", sizes)
+    ids = np.asarray(ids, dtype=np.int64)
     ok = (index >= 0) & (alpha > min_alpha)
     if not ok.any() or not len(ids):
         return np.zeros(len(ids), dtype=bool)
-    n = int(max(index.max(), np.max(ids))) + 1
-    inside = np.bincount(index[ok & mask], minlength=n)
-    outside = np.bincount(index[ok & ~mask], minlength=n)
-    return outside[ids] > inside[ids]
+    # Votes are counted per distinct id (found by binary search), so the cost follows the pixels and
+    # the candidates, not the scene size.
+    uniq, back = np.unique(ids, return_inverse=True)
+    painted = index[ok].astype(np.int64)
+    pos = np.minimum(np.searchsorted(uniq, painted), len(uniq) - 1)
+    found = uniq[pos] == painted
+    in_mask = mask[ok]
+    inside = np.bincount(pos[found & in_mask], minlength=len(uniq))
+    outside = np.bincount(pos[found & ~in_mask], minlength=len(uniq))
+    return (outside > inside)[back]

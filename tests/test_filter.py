@@ -97,3 +97,17 @@ def test_seen_outside_votes_by_painted_pixels():
     mask = np.array([[1, 1, 1], [1, 1, 0], [0, 0, 0]], bool)
     # 0 paints 3 pixels inside; 1 paints 2 inside, 1 outside; 2 paints 3 outside; 3 paints nothing.
     assert seen_outside(index, alpha, mask, np.array([0, 1, 2, 3])).tolist() == [False, False, True, False]
+
+
+def test_seen_outside_any_order_duplicates_and_absent_ids():
+    rng = np.random.default_rng(3)
+    index = rng.integers(-1, 40, (24, 24)).astype(np.int32)
+    alpha = rng.uniform(0, 1, (24, 24)).astype(np.float32)
+    mask = rng.random((24, 24)) < 0.4
+    ids = np.array([39, 5, 5, 1000, 0, 17, 3])  # unsorted, a duplicate, one never painted
+    got = seen_outside(index, alpha, mask, ids)
+    ok = (index >= 0) & (alpha > 0.5)
+    expected = [(index[ok & ~mask] == i).sum() > (index[ok & mask] == i).sum() for i in ids]
+    assert got.tolist() == expected and any(expected) and not all(expected)
+    assert got[1] == got[2] and not got[3]
+    assert seen_outside(index, alpha, mask, np.zeros(0, np.int64)).shape == (0,)

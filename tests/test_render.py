@@ -352,14 +352,21 @@ def test_concurrent_renders_from_threads_agree():
 @pytest.mark.parametrize("k", [1, 16])
 def test_serial_and_parallel_numba_paths_agree(k, monkeypatch):
     # Small renders run on one thread, large ones in parallel: both must give the same image.
+    import numba
+
     import sago_core.render.numba_backend as nb
 
     scene = random_scene(3000, k, seed=21)
     cam = CAMERAS[1]
     subset = np.arange(0, scene.n, 2)
     serial = render(scene, cam, subset=subset, backend="numba", want_index=True)
+    assert nb.render_threads(len(subset)) == 1
     monkeypatch.setattr(nb, "SERIAL_MAX", 0)
+    monkeypatch.setattr(nb, "BUSY_LOAD", float("inf"))
+    assert nb.render_threads(len(subset)) == numba.get_num_threads()
     parallel = render(scene, cam, subset=subset, backend="numba", want_index=True)
     for f in ("rgb", "alpha", "depth", "index"):
         np.testing.assert_array_equal(getattr(serial, f), getattr(parallel, f))
     assert serial.alpha.max() > 0.9
+    monkeypatch.setattr(nb, "BUSY_LOAD", -1.0)  # any load counts as oversubscribed
+    assert nb.render_threads(len(subset)) == 1

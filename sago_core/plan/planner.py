@@ -186,12 +186,21 @@ class Planner:
         self.steps: list[Step] = []
         self.cancelled = False
         self.last_view: SegmenterView | None = None
+        self._gathered: tuple[np.ndarray | None, np.ndarray] = (None, np.zeros((0, 3), np.float32))
+        self.checked: dict[bytes, float] = {}  # render-back check value per candidate set (its index bytes)
 
     # -- helpers ---------------------------------------------------------------------------------------
     def render(self, camera: Camera, subset: np.ndarray | None, local: dict, want_index: bool = False) -> RenderOutput:
         from ..render import render
 
         return self.clock.run("render", local, render, self.scene, camera, subset=subset, backend=self.backend, want_index=want_index)
+
+    def means_of(self, ids: np.ndarray) -> np.ndarray:
+        """``[M, 3]`` centres of the Gaussians ``ids``; the last gather is kept, since every trial of a
+        yaw step (and its MFF) reads the same candidate set."""
+        if self._gathered[0] is not ids:
+            self._gathered = (ids, self.scene.means[ids])
+        return self._gathered[1]
 
     def emit(self, step: Step) -> None:
         self.steps.append(step)
@@ -210,7 +219,7 @@ class Planner:
             "filter",
             local,
             mask_frustum_filter,
-            s.means[candidates],
+            self.means_of(candidates),
             camera,
             mask,
             expand=expand,
@@ -263,17 +272,14 @@ class Planner:
         # Hidden means behind the surface by a share of the object's size, whatever its distance.
         self.margin = max(cfg.occlusion_margin * size, 1e-6)
         local = {}
-        keep0 = self.mff(np.arange(scene.n), cam, m0, "drop", None, local, cfg.expand)
         region_of = getattr(self.seg, "region_of", None)  # a segmenter that knows the 3D region behind m_0
-        region = region_of(m0) if cfg.start_from_region and region_of is not None else None
-        if region is not None:
-            inside = np.zeros(scene.n, dtype=bool)
-            inside[region] = True
-            keep0 &= inside
+        region = self.clock.run("segment", local, region_of, m0) if cfg.start_from_region and region_of is not None else None
+        # MFF of m_0 over the region alone when there is one (the same set as over all N, then within it).
+        a0 = np.arange(scene.n, dtype=np.int64) if region is None else np.unique(np.asarray(region, dtype=np.int64))
+        a0 = a0[self.mff(a0, cam, m0, "drop", None, local, cfg.expand)]
         if cfg.pixel_vote:
-            keep0[np.unique(r0.index[r0.index >= 0])] &= ~seen_outside(r0.index, r0.alpha, m0, np.unique(r0.index[r0.index >= 0]))
-        a0 = np.flatnonzero(keep0).astype(np.int64)
-        self.core = core_gaussians(r0, m0, cfg.expand)
+            a0 = a0[~self.clock.run("filter", local, seen_outside, r0.index, r0.alpha, m0, a0)]
+        self.core_means = scene.means[core_gaussians(r0, m0, cfg.expand)]
         self.click_point = self._click_point(cam, r0, pv.prompt)
         c0 = mask_center(cam, r0, m0)
         if c0 is None:  # no masked pixel has depth: fall back on the candidates
@@ -292,7 +298,8 @@ class Planner:
         drones = []
         for name in cfg.drones:
             memory = self.seg.new_memory()
-            self.seg.remember(memory, m0)  # the prompt view is the first frame of every drone's memory
+            # The prompt view is the first frame of every drone's memory.
+            self.clock.run("segment", local, self.seg.remember, memory, m0)
             drones.append(DroneState(name, -1 if name == "cw" else 1, a0, DronePose(c0, radius, 0.0, self.theta0), memory))
         if cfg.planner == "nbv":
             self._run_nbv(drones)
@@ -335,7 +342,7 @@ class Planner:
     def _center(self, drone: DroneState) -> np.ndarray:
         if drone.t < 2 or not len(self.A):
             return self.c0
-        pts = self.scene.means[self.A]
+        pts = self.means_of(self.A)
         return np.median(pts, 0) if self.cfg.center_update == "median" else pts.mean(0).astype(np.float64)
 
     def _pitches(self) -> list[float]:
@@ -356,7 +363,7 @@ class Planner:
         r = self.render(cam, self.A, local, want_index=True)
         view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=self.scene, subset=self.A)
         t0 = time.perf_counter()
-        dp = drone_view_prompt(cam, r.alpha, r.depth, self.scene.means[self.A], self.scene.means[self.core],
+        dp = drone_view_prompt(cam, r.alpha, r.depth, self.means_of(self.A), self.core_means,
                                self.click_point, max_points=8, occlusion_margin=self.margin)
         local["plan"] = (time.perf_counter() - t0) * 1000.0
         self.clock.run("segment", local, self.seg.set_image, view, drone.memory)
@@ -371,9 +378,13 @@ class Planner:
     def _check(self, trial: _Trial) -> float:
         if trial.check is None:
             kept = self.A[trial.keep]
-            cam = self.prompt_cam.resized(*self._check_size(self.prompt_cam))
-            r = self.render(cam, kept, trial.timings)
-            trial.check = check_value(r.alpha, self.m0_check, self.cfg.check, self.cfg.check_alpha)
+            # Trials that prune nothing (or the same) leave the same set: one render-back per set.
+            key = kept.tobytes()
+            if key not in self.checked:
+                cam = self.prompt_cam.resized(*self._check_size(self.prompt_cam))
+                r = self.render(cam, kept, trial.timings)
+                self.checked[key] = check_value(r.alpha, self.m0_check, self.cfg.check, self.cfg.check_alpha)
+            trial.check = self.checked[key]
         return trial.check
 
     def _passes(self, value: float) -> bool:
@@ -383,20 +394,25 @@ class Planner:
         self.A = self.A[trial.keep]
         self.accepted.append(trial)
         if self.last_view is not trial.view:  # a model segmenter re-encodes: only when needed
-            self.seg.set_image(trial.view, drone.memory)
-        self.seg.remember(drone.memory, trial.mask)
+            self.clock.run("segment", trial.timings, self.seg.set_image, trial.view, drone.memory)
+        self.clock.run("segment", trial.timings, self.seg.remember, drone.memory, trial.mask)
 
     def _confirmed(self) -> np.ndarray:
         """``[M]`` bool over the final candidates: projected inside some accepted drone mask (the far part
         of the prompt cone never is) and, with ``confirm_visible``, not hidden there. Visibility is judged
         on a render of the final candidates: an occluder pruned later no longer hides anything."""
-        means = self.scene.means[self.A]
+        means = self.means_of(self.A)
         out = np.zeros(len(self.A), dtype=bool)
         for trial in self.accepted:
-            inside = mask_frustum_filter(means, trial.camera, trial.mask, expand=self.drone_expand, offscreen="drop")
+            local = trial.timings
+            inside = self.clock.run("filter", local, mask_frustum_filter, means, trial.camera, trial.mask,
+                                    expand=self.drone_expand, offscreen="drop")
             if self.cfg.confirm_visible:
-                depth = self.render(trial.camera, self.A, trial.timings).depth
-                inside &= ~hidden_behind(means, trial.camera, depth, self.cfg.confirm_margin * self.margin)
+                # Candidates only shrink: the same count means the trial rendered this very set.
+                same = len(trial.view.subset) == len(self.A)
+                depth = trial.view.depth if same else self.render(trial.camera, self.A, local).depth
+                inside &= ~self.clock.run("filter", local, hidden_behind, means, trial.camera, depth,
+                                          self.cfg.confirm_margin * self.margin)
             out |= inside
         return out
 

@@ -18,7 +18,10 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
 The large work arrays are kept between renders (``_Workspace``; ``release_workspace()`` frees them).
 Renders of at most ``SERIAL_MAX`` Gaussians (the planner's candidate renders) run on the calling thread
 alone: a parallel region wakes the other threads and waits for all of them, which on a loaded machine
-costs a scheduler slice per region, several times the work of a small render.
+costs a scheduler slice per region, several times the work of a small render. Larger renders run on one
+thread too while the machine is oversubscribed (load average above ``BUSY_LOAD`` per core): the other
+threads then cannot get a core, and waiting for them was slower than working alone (a 1M-Gaussian
+512x512 render: median 0.81 s with two threads, 0.59 s with one, at load 4 on 2 cores).
 numba's on-disk cache does not notice edits to the constants imported from ``common.py``: delete
 ``__pycache__/numba_backend*.nb*`` after changing them.
 """
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import threading
 import time
 
@@ -51,6 +55,7 @@ _T_MIN = np.float32(T_MIN)
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
 _RADIX_BITS = 11
 SERIAL_MAX = 50_000  # Gaussians up to which a render runs single-threaded
+BUSY_LOAD = 1.5  # load average per core above which every render runs single-threaded
 
 # Columns of the packed rows: floats, then the pixel box (j0, j1, i0, i1) as int32 bits.
 _U, _V, _CA, _CB, _CC, _CUT, _OP, _R, _G, _B, _Z, _STEP, _J0, _J1, _I0, _I1 = range(16)
@@ -391,6 +396,18 @@ def release_workspace() -> int:
     return freed
 
 
+def render_threads(m: int) -> int:
+    """Threads for a render of ``m`` Gaussians: one for small renders or on an oversubscribed machine."""
+    threads = numba.get_num_threads()
+    if m <= SERIAL_MAX or threads == 1:
+        return 1
+    try:
+        busy = os.getloadavg()[0] > BUSY_LOAD * numba.config.NUMBA_DEFAULT_NUM_THREADS
+    except (AttributeError, OSError):  # no load average on this platform
+        busy = False
+    return 1 if busy else threads
+
+
 @contextlib.contextmanager
 def _threads(n: int):
     """Runs the kernels inside with at most ``n`` threads (numba's setting is per calling thread)."""
@@ -438,7 +455,7 @@ def render_numba(
     w2c = camera.world_to_camera
     colors0 = cache.colors0 if cache.colors0 is not None else np.zeros((0, 3), np.float32)
     m = idx.shape[0]
-    threads = 1 if m <= SERIAL_MAX else numba.get_num_threads()
+    threads = render_threads(m)
     nchunks = 8 * threads if threads > 1 else 1  # work items of the binning passes
     with _workspace() as ws, _threads(threads):
         rows = ws.get("rows", (m, _NCOL), np.float32)
