@@ -100,6 +100,7 @@ class _Graph:
     scene_id: int
     normals: np.ndarray | None = None  # [G, 3] unoriented, filled when convexity is used
     flat: np.ndarray | None = None  # [G] bool
+    concave: tuple | None = None  # (view, [E] bool) from the last view that asked
 
 
 def knn_graph(
@@ -421,11 +422,13 @@ class BuiltinSegmenter:
         for tol in (*cfg.color_tols, math.inf):
             allowed = graph.cdiff < tol if math.isfinite(tol) else np.ones(len(graph.src), dtype=bool)
             comp = components(n_nodes, graph.src, graph.dst, allowed, blocked)
-            comp_cx = None if concave is None else components(n_nodes, graph.src, graph.dst, allowed, blocked | barrier)
+            comp_cx = None
             for loc in seed_locals:
                 whole = grow(comp, loc)
                 offer(whole, lambda r: cut_ratio(free_src, free_dst, r), math.isfinite(tol), False)
-                if comp_cx is not None and math.isfinite(tol):
+                if concave is not None and math.isfinite(tol) and (whole & barrier).any():
+                    if comp_cx is None:
+                        comp_cx = components(n_nodes, graph.src, graph.dst, allowed, blocked | barrier)
                     # The crease it was cut along is not a leak: judge the piece, and what it was cut
                     # from (a touching peer must be an object too, not the rest of a concave one), by
                     # their other links.
@@ -437,14 +440,19 @@ class BuiltinSegmenter:
         return graph, results
 
     def _concave(self, graph: _Graph) -> np.ndarray:
-        """``[E]`` bool: the graph's links across concave creases, normals oriented for this view."""
+        """``[E]`` bool: the graph's links across concave creases, normals oriented for this view (kept
+        with the graph while the view is the same: the domain may widen several times)."""
         cfg, scene = self.cfg, self.view.scene
+        if graph.concave is not None and graph.concave[0] is self.view:
+            return graph.concave[1]
         if graph.normals is None:
             graph.normals, graph.flat = splat_normals(scene.quats[graph.nodes], scene.log_scales[graph.nodes], cfg.flat_ratio)
         visible = np.zeros(scene.n + 1, dtype=bool)
         visible[self.view.index] = True  # index -1 lands on the spare last slot
-        return concave_links(scene.means[graph.nodes], graph.normals, graph.flat, graph.src, graph.dst,
-                             self.view.camera.position, visible[graph.nodes], cfg.crease, cfg.smooth_deg)
+        concave = concave_links(scene.means[graph.nodes], graph.normals, graph.flat, graph.src, graph.dst,
+                                self.view.camera.position, visible[graph.nodes], cfg.crease, cfg.smooth_deg)
+        graph.concave = (self.view, concave)
+        return concave
 
     def _rank(self, graph: _Graph, results: list, box: np.ndarray | None) -> tuple[list[int], list[float]]:
         """Order of ``results`` (best first) and their scores."""
