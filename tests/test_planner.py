@@ -169,3 +169,32 @@ def test_a_picked_prompt_mask_is_used_as_m0(demo):
     assert (res.prompt_mask == masks[0]).mean() > 0.99
     gt = synth.object_indices(target.object_id)
     assert len(np.intersect1d(res.selected, gt)) / len(np.union1d(res.selected, gt)) > 0.85
+
+
+def test_no_view_is_rendered_twice_for_the_same_candidates(demo):
+    # Repeated renders were most of an interaction's time: the render-back check runs once per candidate
+    # set, and the confirmation reuses a drone's render when the candidates did not change since.
+    from sago_core.render import get_backend
+
+    synth, target = demo
+
+    class Recording:
+        name = "recording"
+
+        def __init__(self):
+            self.calls = []
+
+        def render(self, scene, camera, *, subset, background, want_index):
+            key = (camera.world_to_camera.tobytes(), camera.width, camera.height, None if subset is None else subset.tobytes())
+            self.calls.append(key)
+            return get_backend("numba").render(scene, camera, subset=subset, background=background, want_index=want_index)
+
+    from sago_core.segmenters.builtin import BuiltinSegmenter
+
+    rec = Recording()
+    seg = BuiltinSegmenter(backend=rec)  # its drones confirm the region rather than cut it
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth), segmenter=seg, backend=rec)
+    assert len(rec.calls) == len(set(rec.calls))
+    assert sum(s.accepted for s in res.steps if s.drone != "prompt") >= 2  # the confirmation had views to use
+    drone_views = sum(1 for s in res.steps if s.drone != "prompt")
+    assert len(rec.calls) < 1 + 3 * drone_views  # fewer than a render-back and a confirmation per view
