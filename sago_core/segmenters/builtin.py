@@ -413,11 +413,14 @@ class BuiltinSegmenter:
             barrier[graph.src[band]] = barrier[graph.dst[band]] = True
             creased = (concave | barrier[graph.src] | barrier[graph.dst])[free]
 
-        def offer(reg: np.ndarray, phi_of, coloured: bool, split: bool) -> None:
+        def offer(reg: np.ndarray, phi_of, coloured: bool, split: bool) -> float | None:
+            """The new region's cut ratio, None when it is empty or already offered."""
             key = (int(reg.sum()), int(np.flatnonzero(reg).sum()))
-            if key[0] and key not in seen:
-                seen.add(key)
-                results.append((reg, phi_of(reg), coloured, split))
+            if not key[0] or key in seen:
+                return None
+            seen.add(key)
+            results.append((reg, phi_of(reg), coloured, split))
+            return results[-1][1]
 
         for tol in (*cfg.color_tols, math.inf):
             allowed = graph.cdiff < tol if math.isfinite(tol) else np.ones(len(graph.src), dtype=bool)
@@ -425,8 +428,10 @@ class BuiltinSegmenter:
             comp_cx = None
             for loc in seed_locals:
                 whole = grow(comp, loc)
-                offer(whole, lambda r: cut_ratio(free_src, free_dst, r), math.isfinite(tol), False)
-                if concave is not None and math.isfinite(tol) and (whole & barrier).any():
+                phi = offer(whole, lambda r: cut_ratio(free_src, free_dst, r), math.isfinite(tol), False)
+                # Only a new, well cut region can be touching peers (a texture patch is not well cut).
+                if (concave is not None and math.isfinite(tol) and phi is not None and phi <= cfg.max_cut_ratio
+                        and (whole & barrier).any()):
                     if comp_cx is None:
                         comp_cx = components(n_nodes, graph.src, graph.dst, allowed, blocked | barrier)
                     # The crease it was cut along is not a leak: judge the piece, and what it was cut
