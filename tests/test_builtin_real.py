@@ -1,7 +1,5 @@
 """One click on real trained scenes (y-down) with the default engine. Skips without ../shared/data."""
 
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,10 +7,11 @@ import pytest
 from sago_core.cameras import look_at
 from sago_core.plan import segment
 from sago_core.prompts import Prompt
+from _formats_factory import shared_data
 
 pytestmark = pytest.mark.slow  # two full segmentations of ~100k-Gaussian scenes
 
-DATA = Path(os.environ.get("SAGO_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+DATA = shared_data()
 UP = np.array([0.0, -1.0, 0.0])
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +12,9 @@ from sago_core.math3d import quat_to_rotmat
 from sago_core.scene.model import GaussianScene
 from sago_core.scene.sh import sh_basis
 from sago_core.scene.transform import Pose, rotate_sh, sh_rotation_matrices, transform_scene
+from _formats_factory import shared_data
 
-SHARED = Path(os.environ.get("SAGO_SHARED_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data")
+SHARED = shared_data()
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
