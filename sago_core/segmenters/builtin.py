@@ -8,6 +8,9 @@ region (hidden parts included, which is where its Gaussians project). Several co
 several granularities. With ``convex_split``, each granularity is also cut at concave creases between
 flat splats (LCCP-style local convexity): touching objects of one colour meet at such a crease, so the
 seed's convex-connected piece is offered too when what lies across the crease is a peer, not a part.
+Coarse splats take no part in growing (background beside a fine object); those hidden right behind a
+chosen region, inside its silhouette and touching it, join it unless seen splats around lie in their plane
+(a table under the object): a plain far side (a guitar's back) is often trained with a few big splats.
 Per-drone memory keeps the Gaussians inside the accepted masks (seeds of later
 views) and those seen outside them (never grown into).
 """
@@ -60,6 +63,9 @@ class BuiltinConfig:
             object (a mug's handle), not a touching peer, and stays.
         crease_share: a piece is offered only when at least this share of the links (of any colour)
             between it and the rest of its region run along the crease (concave, or at its band).
+        fill_coplanar: coarse opaque splats hidden right behind a chosen region, inside its silhouette,
+            join it unless splats seen outside it lie in their plane (within this x their distance; see
+            ``hidden_behind``).
     """
 
     knn: int = 10
@@ -81,6 +87,7 @@ class BuiltinConfig:
     flat_ratio: float = 0.5
     part_ratio: float = 0.3
     crease_share: float = 0.9
+    fill_coplanar: float = 0.15
 
 
 @dataclass
@@ -277,6 +284,46 @@ def grow(comp: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     return np.isin(comp, labels) if len(labels) else np.zeros(len(comp), dtype=bool)
 
 
+def hidden_behind(region_pts: np.ndarray, mask: np.ndarray, coarse_pts: np.ndarray, coarse_sizes: np.ndarray,
+                  coarse_normals: np.ndarray, coarse_flat: np.ndarray, coarse_px: np.ndarray,
+                  coarse_seen: np.ndarray, others_pts: np.ndarray, coplanar: float) -> np.ndarray:
+    """``[C]`` bool: the coarse splats that lie directly behind a region: its far side (a plain back panel
+    is trained with few big splats, which growing over fine splats never reaches).
+
+    Such a splat (``coarse_pts`` ``[C, 3]``, largest scales ``coarse_sizes`` ``[C]``, unit
+    ``coarse_normals`` ``[C, 3]``, ``coarse_flat`` ``[C]`` bool, pixels ``coarse_px`` ``[C, 2]`` in the
+    prompt view) is flat and not ``coarse_seen`` ``[C]`` bool in the prompt view; it projects inside the
+    region's silhouette ``mask`` ``[H, W]`` shrunk by two pixels; it touches the region (a
+    ``region_pts`` ``[M, 3]`` splat within its size); and fewer than three of the 32 splats seen outside
+    the region nearest to it (``others_pts`` ``[S, 3]``) lie in its plane (within ``coplanar`` x their
+    distance): a table hidden under an object shows all around it."""
+    dims = check_shape(coarse_pts, ["C", 3], "coarse_pts")
+    check_shape(coarse_normals, ["C", 3], "coarse_normals", dims)
+    check_shape(coarse_px, ["C", 2], "coarse_px", dims)
+    check_shape(region_pts, ["M", 3], "region_pts")
+    check_shape(others_pts, ["S", 3], "others_pts")
+    h, w = mask.shape
+    if not len(coarse_pts) or not len(region_pts):
+        return np.zeros(len(coarse_pts), dtype=bool)
+    from scipy.spatial import cKDTree
+
+    core = ~dilate_mask(~mask, 2)
+    px = np.floor(np.nan_to_num(coarse_px, nan=-1.0, posinf=-1.0, neginf=-1.0)).astype(np.int64)
+    u, v = px[:, 0], px[:, 1]
+    on = ~coarse_seen & coarse_flat & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    on[on] = core[v[on], u[on]]
+    if on.any():
+        d, _ = cKDTree(region_pts).query(coarse_pts[on])
+        on[on] = d < coarse_sizes[on]
+    if on.any() and len(others_pts):
+        k = min(32, len(others_pts))
+        _, nbr = cKDTree(others_pts).query(coarse_pts[on], k=k)
+        off = others_pts[nbr.reshape(-1, k)] - coarse_pts[on][:, None]
+        height = np.abs((off * coarse_normals[on][:, None]).sum(2))
+        on[on] = (height < coplanar * np.linalg.norm(off, axis=2)).sum(1) < 3
+    return on
+
+
 class BuiltinSegmenter:
     """The weight-free default segmenter (see the module docstring). Needs views rendered from a scene
     with the index map (``SegmenterView.scene`` and ``.index``)."""
@@ -348,7 +395,7 @@ class BuiltinSegmenter:
         radius = cfg.domain_start
         while True:
             domain, centre, r_world = self._domain(np.concatenate(seed_sets), radius)
-            graph, results = self._regions_in(domain, seed_sets, neg_ids)
+            graph, results, coarse = self._regions_in(domain, seed_sets, neg_ids)
             if not results:
                 return np.zeros((1, h, w), dtype=bool), np.zeros(1)
             order, scores = self._rank(graph, results, box)
@@ -357,16 +404,30 @@ class BuiltinSegmenter:
                 break
             radius = min(2 * radius, cfg.domain_factor)
         picked = []
+        # Coarse opaque splats were kept out of growing; those hidden right behind a region are its own.
+        coarse_ids = graph.nodes[coarse]
+        coarse_ids = coarse_ids[scene.opacities[coarse_ids] > 0.5]
+        coarse_sizes = np.exp(scene.log_scales[coarse_ids].max(axis=1))
+        coarse_px, _ = v.camera.project(scene.means[coarse_ids])
+        coarse_n, coarse_flat = splat_normals(scene.quats[coarse_ids], scene.log_scales[coarse_ids], cfg.flat_ratio)
+        seen = np.zeros(scene.n + 1, dtype=bool)
+        seen[v.index] = True  # index -1 lands on the spare last slot
+        seen_nodes = seen[graph.nodes]
         for i in order[: cfg.n_masks]:
             region = graph.nodes[results[i][0]]
-            picked.append((self._silhouette(region), region, scores[i]))
+            mask = self._silhouette(region)
+            fill = hidden_behind(scene.means[region], mask, scene.means[coarse_ids], coarse_sizes, coarse_n, coarse_flat,
+                                 coarse_px, seen[coarse_ids], scene.means[graph.nodes[seen_nodes & ~results[i][0]]],
+                                 cfg.fill_coplanar)
+            picked.append((mask, np.union1d(region, coarse_ids[fill]), scores[i]))
         self._regions = [(m, reg) for m, reg, _ in picked]
         return np.stack([m for m, _, _ in picked]), np.array([sc for _, _, sc in picked])
 
     def _regions_in(self, domain: np.ndarray, seed_sets: list[np.ndarray], neg_ids: np.ndarray):
         """The graph over ``domain`` and the distinct regions grown from each seed set at each colour
         tolerance (then geometry alone), and with ``convex_split`` their convex pieces:
-        ``[(region [G] bool, cut ratio, coloured?, convex piece?)]``."""
+        ``[(region [G] bool, cut ratio, coloured?, convex piece?)]``; and the ``[G]`` bool coarse splats
+        kept out of growing by ``max_size_factor``."""
         from scipy.spatial import cKDTree
 
         cfg, scene = self.cfg, self.view.scene
@@ -385,12 +446,15 @@ class BuiltinSegmenter:
             centre = np.median(scene.means[np.concatenate(seed_sets)], axis=0)
             _, near = cKDTree(scene.means[graph.nodes]).query(centre, k=min(64, len(graph.nodes)))
             ref = float(np.median(size[np.atleast_1d(near)]))
-            blocked |= size > ref + math.log(cfg.max_size_factor)
+            coarse = in_domain & ~blocked & (size > ref + math.log(cfg.max_size_factor))
+            blocked |= coarse
+        else:
+            coarse = np.zeros(len(graph.nodes), dtype=bool)
         # Seeds are the splats nearest the prompted point that may grow (the one under the pixel may be
         # a big blocked one).
         open_nodes = np.flatnonzero(~blocked)
         if not len(open_nodes):
-            return graph, []
+            return graph, [], coarse
         tree = cKDTree(scene.means[graph.nodes[open_nodes]])
         seed_locals = []
         for seeds in seed_sets:
@@ -442,7 +506,7 @@ class BuiltinSegmenter:
                         continue  # cut mostly by colour and blocked splats, not along a crease
                     offer(piece, lambda r: max(cut_ratio(smooth_src, smooth_dst, r),
                                                cut_ratio(smooth_src, smooth_dst, whole & ~r)), True, True)
-        return graph, results
+        return graph, results, coarse
 
     def _concave(self, graph: _Graph) -> np.ndarray:
         """``[E]`` bool: the graph's links across concave creases, normals oriented for this view (kept
