@@ -36,7 +36,10 @@ import time
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+from llvmlite import ir
 
 from ..cameras import Camera
 from ..scene.model import GaussianScene
@@ -46,6 +49,26 @@ from .types import RenderOutput
 
 _sh_basis = njit(cache=True)(sh_basis)
 
+
+@intrinsic
+def prefetch_row(typingctx, arr, i):
+    """Hints the CPU to fetch arr[i, 0] into cache."""
+    sig = types.void(arr, i)
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        zero = context.get_constant(types.intp, 0)
+        idx = context.cast(builder, args[1], signature.args[1], types.intp)
+        ptr = cgutils.get_item_pointer2(context, builder, ary.data, cgutils.unpack_tuple(builder, ary.shape), cgutils.unpack_tuple(builder, ary.strides), aryty.layout, [idx, zero], wraparound=False, boundscheck=False)
+        i8p = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, ir.IntType(32), ir.IntType(32), ir.IntType(32)])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        i32 = ir.IntType(32)
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+    return sig, codegen
+
+
 _F0 = np.float32(0.0)
 _F1 = np.float32(1.0)
 _F2 = np.float32(2.0)
@@ -53,7 +76,8 @@ _HALF = np.float32(0.5)
 _ALPHA_MAX = np.float32(ALPHA_MAX)
 _T_MIN = np.float32(T_MIN)
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
-_RADIX_BITS = 11
+_RADIX_BITS = 13
+_AHEAD = 8  # list entries ahead whose row is prefetched (rows are read in depth order: at random)
 SERIAL_MAX = 50_000  # Gaussians up to which a render runs single-threaded
 BUSY_LOAD = 1.5  # load average per core above which every render runs single-threaded
 
@@ -62,7 +86,7 @@ _U, _V, _CA, _CB, _CC, _CUT, _OP, _R, _G, _B, _Z, _STEP, _J0, _J1, _I0, _I1 = ra
 _NCOL = 16
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos, fx, fy, cx, cy, width, height, lims, rows, depth, tiles, ok):
     """Fills packed rows ``[M, 16]``, depth ``[M]``, tile boxes ``[M, 4]`` (tx0, tx1, ty0, ty1) and the
     visible flag ``[M]`` for the Gaussians ``idx``."""
@@ -189,32 +213,41 @@ def _depth_order(depth, ok, scratch):
             s += 1
     if nvis == 0:
         return vals
-    for s in range(nvis):
-        keys[s] -= lo  # positive floats: the bit patterns are ordered like the values
+    # Positive floats: the bit patterns are ordered like the values. Sort key - lo, in as few passes
+    # of at most _RADIX_BITS bits as its width allows, all histograms counted in one sweep.
     span = hi - lo
+    width = 0
+    while width < 32 and (span >> np.uint32(width)) > 0:
+        width += 1
+    passes = (width + _RADIX_BITS - 1) // _RADIX_BITS
+    if passes == 0:
+        return vals
+    digit = (width + passes - 1) // passes
+    nb = 1 << digit
+    mask = np.uint32(nb - 1)
+    hist = np.zeros((passes, nb), np.int64)
+    for s in range(nvis):
+        key = keys[s] - lo
+        keys[s] = key
+        for p in range(passes):
+            hist[p, (key >> np.uint32(p * digit)) & mask] += 1
     keys2 = scratch[2, :nvis].view(np.uint32)
     vals2 = scratch[3, :nvis]
-    nb = 1 << _RADIX_BITS
-    mask = np.uint32(nb - 1)
-    shift = 0
-    while shift < 32 and (span >> np.uint32(shift)) > 0:
-        hist = np.zeros(nb, np.int64)
-        for s in range(nvis):
-            hist[(keys[s] >> np.uint32(shift)) & mask] += 1
+    for p in range(passes):
         tot = 0
         for d in range(nb):
-            cnt = hist[d]
-            hist[d] = tot
+            cnt = hist[p, d]
+            hist[p, d] = tot
             tot += cnt
+        shift = np.uint32(p * digit)
         for s in range(nvis):
-            d = (keys[s] >> np.uint32(shift)) & mask
-            p = hist[d]
-            hist[d] = p + 1
-            keys2[p] = keys[s]
-            vals2[p] = vals[s]
+            d = (keys[s] >> shift) & mask
+            q = hist[p, d]
+            hist[p, d] = q + 1
+            keys2[q] = keys[s]
+            vals2[q] = vals[s]
         keys, keys2 = keys2, keys
         vals, vals2 = vals2, vals
-        shift += _RADIX_BITS
     return vals
 
 
@@ -227,7 +260,10 @@ def _bin_count(order, tiles, tiles_x, nt, nchunks, srt):
     step = (nvis + nchunks - 1) // nchunks
     counts = np.zeros((nchunks, nt), np.int64)
     for ch in prange(nchunks):
-        for s in range(ch * step, min(nvis, (ch + 1) * step)):
+        stop = min(nvis, (ch + 1) * step)
+        for s in range(ch * step, stop):
+            if s + _AHEAD < stop:
+                prefetch_row(tiles, order[s + _AHEAD])
             r = order[s]
             for c in range(4):
                 srt[s, c] = tiles[r, c]
@@ -284,7 +320,10 @@ def _raster(start, lists, rows, idx, width, height, tiles_x, bg, want_index):
         for li in range(y1 - y0):
             live[li] = (1 << (x1 - x0)) - 1
         remaining = (x1 - x0) * (y1 - y0)
-        for q in range(start[t], start[t + 1]):
+        qend = start[t + 1]
+        for q in range(start[t], qend):
+            if q + _AHEAD < qend:
+                prefetch_row(rows, lists[q + _AHEAD])
             r = lists[q]
             bx0 = max(irows[r, _J0], x0)
             bx1 = min(irows[r, _J1], x1 - 1)
@@ -317,8 +356,16 @@ def _raster(start, lists, rows, idx, width, height, tiles_x, bg, want_index):
                 if disc < _F0:
                     continue
                 root = math.sqrt(disc)
-                jlo = max(bx0, np.int64(math.ceil(u - _HALF - (bdy + root) * inv_ca)))
-                jhi = min(bx1, np.int64(math.floor(u - _HALF + (root - bdy) * inv_ca)))
+                # ceil / floor by truncation of values clamped to [bx0 - 1, bx1 + 1] (math.ceil on float32
+                # is a library call in numba, and this runs once per row of every Gaussian)
+                lo = min(max(u - _HALF - (bdy + root) * inv_ca, np.float32(bx0 - 1)), np.float32(bx1 + 1))
+                hi = min(max(u - _HALF + (root - bdy) * inv_ca, np.float32(bx0 - 1)), np.float32(bx1 + 1))
+                jlo = np.int64(lo)
+                jlo += np.int64(np.float32(jlo) < lo)
+                jhi = np.int64(hi)
+                jhi -= np.int64(np.float32(jhi) > hi)
+                jlo = max(bx0, jlo)
+                jhi = min(bx1, jhi)
                 if jlo > jhi:
                     continue
                 if m & (((2 << (jhi - x0)) - 1) ^ ((1 << (jlo - x0)) - 1)) == 0:
