@@ -36,37 +36,16 @@ import time
 
 import numba
 import numpy as np
-from numba import njit, prange, types
-from numba.core import cgutils
-from numba.extending import intrinsic
-from llvmlite import ir
+from numba import njit, prange
 
 from ..cameras import Camera
 from ..scene.model import GaussianScene
 from ..scene.sh import sh_basis
 from .common import ALPHA_MAX, BOX_SLACK, LOWPASS, NEAR, T_MIN, TILE, empty_output, jacobian_limits, scene_cache
+from .numba_helpers import fast_exp, prefetch_row
 from .types import RenderOutput
 
 _sh_basis = njit(cache=True)(sh_basis)
-
-
-@intrinsic
-def prefetch_row(typingctx, arr, i):
-    """Hints the CPU to fetch arr[i, 0] into cache."""
-    sig = types.void(arr, i)
-    def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        zero = context.get_constant(types.intp, 0)
-        idx = context.cast(builder, args[1], signature.args[1], types.intp)
-        ptr = cgutils.get_item_pointer2(context, builder, ary.data, cgutils.unpack_tuple(builder, ary.shape), cgutils.unpack_tuple(builder, ary.strides), aryty.layout, [idx, zero], wraparound=False, boundscheck=False)
-        i8p = ir.IntType(8).as_pointer()
-        fnty = ir.FunctionType(ir.VoidType(), [i8p, ir.IntType(32), ir.IntType(32), ir.IntType(32)])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        i32 = ir.IntType(32)
-        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
-        return context.get_dummy_value()
-    return sig, codegen
 
 
 _F0 = np.float32(0.0)
@@ -75,6 +54,8 @@ _F2 = np.float32(2.0)
 _HALF = np.float32(0.5)
 _ALPHA_MAX = np.float32(ALPHA_MAX)
 _T_MIN = np.float32(T_MIN)
+# fastmath without the no-NaN / no-inf assumptions, so the finiteness tests stay
+_FAST_FINITE = {'contract', 'arcp', 'reassoc', 'nsz', 'afn'}
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
 _RADIX_BITS = 13
 _AHEAD = 8  # list entries ahead whose row is prefetched (rows are read in depth order: at random)
@@ -86,7 +67,7 @@ _U, _V, _CA, _CB, _CC, _CUT, _OP, _R, _G, _B, _Z, _STEP, _J0, _J1, _I0, _I1 = ra
 _NCOL = 16
 
 
-@njit(parallel=True, cache=True, fastmath=True)
+@njit(parallel=True, cache=True, fastmath=_FAST_FINITE)
 def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos, fx, fy, cx, cy, width, height, lims, rows, depth, tiles, ok):
     """Fills packed rows ``[M, 16]``, depth ``[M]``, tile boxes ``[M, 4]`` (tx0, tx1, ty0, ty1) and the
     visible flag ``[M]`` for the Gaussians ``idx``."""
@@ -160,7 +141,7 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
             rows[r, _CUT] = cut
             rows[r, _OP] = opacity[g]
             rows[r, _Z] = z
-            rows[r, _STEP] = math.exp(-ca)  # how the pixel-to-pixel ratio of exp(-d^2/2) changes along a row
+            rows[r, _STEP] = fast_exp(-ca)  # how the pixel-to-pixel ratio of exp(-d^2/2) changes along a row
             irows[r, _J0] = j0
             irows[r, _J1] = j1
             irows[r, _I0] = i0
@@ -509,13 +490,17 @@ def render_numba(
         depth = ws.get("depth", (m,), np.float32)
         tiles = ws.get("tiles", (m, 4), np.int16)
         ok = ws.get("ok", (m,), np.bool_)
-        _project(
-            scene.means, cache.cov3d, cache.cutoff, cache.opacity, scene.sh, colors0, idx,
-            np.ascontiguousarray(w2c[:3, :3]), np.ascontiguousarray(w2c[:3, 3]), camera.position,
-            float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
-            int(camera.width), int(camera.height), np.asarray(jacobian_limits(camera), np.float64),
-            rows, depth, tiles, ok,
-        )  # fmt: skip
+        # Projection chunks and tiles are handed out one at a time: with numba's default static split, a
+        # thread descheduled on a shared machine holds up the whole region (1M projection: median 43 ms
+        # -> 35 ms), and tiles differ a lot in cost. (The binning passes run slower that way.)
+        with numba.parallel_chunksize(1):
+            _project(
+                scene.means, cache.cov3d, cache.cutoff, cache.opacity, scene.sh, colors0, idx,
+                np.ascontiguousarray(w2c[:3, :3]), np.ascontiguousarray(w2c[:3, 3]), camera.position,
+                float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
+                int(camera.width), int(camera.height), np.asarray(jacobian_limits(camera), np.float64),
+                rows, depth, tiles, ok,
+            )  # fmt: skip
         lap("project")
         order = _depth_order(depth, ok, ws.get("sort", (4, m), np.int32))
         lap("sort")
@@ -528,7 +513,7 @@ def render_numba(
         lists = ws.get("lists", (int(start[nt]),), np.int32)
         _bin_fill(order, srt, counts, tiles_x, lists)
         lap("bin")
-        with numba.parallel_chunksize(1):  # tiles differ a lot in cost: hand them out one at a time
+        with numba.parallel_chunksize(1):
             rgb, alpha, dep, index = _raster(
                 start, lists, rows, idx, int(camera.width), int(camera.height), tiles_x, background, bool(want_index)
             )
