@@ -370,3 +370,19 @@ def test_serial_and_parallel_numba_paths_agree(k, monkeypatch):
     assert serial.alpha.max() > 0.9
     monkeypatch.setattr(nb, "BUSY_LOAD", -1.0)  # any load counts as oversubscribed
     assert nb.render_threads(len(subset)) == 1
+
+
+@pytest.mark.parametrize("n, spread", [(0, 1), (1, 1), (20, 4), (25, 4), (3000, 1 << 9), (3000, 1 << 19), (3000, 1 << 31)])
+def test_tile_sort_is_stable_by_key(n, spread):
+    """The per-tile sort (insertion or radix, one to several passes) equals a stable argsort, so that
+    equal depths keep scene index order."""
+    from sago_core.render.numba_backend import _sort_by_key
+
+    rng = np.random.default_rng(n + spread)
+    keys = (rng.integers(0, spread, n, dtype=np.int64) + 1000).astype(np.uint32)
+    keys[: n // 3] = keys[0] if n else 0  # plenty of ties
+    vals = np.arange(n, dtype=np.int32)
+    want = vals[np.argsort(keys, kind="stable")]
+    got = vals.copy()
+    _sort_by_key(keys.copy(), got)
+    np.testing.assert_array_equal(got, want)

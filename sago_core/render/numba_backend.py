@@ -4,12 +4,11 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
 
 1. ``_project`` (parallel over Gaussians): EWA projection, colour from SH, pixel and tile boxes, packed
    into one 64-byte row per Gaussian (the rasteriser then touches one cache line per Gaussian).
-2. ``_depth_order``: a stable LSD radix sort of the visible Gaussians by their float32 depth bits; they
-   enter in increasing scene index, so ties keep index order, i.e. the order of the int64 (depth bits,
-   index) key. Serial on purpose: each parallel region waits for every thread, and on a busy machine
-   a region can wait a whole scheduler slice, so the pipeline keeps to four of them.
-3. ``_bin_count`` / ``_bin_fill`` (parallel over chunks): a stable counting sort into 16x16 tiles, so
-   each tile's list stays in depth order.
+2. ``_bin_count`` / ``_bin_fill`` (parallel over chunks of Gaussians): a counting sort of the (tile,
+   Gaussian) pairs into 16x16 tiles; each tile's list comes out in scene index order.
+3. ``_sort_tiles`` (parallel over tiles): each list sorted by depth, stably, so ties keep index order
+   (the int64 (depth bits, index) key). Sorting ~1000 entries per tile in cache beat one global sort
+   of all visible Gaussians followed by a stable binning (sort + bin 25 -> 19 ms at 1M).
 4. ``_raster`` (parallel over tiles, handed out one at a time): walks a tile's list front to back. Each
    Gaussian touches only the pixels of its ellipse inside the tile, row by row (the row's span solved
    from the quadratic; exp(-d^2/2) along the row by a two-multiply recurrence). A bit mask per tile row
@@ -57,7 +56,8 @@ _T_MIN = np.float32(T_MIN)
 # fastmath without the no-NaN / no-inf assumptions, so the finiteness tests stay
 _FAST_FINITE = {'contract', 'arcp', 'reassoc', 'nsz', 'afn'}
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
-_RADIX_BITS = 13
+_RADIX_BITS = 10  # digit width of the per-tile radix sort (lists of ~1000 entries)
+_INSERTION_MAX = 24  # lists up to this length are insertion-sorted
 _AHEAD = 8  # list entries ahead whose row is prefetched (rows are read in depth order: at random)
 SERIAL_MAX = 50_000  # Gaussians up to which a render runs single-threaded
 BUSY_LOAD = 1.5  # load average per core above which every render runs single-threaded
@@ -170,87 +170,20 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
                 rows[r, _B] = colors0[g, 2]
 
 
-@njit(cache=True)
-def _depth_order(depth, ok, scratch):
-    """Positions of the visible entries, stably sorted by depth (LSD radix sort on the float32 bits);
-    ``scratch`` is ``[4, M]`` int32 work space and holds the result."""
-    nvis = 0
-    for r in range(ok.shape[0]):
-        if ok[r]:
-            nvis += 1
-    keys = scratch[0, :nvis].view(np.uint32)
-    vals = scratch[1, :nvis]
-    bits = depth.view(np.uint32)
-    s = 0
-    lo = np.uint32(0xFFFFFFFF)
-    hi = np.uint32(0)
-    for r in range(ok.shape[0]):
-        if ok[r]:
-            b = bits[r]
-            keys[s] = b
-            vals[s] = r
-            lo = min(lo, b)
-            hi = max(hi, b)
-            s += 1
-    if nvis == 0:
-        return vals
-    # Positive floats: the bit patterns are ordered like the values. Sort key - lo, in as few passes
-    # of at most _RADIX_BITS bits as its width allows, all histograms counted in one sweep.
-    span = hi - lo
-    width = 0
-    while width < 32 and (span >> np.uint32(width)) > 0:
-        width += 1
-    passes = (width + _RADIX_BITS - 1) // _RADIX_BITS
-    if passes == 0:
-        return vals
-    digit = (width + passes - 1) // passes
-    nb = 1 << digit
-    mask = np.uint32(nb - 1)
-    hist = np.zeros((passes, nb), np.int64)
-    for s in range(nvis):
-        key = keys[s] - lo
-        keys[s] = key
-        for p in range(passes):
-            hist[p, (key >> np.uint32(p * digit)) & mask] += 1
-    keys2 = scratch[2, :nvis].view(np.uint32)
-    vals2 = scratch[3, :nvis]
-    for p in range(passes):
-        tot = 0
-        for d in range(nb):
-            cnt = hist[p, d]
-            hist[p, d] = tot
-            tot += cnt
-        shift = np.uint32(p * digit)
-        for s in range(nvis):
-            d = (keys[s] >> shift) & mask
-            q = hist[p, d]
-            hist[p, d] = q + 1
-            keys2[q] = keys[s]
-            vals2[q] = vals[s]
-        keys, keys2 = keys2, keys
-        vals, vals2 = vals2, vals
-    return vals
-
-
 @njit(parallel=True, cache=True)
-def _bin_count(order, tiles, tiles_x, nt, nchunks, srt):
-    """First half of a stable counting sort of (tile, Gaussian) pairs: copies the tile boxes into depth
-    order (``srt`` ``[V, 4]``, so that the second pass reads them in sequence), and returns each chunk's
-    write offset per tile ``[nchunks, nt]`` and the tile starts ``[nt + 1]``."""
-    nvis = order.shape[0]
-    step = (nvis + nchunks - 1) // nchunks
+def _bin_count(ok, tiles, tiles_x, nt, nchunks):
+    """First half of a counting sort of the (tile, Gaussian) pairs of the visible rows ``ok`` ``[M]``
+    with tile boxes ``tiles`` ``[M, 4]``: returns each chunk's write offset per tile ``[nchunks, nt]``
+    and the tile starts ``[nt + 1]``."""
+    m = ok.shape[0]
+    step = (m + nchunks - 1) // nchunks
     counts = np.zeros((nchunks, nt), np.int64)
     for ch in prange(nchunks):
-        stop = min(nvis, (ch + 1) * step)
-        for s in range(ch * step, stop):
-            if s + _AHEAD < stop:
-                prefetch_row(tiles, order[s + _AHEAD])
-            r = order[s]
-            for c in range(4):
-                srt[s, c] = tiles[r, c]
-            for ty in range(srt[s, 2], srt[s, 3] + 1):
-                for tx in range(srt[s, 0], srt[s, 1] + 1):
-                    counts[ch, ty * tiles_x + tx] += 1
+        for r in range(ch * step, min(m, (ch + 1) * step)):
+            if ok[r]:
+                for ty in range(tiles[r, 2], tiles[r, 3] + 1):
+                    for tx in range(tiles[r, 0], tiles[r, 1] + 1):
+                        counts[ch, ty * tiles_x + tx] += 1
     start = np.empty(nt + 1, np.int64)
     running = 0
     for t in range(nt):
@@ -264,19 +197,95 @@ def _bin_count(order, tiles, tiles_x, nt, nchunks, srt):
 
 
 @njit(parallel=True, cache=True)
-def _bin_fill(order, srt, counts, tiles_x, lists):
-    """Second half: ``lists[start[t]:start[t + 1]]`` are the rows touching tile t, in depth order."""
+def _bin_fill(ok, tiles, counts, tiles_x, lists):
+    """Second half: ``lists[start[t]:start[t + 1]]`` are the rows touching tile t, in increasing row
+    order (chunks cover increasing rows), i.e. in scene index order."""
     nchunks = counts.shape[0]
-    nvis = order.shape[0]
-    step = (nvis + nchunks - 1) // nchunks
+    m = ok.shape[0]
+    step = (m + nchunks - 1) // nchunks
     for ch in prange(nchunks):
-        for s in range(ch * step, min(nvis, (ch + 1) * step)):
-            r = order[s]
-            for ty in range(srt[s, 2], srt[s, 3] + 1):
-                for tx in range(srt[s, 0], srt[s, 1] + 1):
-                    t = ty * tiles_x + tx
-                    lists[counts[ch, t]] = r
-                    counts[ch, t] += 1
+        for r in range(ch * step, min(m, (ch + 1) * step)):
+            if ok[r]:
+                for ty in range(tiles[r, 2], tiles[r, 3] + 1):
+                    for tx in range(tiles[r, 0], tiles[r, 1] + 1):
+                        t = ty * tiles_x + tx
+                        lists[counts[ch, t]] = r
+                        counts[ch, t] += 1
+
+
+@njit(cache=True)
+def _sort_by_key(keys, vals):
+    """Sorts ``vals`` ``[n]`` in place by ``keys`` ``[n]`` (uint32, overwritten), stably: insertion sort
+    for short lists, else an LSD radix sort in as few passes of at most ``_RADIX_BITS`` bits as the
+    key range needs, all histograms counted in one sweep."""
+    n = keys.shape[0]
+    if n <= _INSERTION_MAX:
+        for s in range(1, n):
+            k = keys[s]
+            v = vals[s]
+            j = s
+            while j > 0 and keys[j - 1] > k:
+                keys[j] = keys[j - 1]
+                vals[j] = vals[j - 1]
+                j -= 1
+            keys[j] = k
+            vals[j] = v
+        return
+    lo = keys[0]
+    hi = keys[0]
+    for s in range(n):
+        lo = min(lo, keys[s])
+        hi = max(hi, keys[s])
+    span = hi - lo
+    width = 0
+    while width < 32 and (span >> np.uint32(width)) > 0:
+        width += 1
+    passes = (width + _RADIX_BITS - 1) // _RADIX_BITS
+    if passes == 0:
+        return
+    digit = (width + passes - 1) // passes
+    nbins = 1 << digit
+    mask = np.uint32(nbins - 1)
+    hist = np.zeros((passes, nbins), np.int32)
+    for s in range(n):
+        k = keys[s] - lo
+        keys[s] = k
+        for p in range(passes):
+            hist[p, (k >> np.uint32(p * digit)) & mask] += 1
+    ka, va = keys, vals
+    kb = np.empty(n, np.uint32)
+    vb = np.empty(n, vals.dtype)
+    for p in range(passes):
+        tot = 0
+        for d in range(nbins):
+            cnt = hist[p, d]
+            hist[p, d] = tot
+            tot += cnt
+        shift = np.uint32(p * digit)
+        for s in range(n):
+            d = (ka[s] >> shift) & mask
+            q = hist[p, d]
+            hist[p, d] = q + 1
+            kb[q] = ka[s]
+            vb[q] = va[s]
+        ka, kb = kb, ka
+        va, vb = vb, va
+    if passes % 2 == 1:  # the result ended in the scratch arrays
+        vals[:] = va
+
+
+@njit(parallel=True, cache=True)
+def _sort_tiles(start, depth, lists):
+    """Puts each tile's list ``lists[start[t]:start[t + 1]]`` in depth order. Positive float32 depths
+    sort like their bit patterns; the lists arrive in scene index order and the sort is stable, so
+    ties keep index order: the order of the int64 (depth bits, index) key."""
+    bits = depth.view(np.uint32)
+    for t in prange(start.shape[0] - 1):
+        seg = lists[start[t] : start[t + 1]]
+        keys = np.empty(seg.shape[0], np.uint32)
+        for s in range(seg.shape[0]):
+            keys[s] = bits[seg[s]]
+        _sort_by_key(keys, seg)
 
 
 @njit(parallel=True, cache=True, fastmath=True)
@@ -502,17 +511,17 @@ def render_numba(
                 rows, depth, tiles, ok,
             )  # fmt: skip
         lap("project")
-        order = _depth_order(depth, ok, ws.get("sort", (4, m), np.int32))
-        lap("sort")
-        if order.shape[0] == 0:
-            return empty_output(camera.width, camera.height, background, want_index)
         tiles_x = (camera.width + TILE - 1) // TILE
         nt = tiles_x * ((camera.height + TILE - 1) // TILE)
-        srt = ws.get("srt", (order.shape[0], 4), np.int16)
-        counts, start = _bin_count(order, tiles, tiles_x, nt, nchunks, srt)
+        counts, start = _bin_count(ok, tiles, tiles_x, nt, nchunks)
+        if start[nt] == 0:
+            return empty_output(camera.width, camera.height, background, want_index)
         lists = ws.get("lists", (int(start[nt]),), np.int32)
-        _bin_fill(order, srt, counts, tiles_x, lists)
+        _bin_fill(ok, tiles, counts, tiles_x, lists)
         lap("bin")
+        with numba.parallel_chunksize(1):
+            _sort_tiles(start, depth, lists)
+        lap("sort")
         with numba.parallel_chunksize(1):
             rgb, alpha, dep, index = _raster(
                 start, lists, rows, idx, int(camera.width), int(camera.height), tiles_x, background, bool(want_index)
@@ -520,7 +529,7 @@ def render_numba(
     lap("raster")
     if timings is not None:
         timings["pairs"] = timings.get("pairs", 0.0) + lists.shape[0]
-        timings["visible"] = timings.get("visible", 0.0) + order.shape[0]
+        timings["visible"] = timings.get("visible", 0.0) + np.count_nonzero(ok)
     return RenderOutput(rgb=rgb, alpha=alpha, depth=dep, index=index if want_index else None)
 
 
