@@ -17,6 +17,8 @@ def test_bench_render_prints_timings_memory_and_reference_speedup(capsys):
     rows = [line.split() for line in out.splitlines() if line.strip().startswith("3,000 ")]
     assert [r[1] for r in rows if r[1] != "scene"] == ["64", "96"]
     assert all(float(r[2]) > 0 for r in rows if r[1] != "scene")  # median ms
+    assert all(r[7] == "1" for r in rows if r[1] != "scene")  # threads used: a 3k render runs alone
+    assert "load average" in out
     assert "numpy reference" in out and "faster" in out and "max |rgb diff|" in out
 
 

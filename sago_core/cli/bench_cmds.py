@@ -175,8 +175,11 @@ def run_render_bench(args: argparse.Namespace) -> int:
     else:
         threads = os.cpu_count()
     can_reset = _reset_peak()
-    print(f"sago bench render: backend {backend.name}, {threads} threads, {os.cpu_count()} CPUs "
-          f"(shared machines give noisy times)")  # fmt: skip
+    print(f"sago bench render: backend {backend.name}, {threads} threads, {os.cpu_count()} CPUs, load average "
+          f"{os.getloadavg()[0]:.1f} (shared machines give noisy times)")  # fmt: skip
+    if timed_phases:
+        print("threads: the numba renderer works alone on small scenes and while the load average is above "
+              "1.5 per core; the 'thr' column says what each size used")
     make, label = {
         "synthetic": (synthetic_bench_scene, "synthetic 'bench' preset (room, cluttered table), view over the table"),
         "surfaces": (bench_scene, "flat Gaussians on a floor, a wall and spheres, all in view"),
@@ -193,7 +196,7 @@ def run_render_bench(args: argparse.Namespace) -> int:
 
     header = f"{'N':>9} {'res':>5} {'median ms':>10} {'min ms':>8} {'frag/px':>8} {'pairs':>9} {'extra MB':>9}"
     if timed_phases:
-        header += "   phases ms: project  sort   bin  raster"
+        header += " thr   phases ms: project   bin  sort  raster"
     print(header)
     results: dict[tuple[int, int], float] = {}
     scenes: dict[int, tuple[GaussianScene, Camera]] = {}
@@ -230,7 +233,9 @@ def run_render_bench(args: argparse.Namespace) -> int:
                 ph = {k: statistics.median(p[k] for p in phases) for k in phases[0]}
                 frag = _fragments_per_pixel(scene, cam)
                 line += f" {frag:>8.1f} {int(ph['pairs']):>9,} {(peak - rss0) / 1024:>9.0f}"
-                line += "              " + "  ".join(f"{ph[k] * 1e3:5.1f}" for k in ("project", "sort", "bin", "raster"))
+                line += f" {int(ph['threads']):>3}              " + "  ".join(
+                    f"{ph[k] * 1e3:5.1f}" for k in ("project", "bin", "sort", "raster")
+                )
             else:
                 line += f" {'':>8} {'':>9} {(peak - rss0) / 1024:>9.0f}"
             print(line)

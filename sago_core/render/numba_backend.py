@@ -477,8 +477,8 @@ def render_numba(
     timings: dict[str, float] | None = None,
 ) -> RenderOutput:
     """Renders the Gaussians ``idx`` ``[M]`` (increasing scene indices) of ``scene``; adds seconds per
-    phase (cache, project, sort, bin, raster) and the counts of visible Gaussians and (tile, Gaussian)
-    pairs to ``timings`` when given."""
+    phase (cache, project, bin, sort, raster) and the counts of visible Gaussians and (tile, Gaussian)
+    pairs to ``timings`` when given, and sets its ``threads`` to the threads used."""
     clock = [time.perf_counter()]
 
     def lap(name: str) -> None:
@@ -530,6 +530,7 @@ def render_numba(
     if timings is not None:
         timings["pairs"] = timings.get("pairs", 0.0) + lists.shape[0]
         timings["visible"] = timings.get("visible", 0.0) + np.count_nonzero(ok)
+        timings["threads"] = threads
     return RenderOutput(rgb=rgb, alpha=alpha, depth=dep, index=index if want_index else None)
 
 
