@@ -196,7 +196,7 @@ def run_render_bench(args: argparse.Namespace) -> int:
 
     header = f"{'N':>9} {'res':>5} {'median ms':>10} {'min ms':>8} {'frag/px':>8} {'pairs':>9} {'extra MB':>9}"
     if timed_phases:
-        header += " thr   phases ms: project   bin  sort  raster"
+        header += " thr   phases ms: project   bin  raster (with each tile's depth sort)"
     print(header)
     results: dict[tuple[int, int], float] = {}
     scenes: dict[int, tuple[GaussianScene, Camera]] = {}
@@ -234,7 +234,7 @@ def run_render_bench(args: argparse.Namespace) -> int:
                 frag = _fragments_per_pixel(scene, cam)
                 line += f" {frag:>8.1f} {int(ph['pairs']):>9,} {(peak - rss0) / 1024:>9.0f}"
                 line += f" {int(ph['threads']):>3}              " + "  ".join(
-                    f"{ph[k] * 1e3:5.1f}" for k in ("project", "bin", "sort", "raster")
+                    f"{ph[k] * 1e3:5.1f}" for k in ("project", "bin", "raster")
                 )
             else:
                 line += f" {'':>8} {'':>9} {(peak - rss0) / 1024:>9.0f}"

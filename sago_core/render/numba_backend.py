@@ -6,13 +6,14 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
    into one 64-byte row per Gaussian (the rasteriser then touches one cache line per Gaussian).
 2. ``_bin_count`` / ``_bin_fill`` (parallel over chunks of Gaussians): a counting sort of the (tile,
    Gaussian) pairs into 16x16 tiles; each tile's list comes out in scene index order.
-3. ``_sort_tiles`` (parallel over tiles): each list sorted by depth, stably, so ties keep index order
-   (the int64 (depth bits, index) key). Sorting ~1000 entries per tile in cache beat one global sort
-   of all visible Gaussians followed by a stable binning (sort + bin 25 -> 19 ms at 1M).
-4. ``_raster`` (parallel over tiles, handed out one at a time): walks a tile's list front to back. Each
-   Gaussian touches only the pixels of its ellipse inside the tile, row by row (the row's span solved
-   from the quadratic; exp(-d^2/2) along the row by a two-multiply recurrence). A bit mask per tile row
-   marks the pixels still open, so saturated rows cost one test; the tile is left once all are done.
+3. ``_raster`` (parallel over tiles, handed out one at a time): sorts a tile's list by depth, stably
+   (``_sort_by_key``), then walks it front to back. Sorting ~1000 entries per tile in cache beat one
+   global sort of all visible Gaussians followed by a stable binning (sort + bin 25 -> 19 ms at 1M),
+   and doing it here rather than in a pass of its own costs one parallel region (and 3 s of first
+   compile) less. Each Gaussian touches only the pixels of its ellipse inside the tile, row by row (the
+   row's span solved from the quadratic; exp(-d^2/2) along the row by a two-multiply recurrence). A bit
+   mask per tile row marks the pixels still open, so saturated rows cost one test; the tile is left once
+   all are done.
 
 The large work arrays are kept between renders (``_Workspace``; ``release_workspace()`` frees them).
 Renders of at most ``SERIAL_MAX`` Gaussians (the planner's candidate renders) run on the calling thread
@@ -274,23 +275,10 @@ def _sort_by_key(keys, vals):
         vals[:] = va
 
 
-@njit(parallel=True, cache=True)
-def _sort_tiles(start, depth, lists):
-    """Puts each tile's list ``lists[start[t]:start[t + 1]]`` in depth order. Positive float32 depths
-    sort like their bit patterns; the lists arrive in scene index order and the sort is stable, so
-    ties keep index order: the order of the int64 (depth bits, index) key."""
-    bits = depth.view(np.uint32)
-    for t in prange(start.shape[0] - 1):
-        seg = lists[start[t] : start[t + 1]]
-        keys = np.empty(seg.shape[0], np.uint32)
-        for s in range(seg.shape[0]):
-            keys[s] = bits[seg[s]]
-        _sort_by_key(keys, seg)
-
-
 @njit(parallel=True, cache=True, fastmath=True)
-def _raster(start, lists, rows, idx, width, height, tiles_x, bg, want_index):
+def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_index):
     irows = rows.view(np.int32)
+    bits = depth.view(np.uint32)
     nt = start.shape[0] - 1
     rgb_out = np.empty((height, width, 3), np.float32)
     alpha_out = np.empty((height, width), np.float32)
@@ -298,6 +286,14 @@ def _raster(start, lists, rows, idx, width, height, tiles_x, bg, want_index):
     index_out = np.empty((height if want_index else 0, width if want_index else 0), np.int32)
     npx = TILE * TILE
     for t in prange(nt):
+        # The tile's list into depth order first, while it is in cache. Positive float32 depths sort
+        # like their bit patterns; the list arrives in scene index order and the sort is stable, so ties
+        # keep index order: the order of the int64 (depth bits, index) key.
+        seg = lists[start[t] : start[t + 1]]
+        keys = np.empty(seg.shape[0], np.uint32)
+        for s in range(seg.shape[0]):
+            keys[s] = bits[seg[s]]
+        _sort_by_key(keys, seg)
         x0 = (t % tiles_x) * TILE
         y0 = (t // tiles_x) * TILE
         x1 = min(x0 + TILE, width)
@@ -477,7 +473,7 @@ def render_numba(
     timings: dict[str, float] | None = None,
 ) -> RenderOutput:
     """Renders the Gaussians ``idx`` ``[M]`` (increasing scene indices) of ``scene``; adds seconds per
-    phase (cache, project, bin, sort, raster) and the counts of visible Gaussians and (tile, Gaussian)
+    phase (cache, project, bin, raster) and the counts of visible Gaussians and (tile, Gaussian)
     pairs to ``timings`` when given, and sets its ``threads`` to the threads used."""
     clock = [time.perf_counter()]
 
@@ -520,11 +516,8 @@ def render_numba(
         _bin_fill(ok, tiles, counts, tiles_x, lists)
         lap("bin")
         with numba.parallel_chunksize(1):
-            _sort_tiles(start, depth, lists)
-        lap("sort")
-        with numba.parallel_chunksize(1):
             rgb, alpha, dep, index = _raster(
-                start, lists, rows, idx, int(camera.width), int(camera.height), tiles_x, background, bool(want_index)
+                start, lists, depth, rows, idx, int(camera.width), int(camera.height), tiles_x, background, bool(want_index)
             )
     lap("raster")
     if timings is not None:
