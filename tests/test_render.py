@@ -386,3 +386,15 @@ def test_tile_sort_is_stable_by_key(n, spread):
     got = vals.copy()
     _sort_by_key(keys.copy(), got)
     np.testing.assert_array_equal(got, want)
+
+
+def test_warm_up_compiles_the_kernels_that_real_scenes_use():
+    from sago_core.render import numba_backend, warm_up
+    from sago_core.scene.synthetic import make_scene
+
+    assert warm_up("numba") > 0
+    signatures = len(numba_backend._raster.signatures)
+    assert signatures >= 1
+    demo = make_scene("demo")
+    render(demo.scene, demo.targets[0].prompt_camera.resized(64, 48), backend="numba", want_index=True)
+    assert len(numba_backend._raster.signatures) == signatures  # nothing left to compile

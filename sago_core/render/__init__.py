@@ -26,7 +26,7 @@ from .types import RenderBackend, RenderOutput
 
 BackendName = Literal["auto", "numba", "numpy", "torch"]
 
-__all__ = ["BackendName", "RenderBackend", "RenderOutput", "get_backend", "render"]
+__all__ = ["BackendName", "RenderBackend", "RenderOutput", "get_backend", "render", "warm_up"]
 
 _BACKENDS: dict[str, RenderBackend] = {}
 
@@ -106,3 +106,26 @@ def render(
     if scene.n == 0 or (idx is not None and idx.size == 0):
         return empty_output(camera.width, camera.height, bg, want_index)
     return impl.render(scene, camera, subset=idx, background=bg, want_index=bool(want_index))
+
+
+def warm_up(backend: BackendName | RenderBackend = "auto") -> float:
+    """Renders a tiny generated scene once so that the backend's kernels are compiled (or loaded from
+    numba's disk cache) before the first real render; returns the seconds it took. The first numba
+    compile after an install takes 10-15 s: the app runs this in the background at start."""
+    import time
+
+    from ..cameras import look_at
+
+    t = time.perf_counter()
+    rng = np.random.default_rng(0)
+    n = 64
+    scene = GaussianScene(
+        means=rng.uniform(-0.5, 0.5, (n, 3)),
+        quats=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        log_scales=np.full((n, 3), -3.0),
+        opacity_logits=np.full(n, 2.0),
+        sh=rng.normal(0.0, 0.3, (n, 16, 3)),
+    )
+    camera = look_at([0.0, 0.0, -2.0], [0.0, 0.0, 0.0], [0.0, -1.0, 0.0], width=32, height=32, fov_y_deg=50)
+    render(scene, camera, backend=backend, want_index=True)
+    return time.perf_counter() - t
