@@ -47,7 +47,6 @@ from .types import RenderOutput
 
 _sh_basis = njit(cache=True)(sh_basis)
 
-
 _F0 = np.float32(0.0)
 _F1 = np.float32(1.0)
 _F2 = np.float32(2.0)
@@ -55,7 +54,7 @@ _HALF = np.float32(0.5)
 _ALPHA_MAX = np.float32(ALPHA_MAX)
 _T_MIN = np.float32(T_MIN)
 # fastmath without the no-NaN / no-inf assumptions, so the finiteness tests stay
-_FAST_FINITE = {'contract', 'arcp', 'reassoc', 'nsz', 'afn'}
+_FAST_FINITE = {"contract", "arcp", "reassoc", "nsz", "afn"}
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
 _RADIX_BITS = 10  # digit width of the per-tile radix sort (lists of ~1000 entries)
 _INSERTION_MAX = 24  # lists up to this length are insertion-sorted
@@ -522,7 +521,7 @@ def render_numba(
     lap("raster")
     if timings is not None:
         timings["pairs"] = timings.get("pairs", 0.0) + lists.shape[0]
-        timings["visible"] = timings.get("visible", 0.0) + np.count_nonzero(ok)
+        timings["visible"] = timings.get("visible", 0.0) + int(np.count_nonzero(ok))
         timings["threads"] = threads
     return RenderOutput(rgb=rgb, alpha=alpha, depth=dep, index=index if want_index else None)
 
