@@ -36,7 +36,6 @@ ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.99
 T_MIN = 1e-4
 SIGMA_CUTOFF2 = 9.0
-TILE = 16
 JACOBIAN_CLAMP = 1.3
 BOX_SLACK = 1e-3  # pixels added to box half-widths so float32 rounding never drops a pixel the test accepts
 

@@ -5,7 +5,7 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
 1. ``_project`` (parallel over Gaussians): EWA projection, colour from SH, pixel and tile boxes, packed
    into one 64-byte row per Gaussian (the rasteriser then touches one cache line per Gaussian).
 2. ``_bin_count`` / ``_bin_fill`` (parallel over chunks of Gaussians): a counting sort of the (tile,
-   Gaussian) pairs into 16x16 tiles; each tile's list comes out in scene index order.
+   Gaussian) pairs into tiles of ``TILE_W`` x ``TILE_H`` pixels; each tile's list comes out in scene index order.
 3. ``_raster`` (parallel over tiles, handed out one at a time): sorts a tile's list by depth, stably
    (``_sort_by_key``), then walks it front to back. Sorting ~1000 entries per tile in cache beat one
    global sort of all visible Gaussians followed by a stable binning (sort + bin 25 -> 19 ms at 1M),
@@ -41,7 +41,7 @@ from numba import njit, prange
 from ..cameras import Camera
 from ..scene.model import GaussianScene
 from ..scene.sh import sh_basis
-from .common import ALPHA_MAX, BOX_SLACK, LOWPASS, NEAR, T_MIN, TILE, empty_output, jacobian_limits, scene_cache
+from .common import ALPHA_MAX, BOX_SLACK, LOWPASS, NEAR, T_MIN, empty_output, jacobian_limits, scene_cache
 from .numba_helpers import fast_exp, prefetch_row
 from .types import RenderOutput
 
@@ -55,6 +55,11 @@ _ALPHA_MAX = np.float32(ALPHA_MAX)
 _T_MIN = np.float32(T_MIN)
 # fastmath without the no-NaN / no-inf assumptions, so the finiteness tests stay
 _FAST_FINITE = {"contract", "arcp", "reassoc", "nsz", "afn"}
+# Tiles of 32x16 pixels: a splat's row inside a tile is one span to solve, so wider tiles split fewer
+# rows (9-12% faster than 16x16 on both bench scenes at 300k and 1M; 64x8 and 32x8 gained less). A
+# tile row is an int64 bit mask, so TILE_W is at most 64.
+TILE_W = 32
+TILE_H = 16
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
 _RADIX_BITS = 10  # digit width of the per-tile radix sort (lists of ~1000 entries)
 _INSERTION_MAX = 24  # lists up to this length are insertion-sorted
@@ -147,10 +152,10 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
             irows[r, _I0] = i0
             irows[r, _I1] = i1
             depth[r] = z
-            tiles[r, 0] = j0 // TILE
-            tiles[r, 1] = j1 // TILE
-            tiles[r, 2] = i0 // TILE
-            tiles[r, 3] = i1 // TILE
+            tiles[r, 0] = j0 // TILE_W
+            tiles[r, 1] = j1 // TILE_W
+            tiles[r, 2] = i0 // TILE_H
+            tiles[r, 3] = i1 // TILE_H
             if use_sh:
                 dx, dy, dz = px - campos[0], py - campos[1], pz - campos[2]
                 n = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -283,7 +288,7 @@ def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_ind
     alpha_out = np.empty((height, width), np.float32)
     depth_out = np.empty((height, width), np.float32)
     index_out = np.empty((height if want_index else 0, width if want_index else 0), np.int32)
-    npx = TILE * TILE
+    npx = TILE_W * TILE_H
     for t in prange(nt):
         # The tile's list into depth order first, while it is in cache. Positive float32 depths sort
         # like their bit patterns; the list arrives in scene index order and the sort is stable, so ties
@@ -293,17 +298,17 @@ def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_ind
         for s in range(seg.shape[0]):
             keys[s] = bits[seg[s]]
         _sort_by_key(keys, seg)
-        x0 = (t % tiles_x) * TILE
-        y0 = (t // tiles_x) * TILE
-        x1 = min(x0 + TILE, width)
-        y1 = min(y0 + TILE, height)
+        x0 = (t % tiles_x) * TILE_W
+        y0 = (t // tiles_x) * TILE_H
+        x1 = min(x0 + TILE_W, width)
+        y1 = min(y0 + TILE_H, height)
         trans = np.ones(npx, np.float32)
         acc = np.zeros((npx, 4), np.float32)  # r, g, b, depth
         best_w = np.zeros(npx, np.float32)
         best = np.full(npx, -1, np.int32)
-        live = np.zeros(TILE, np.int64)  # per tile row: bit j set while pixel j is still open
+        live = np.zeros(TILE_H, np.int64)  # per tile row: bit j set while pixel j is still open
         for li in range(y1 - y0):
-            live[li] = (1 << (x1 - x0)) - 1
+            live[li] = (2 << (x1 - x0 - 1)) - 1  # (1 << 64) would overflow
         remaining = (x1 - x0) * (y1 - y0)
         qend = start[t + 1]
         for q in range(start[t], qend):
@@ -359,7 +364,7 @@ def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_ind
                 dx = np.float32(jlo) + _HALF - u
                 gauss = op * math.exp(-_HALF * (ca * dx * dx + _F2 * bdy * dx + cdy))
                 ratio = math.exp(-_HALF * ca * (_F2 * dx + _F1) - bdy)
-                p = li * TILE + (jlo - x0)
+                p = li * TILE_W + (jlo - x0)
                 for j in range(jlo - x0, jhi - x0 + 1):
                     bit = 1 << j
                     if m & bit:
@@ -387,7 +392,7 @@ def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_ind
                 break
         for i in range(y0, y1):
             for j in range(x0, x1):
-                p = (i - y0) * TILE + (j - x0)
+                p = (i - y0) * TILE_W + (j - x0)
                 tp = trans[p]
                 a = _F1 - tp
                 for ci in range(3):
@@ -506,8 +511,8 @@ def render_numba(
                 rows, depth, tiles, ok,
             )  # fmt: skip
         lap("project")
-        tiles_x = (camera.width + TILE - 1) // TILE
-        nt = tiles_x * ((camera.height + TILE - 1) // TILE)
+        tiles_x = (camera.width + TILE_W - 1) // TILE_W
+        nt = tiles_x * ((camera.height + TILE_H - 1) // TILE_H)
         counts, start = _bin_count(ok, tiles, tiles_x, nt, nchunks)
         if start[nt] == 0:
             return empty_output(camera.width, camera.height, background, want_index)
