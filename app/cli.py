@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
     from sago_core.render import warm_up
 
-    # The renderer's first compile after an install takes 10-15 s: done while the user looks around.
+    # The renderer's first compile after an install took 14-16 s here: done while the user looks around.
     threading.Thread(target=warm_up, name="sago-warm-up", daemon=True).start()
     app = build_app(args)
     print(f"sago: serving {args.scene or 'the demo scene'} at {app.url}  (Ctrl-C to stop)", flush=True)
