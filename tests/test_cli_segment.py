@@ -83,3 +83,44 @@ def test_unreadable_camera_exits_2(files, capsys):
                "--out", str(d / "o.ply"), "--report", str(d / "r.json")])
     assert rc == 2 and "bad.json" in capsys.readouterr().err
     assert not (d / "o.ply").exists()
+
+
+def test_report_is_optional(files, capsys):
+    d, synth, target = files
+    (d / "report.json").unlink(missing_ok=True)
+    u, v = target.click
+    rc = main(["segment", str(d / "scene.ply"), "--camera", str(d / "cam.json"), "--click", f"{u},{v}", "--out", str(d / "solo.ply")])
+    assert rc == 0 and load_scene(d / "solo.ply").n > 0
+    assert not (d / "report.json").exists()
+    assert "selected" in capsys.readouterr().out
+
+
+def test_repeat_runs_the_same_prompt_with_one_segmenter_and_reports_each_time(files, capsys, monkeypatch):
+    import sago_core.plan as plan
+
+    d, synth, target = files
+    seen = []
+    real = plan.segment
+
+    def spy(scene, camera, prompt, config=None, **kw):
+        seen.append((id(scene), id(kw.get("segmenter"))))
+        return real(scene, camera, prompt, config, **kw)
+
+    monkeypatch.setattr(plan, "segment", spy)
+    u, v = target.click
+    assert _run(d, "--click", f"{u},{v}", "--repeat", "3") == 0
+    assert len(seen) == 3 and len(set(seen)) == 1  # one scene object, one segmenter instance
+    rep = json.loads((d / "report.json").read_text())
+    assert len(rep["repeat_ms"]) == 3 and all(t > 0 for t in rep["repeat_ms"])
+    assert rep["repeat_ms"][-1] >= rep["timings_ms"]["total"] * 0.99  # the wall time holds the planner's total
+    out = capsys.readouterr().out
+    assert "repeat_ms: " in out and len(out.split("repeat_ms: ")[1].split(",")) == 3
+    assert _run(d, "--click", f"{u},{v}") == 0
+    assert len(json.loads((d / "report.json").read_text())["repeat_ms"]) == 1
+
+
+def test_repeat_must_be_positive(files, capsys):
+    d, _, target = files
+    u, v = target.click
+    assert _run(d, "--click", f"{u},{v}", "--repeat", "0") == 2
+    assert "--repeat" in capsys.readouterr().err

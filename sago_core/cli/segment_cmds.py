@@ -2,15 +2,19 @@
 
     sago segment SCENE --camera CAM.json (--click U,V [--click U,V ...] | --box X0,Y0,X1,Y1 | --text PHRASE)
         [--negative U,V ...] [--segmenter builtin|sam2|sam|efficientsam] [--models DIR]
-        [--expand 3] [--mff center|splat] [--up X,Y,Z] --out OBJECT.ply --report REPORT.json
+        [--expand 3] [--mff center|splat] [--up X,Y,Z] [--repeat N] --out OBJECT.ply [--report REPORT.json]
 
-Pixels follow the camera convention (continuous, (0, 0) the top-left corner of the image).
+Pixels follow the camera convention (continuous, (0, 0) the top-left corner of the image). ``--repeat N``
+runs the same prompt N times in one process, on the same scene object with the same segmenter instance,
+so runs after the first reuse any per-scene preparation; each run's wall time is printed and reported
+(``repeat_ms``), the first one including that preparation.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +51,9 @@ def register(sub) -> None:
     p.add_argument("--mff", default="center", choices=("center", "splat"))
     p.add_argument("--up", metavar="X,Y,Z", help="world up axis (default: estimated)")
     p.add_argument("--out", required=True, help="output scene with the selected Gaussians (format from the extension)")
-    p.add_argument("--report", required=True, help="output JSON report")
+    p.add_argument("--report", help="also write a JSON report here (selected indices, steps, timings)")
+    p.add_argument("--repeat", type=int, default=1, metavar="N",
+                   help="run the same prompt N times (same scene and segmenter: later runs reuse per-scene preparation)")
     p.set_defaults(func=run)
 
 
@@ -72,6 +78,8 @@ def run(args) -> int:
 
     if args.expand < 0:
         raise SagoError(f"--expand: must be >= 0, got {args.expand}")
+    if args.repeat < 1:
+        raise SagoError(f"--repeat: must be >= 1, got {args.repeat}")
     if (args.segmenter != "builtin" or args.text) and not args.models:
         raise SagoError(f"--{'text' if args.text else 'segmenter ' + args.segmenter} needs --models DIR")
     camera = Camera.load(args.camera)
@@ -89,7 +97,11 @@ def run(args) -> int:
     prompt = Prompt(points=points, labels=labels, box=None if box is None else np.array(box))
     config = SegmentConfig(expand=args.expand, mff=args.mff, up=up)
     segmenter = load_segmenter(args.segmenter, args.models)
-    result = segment(scene, camera, prompt, config, segmenter=segmenter)
+    repeat_ms = []
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        result = segment(scene, camera, prompt, config, segmenter=segmenter)
+        repeat_ms.append((time.perf_counter() - t0) * 1000.0)
     if len(result.selected) == 0:
         raise SagoError("segment: no Gaussian was selected; try another prompt")
     selected_file = scene.indices[result.selected]
@@ -112,13 +124,17 @@ def run(args) -> int:
             for s in result.steps
         ],
         "timings_ms": {k: round(float(result.timings_ms[k]), 2) for k in ("total", "render", "segment", "filter", "plan")},
+        "repeat_ms": [round(t, 2) for t in repeat_ms],
     }
-    from ..fileio import atomic_write_bytes
+    if args.report:
+        from ..fileio import atomic_write_bytes
 
-    try:
-        atomic_write_bytes(args.report, (json.dumps(report, indent=1) + "\n").encode())
-    except OSError as e:
-        Path(args.out).unlink(missing_ok=True)  # no result without its report
-        raise SagoError(f"{args.report}: cannot write ({e.strerror or e})") from None
+        try:
+            atomic_write_bytes(args.report, (json.dumps(report, indent=1) + "\n").encode())
+        except OSError as e:
+            Path(args.out).unlink(missing_ok=True)  # no result without the report asked for
+            raise SagoError(f"{args.report}: cannot write ({e.strerror or e})") from None
     print(f"selected {len(result.selected)} of {result.n_input} Gaussians in {result.timings_ms['total']:.0f} ms -> {args.out}")
+    if args.repeat > 1:
+        print("repeat_ms: " + ", ".join(f"{t:.0f}" for t in repeat_ms))
     return 0
