@@ -102,6 +102,22 @@ def heldout_scores(scene, selected: np.ndarray, gt_masks: list[np.ndarray], came
     return float(np.mean(ious)), float(np.mean(accs))
 
 
+def grow3d_selection(scene, camera, prompt: Prompt, config: SegmentConfig, *, backend="auto") -> list[np.ndarray]:
+    """The "3D growing, no drones" variant: the built-in segmenter's 3D region behind each of the prompt
+    view's candidate masks (best first; an empty ``[0]`` array where a mask has no region). Element 0
+    is the variant's answer; the others are what picking another candidate would give."""
+    from .plan import prompt_view_masks
+    from .segmenters.builtin import BuiltinSegmenter
+
+    seg = BuiltinSegmenter(backend=backend)
+    prompt_view_masks(scene, camera, prompt, config, seg, backend=backend)
+    out = []
+    for m in seg.last_masks:
+        region = seg.region_of(m)
+        out.append(np.zeros(0, np.int64) if region is None else np.asarray(region, dtype=np.int64))
+    return out or [np.zeros(0, np.int64)]
+
+
 def _prompt(target, kind: str) -> Prompt:
     if kind == "click":
         return Prompt.click(*target.click)
@@ -110,7 +126,7 @@ def _prompt(target, kind: str) -> Prompt:
 
 def run_case(synth, target, prompt_kind: str, variant: Variant, gt_masks: list[np.ndarray], backend="auto") -> CaseResult:
     """Runs one variant on one target of a generated scene and scores it."""
-    from .plan import prompt_view_masks, segment
+    from .plan import segment
     from .segmenters.builtin import BuiltinSegmenter
     from .segmenters.fake import OracleSegmenter
 
@@ -121,10 +137,7 @@ def run_case(synth, target, prompt_kind: str, variant: Variant, gt_masks: list[n
     prompt = _prompt(target, prompt_kind)
     t0 = time.perf_counter()
     if variant.method == "grow3d":
-        seg = BuiltinSegmenter(backend=backend)
-        masks, _, _ = prompt_view_masks(scene, target.prompt_camera, prompt, cfg, seg, backend=backend)
-        region = seg.region_of(seg.last_masks[0])
-        selected = np.zeros(0, np.int64) if region is None else region
+        selected = grow3d_selection(scene, target.prompt_camera, prompt, cfg, backend=backend)[0]
         states: dict[str, int] = {}
     else:
         seg = OracleSegmenter(synth.labels, target.object_id) if variant.segmenter == "oracle" else BuiltinSegmenter(backend=backend)

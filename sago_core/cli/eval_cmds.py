@@ -1,7 +1,10 @@
-"""``sago eval``: the planner over the generated benchmark scenes, one table per target and a summary.
+"""``sago eval``: the planner over the generated benchmark scenes, one table per target and a summary;
+``sago eval --real``: the same engine on real captures with hand-made references (view-mask IoU).
 
     sago eval [--quick] [--ablations] [--prompts click,box] [--variants NAMES] [--kinds KINDS]
               [--out TABLE.md] [--json RESULTS.json]
+    sago eval --real [--targets TARGETS.json] [--data DIR] [--only NAME,...] [--ablations]
+              [--prompts click,box] [--no-candidates] [--out TABLE.md] [--json RESULTS.json]
 """
 
 from __future__ import annotations
@@ -22,20 +25,43 @@ def register(sub) -> None:
     p.add_argument("--prompts", default="click,box", help="prompt kinds to run: click, box or both (default)")
     p.add_argument("--variants", help="comma-separated substrings: keep only the rows whose name contains one")
     p.add_argument("--kinds", help="comma-separated target kinds (occluded, touching, thin, ...): keep only those cases")
+    r = p.add_argument_group("real captures (--real)")
+    r.add_argument("--real", action="store_true", help="the real-capture benchmark (shared/bench/real/targets.json) instead")
+    r.add_argument("--targets", metavar="PATH", help="targets file (default: bench/real/targets.json beside the shared data folder)")
+    r.add_argument("--data", metavar="DIR", help="folder the targets' scene paths are relative to (default: the shared data "
+                   "folder, $SAGO_SHARED_DATA or shared/data beside the repository)")
+    r.add_argument("--only", metavar="NAME,...", help="comma-separated target names to run")
+    r.add_argument("--no-candidates", action="store_true", help="skip the best-of-candidates re-runs (faster)")
     p.add_argument("--out", help="also write the tables (markdown) here")
     p.add_argument("--json", help="also write every result as JSON here")
     p.set_defaults(func=run)
 
 
+def _prompts(args) -> tuple[str, ...]:
+    prompts = tuple(dict.fromkeys(p.strip() for p in args.prompts.split(",") if p.strip()))
+    bad = [p for p in prompts if p not in ("click", "box")]
+    if bad or not prompts:
+        raise SagoError(f"--prompts: expected click and/or box, got {args.prompts!r}")
+    return prompts
+
+
+def _names(text: str) -> list[str]:
+    return [k.strip() for k in text.split(",") if k.strip()]
+
+
 def run(args) -> int:
+    if args.real:
+        return run_real(args)
     from ..evaluation import default_variants, format_tables, run_benchmark
     from ..fileio import atomic_write_bytes
     from ..scene.synthetic import benchmark_targets
 
-    prompts = tuple(p.strip() for p in args.prompts.split(",") if p.strip())
-    bad = [p for p in prompts if p not in ("click", "box")]
-    if bad or not prompts:
-        raise SagoError(f"--prompts: expected click and/or box, got {args.prompts!r}")
+    for flag in ("targets", "data", "only"):
+        if getattr(args, flag):
+            raise SagoError(f"--{flag}: only with --real")
+    if args.no_candidates:
+        raise SagoError("--no-candidates: only with --real")
+    prompts = _prompts(args)
     cases = benchmark_targets()
     if args.quick:
         cases = [c for c in cases if c.preset in QUICK_PRESETS]
@@ -60,4 +86,38 @@ def run(args) -> int:
         atomic_write_bytes(args.out, text.encode())
     if args.json:
         atomic_write_bytes(args.json, json.dumps([asdict(r) for r in results], indent=1).encode())
+    return 0
+
+
+def run_real(args) -> int:
+    from ..evaluation_real import default_real_variants, default_targets_path, format_real_tables, load_targets, run_real_benchmark
+    from ..fileio import atomic_write_bytes
+
+    if args.quick or args.kinds:
+        raise SagoError(f"--{'quick' if args.quick else 'kinds'}: not with --real (use --only NAME,...)")
+    prompts = _prompts(args)
+    only = _names(args.only) if args.only else None
+    if args.only is not None and not only:
+        raise SagoError("--only: expected comma-separated target names")
+    targets = load_targets(args.targets or default_targets_path(), args.data, only)
+    variants = default_real_variants(args.ablations)
+    if args.variants:
+        keys = _names(args.variants)
+        variants = [v for i, v in enumerate(variants) if i == 0 or any(k in v.name for k in keys)]
+
+    def progress(r) -> None:
+        if r.error:
+            msg = f"error: {r.error}"
+        else:
+            msg = (f"view IoU {r.iou:.3f}  best {r.best_iou:.3f} (#{r.best_candidate} of {r.n_candidates})  "
+                   f"{r.n_selected}/{r.n_reference}  {r.latency_ms:6.0f} ms")
+        print(f"{r.target:>18} {r.prompt:>5}  {r.variant:<32} {msg}", file=sys.stderr, flush=True)
+
+    rows = run_real_benchmark(targets, variants, prompts, candidates=not args.no_candidates, progress=progress)
+    text = format_real_tables(rows)
+    print(text)
+    if args.out:
+        atomic_write_bytes(args.out, text.encode())
+    if args.json:
+        atomic_write_bytes(args.json, (json.dumps([asdict(r) for r in rows], indent=1) + "\n").encode())
     return 0
