@@ -4,9 +4,11 @@ SceneFormatError: never another exception, a hang or a huge allocation."""
 from __future__ import annotations
 
 import gzip
+import io
 import re
 import struct
 import warnings
+import zipfile
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -17,7 +19,7 @@ from sago_core.errors import SceneFormatError
 from sago_core.scene.formats import _ply, spz
 from sago_core.scene.io import load_scene, save_scene
 
-SUFFIXES = [".ply", ".compressed.ply", ".splat", ".spz", ".bin"]
+SUFFIXES = [".ply", ".compressed.ply", ".splat", ".spz", ".sog", "meta.json", ".bin"]
 PREFIXES = [
     b"",
     b"ply\n",
@@ -26,6 +28,8 @@ PREFIXES = [
     struct.pack("<II", spz.MAGIC, 4),
     struct.pack("<II", spz.MAGIC, 3),
     b"\x1f\x8b\x08\x00",
+    b"PK\x03\x04",
+    b'{"version":2,"count":3,"means":{"mins":[0,0,0],"maxs":[1,1,1]},"quats":{},',
 ]
 FUZZ = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -51,6 +55,16 @@ def seeds(tmp_path_factory):
         save_scene(scene, d / name)
         out.append((name, (d / name).read_bytes()))
     out.append(("raw.spz", gzip.decompress(out[-1][1])))  # an ungzipped NGSP body
+    save_scene(scene, d / "s.sog")
+    out.append(("s.sog", (d / "s.sog").read_bytes()))
+    with zipfile.ZipFile(d / "s.sog") as z:  # meta.json first, so header mutations reach the JSON
+        entries = [(n, z.read(n)) for n in ["meta.json"] + [n for n in z.namelist() if n != "meta.json"]]
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as z:
+        for n, blob in entries:
+            z.writestr(n, blob)
+    out.append(("meta_first.sog", buf.getvalue()))
+    out.append(("meta.json", entries[0][1]))
     header = _ply.read_header(d / "s.ply")
     rows = _ply.read_elements(d / "s.ply", header)["vertex"]
     text = out[0][1][: header.body_offset].replace(b"binary_little_endian", b"ascii")
@@ -59,6 +73,9 @@ def seeds(tmp_path_factory):
     for name, keep in (("tile_sh3_1971.ply", 40_000), ("guitar.compressed.ply", 40_000), ("biker.spz", 4_000)):
         if (data / name).exists():
             out.append((name, (data / name).read_bytes()[:keep]))
+    statue = data / "statues" / "massa.sog"
+    if statue.exists():  # truncated: the central directory is gone
+        out.append(("massa.sog", statue.read_bytes()[:40_000]))
     return out
 
 

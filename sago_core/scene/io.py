@@ -1,7 +1,9 @@
 """Reading and writing scene files: ``load_scene`` / ``save_scene`` over a registry of formats.
 
 Loading detects the format from the file's content, so a renamed file still loads; the extension breaks
-ties and, when no format recognises the content, picks the reader that explains what is wrong. Every
+ties and, when no format recognises the content, picks the reader that explains what is wrong. SOG also
+has an unbundled form, a folder of files: ``load_scene`` takes its ``meta.json`` or the folder, and
+``save_scene`` to a path named ``meta.json`` writes the files beside it. Every
 failure is a ``SceneFormatError`` naming the file and the problem. Rows with NaN/inf
 values or zero-length quaternions are dropped with a ``SceneWarning`` (see ``formats._common``).
 """
@@ -17,7 +19,7 @@ from typing import BinaryIO
 
 from ..errors import SceneFormatError
 from ..fileio import atomic_write
-from .formats import compressed_ply, inria, splat, spz
+from .formats import compressed_ply, inria, sog, splat, spz
 from .formats._common import SceneWarning
 from .model import GaussianScene
 
@@ -47,7 +49,7 @@ def _register(*modules) -> dict[str, SceneFormat]:
 
 
 # Sniffing order matters: formats with a magic number first, headerless .splat last.
-FORMATS: dict[str, SceneFormat] = _register(compressed_ply, inria, spz, splat)
+FORMATS: dict[str, SceneFormat] = _register(compressed_ply, inria, spz, sog, splat)
 
 
 def format_from_extension(path: str | Path) -> str | None:
@@ -88,6 +90,8 @@ def load_scene(path: str | Path, format: str | None = None) -> GaussianScene:
     corrupt data, missing properties, an empty scene.
     """
     path = Path(path)
+    if path.is_dir() and (path / "meta.json").is_file():  # an unbundled SOG folder
+        path = path / "meta.json"
     name = format or detect_format(path)
     if name not in FORMATS:
         raise SceneFormatError(f"{path}: unknown format {name!r} (known: {', '.join(FORMATS)})")
@@ -106,7 +110,8 @@ def load_scene(path: str | Path, format: str | None = None) -> GaussianScene:
 
 def save_scene(scene: GaussianScene, path: str | Path, format: str | None = None) -> str:
     """Writes ``scene`` to ``path`` atomically (temp file then rename) and returns the format used:
-    ``format`` if given, else the one the extension names."""
+    ``format`` if given, else the one the extension names (a SOG ``meta.json`` path: the unbundled
+    folder form, each file atomically, meta.json last)."""
     if not isinstance(scene, GaussianScene):
         raise TypeError(f"save_scene: expected a GaussianScene, got {type(scene).__name__}")
     path = Path(path)
@@ -119,7 +124,10 @@ def save_scene(scene: GaussianScene, path: str | Path, format: str | None = None
     if scene.n == 0:
         raise SceneFormatError(f"{path}: refusing to write an empty scene (no Gaussians)")
     try:
-        atomic_write(path, lambda f: FORMATS[name].write(scene, f))
+        if name == sog.NAME and sog.is_unbundled_target(path):
+            sog.write_unbundled(scene, path)  # several files, each written atomically
+        else:
+            atomic_write(path, lambda f: FORMATS[name].write(scene, f))
     except SceneFormatError as e:
         raise SceneFormatError(f"{path}: {e}") from None
     except OSError as e:
