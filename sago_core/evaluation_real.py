@@ -22,6 +22,7 @@ Front doors: :func:`load_targets`, :func:`evaluate_real_target`, :func:`run_real
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import statistics
@@ -204,7 +205,7 @@ class ReferenceViews:
     def score(self, selected: np.ndarray) -> tuple[float, list[float]]:
         """(mean view IoU, per-view IoUs) of ``selected`` against the reference."""
         sel = np.unique(np.asarray(selected, dtype=np.int64))
-        key = sel.tobytes()
+        key = hashlib.sha1(sel.tobytes()).digest()
         if key not in self._cache:
             self._cache[key] = view_mask_iou(selection_masks(self.scene, sel, self.cameras, backend=self.backend), self.masks)
         return self._cache[key]

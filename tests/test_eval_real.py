@@ -190,7 +190,7 @@ def test_cli_runs_every_target_and_writes_table_and_json(demo_targets, capsys):
     text = capsys.readouterr().out
     assert "| ball | click | " in text and "| ball | box | " in text and "| statue | click | error: " in text
     assert "| sago (built-in) | click | 1/2 (1 errors) |" in text
-    assert out.read_text() == text.rstrip("\n") + "\n" or out.read_text().strip() == text.strip()
+    assert out.read_text().strip() == text.strip()
     rows = json.loads(js.read_text())
     ok = [r for r in rows if r["error"] is None]
     assert {r["target"] for r in ok} == {"ball"} and all(r["iou"] > 0.8 for r in ok)

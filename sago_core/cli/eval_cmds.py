@@ -19,7 +19,7 @@ QUICK_PRESETS = ("tabletop",)
 
 
 def register(sub) -> None:
-    p = sub.add_parser("eval", help="benchmark the 3D segmentation on generated scenes with ground truth")
+    p = sub.add_parser("eval", help="benchmark the 3D segmentation on generated scenes with ground truth, or on real captures (--real)")
     p.add_argument("--quick", action="store_true", help="only the 100k tabletop scene's targets (minutes)")
     p.add_argument("--ablations", action="store_true", help="also the ablation rows (no NBV, ring, splat, e, sigma, ...)")
     p.add_argument("--prompts", default="click,box", help="prompt kinds to run: click, box or both (default)")
