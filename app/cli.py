@@ -17,7 +17,8 @@ def register(sub) -> None:
     p.add_argument("--port", type=int, default=8080, help="port (the next free one if taken)")
     p.add_argument("--models", type=Path, help="folder of ONNX segmenter files (SAM/SAM2 exports) to offer")
     p.add_argument("--up", choices=sorted(UP_AXES), help="world up axis of SCENE (default: estimated from the ground plane, else -y)")
-    p.add_argument("--max-splats", type=int, default=400_000, help="most Gaussians per node sent to the browser")
+    p.add_argument("--max-splats", type=int, default=400_000, help="most Gaussians the browser draws, in all (default 400000; the least visible are left out of "
+                   "its view only; lower it for software WebGL, e.g. 30000)")
     p.add_argument("--max-upload-mb", type=int, default=1024, help="largest scene file accepted from the browser")
     p.set_defaults(func=run)
 
@@ -35,6 +36,7 @@ def build_app(args: argparse.Namespace):
         demo = make_scene("demo")
         scene, up = demo.scene, np.asarray(demo.up, dtype=np.float64)
         target = demo.targets[0]
+        # From the first target's prompt camera, the whole table framed left of the panel.
         view = (target.prompt_camera.position, demo.scene.means[demo.labels == target.object_id].mean(0))
     else:
         from sago_core.scene.io import load_scene
@@ -59,6 +61,7 @@ def build_app(args: argparse.Namespace):
         max_upload_mb=args.max_upload_mb,
         up=up,
         initial_view=view,
+        frame=True,
     )
     return SagoApp(session, options)
 
@@ -68,11 +71,29 @@ def run(args: argparse.Namespace) -> int:
 
     import threading
 
-    from sago_core.render import warm_up
-
-    # The renderer's first compile after an install took 14-16 s here: done while the user looks around.
-    threading.Thread(target=warm_up, name="sago-warm-up", daemon=True).start()
+    # The renderer's first compile after an install took 14-16 s here: done while the user looks around,
+    # and said, so that a silent first click is not a mystery.
+    threading.Thread(target=warm_up_and_tell, name="sago-warm-up", daemon=True).start()
     app = build_app(args)
     print(f"sago: serving {args.scene or 'the demo scene'} at {app.url}  (Ctrl-C to stop)", flush=True)
     serve_forever(app)
     return 0
+
+
+def warm_up_and_tell(out=None) -> float:
+    """Compiles (or loads from numba's cache) the renderer's kernels, saying so on ``out`` (stdout):
+    a line before, and how long it took after. Returns the seconds."""
+    import sys
+
+    from sago_core.render import warm_up
+
+    out = out or sys.stdout
+    print("sago: preparing the renderer's kernels (compiled once after an install, 10-20 s; cached after)...", file=out, flush=True)
+    try:
+        seconds = warm_up()
+    except Exception as e:  # the app still serves; the first click compiles instead
+        print(f"sago: preparing the renderer failed ({type(e).__name__}: {e}); the first click will be slow", file=out, flush=True)
+        return -1.0
+    what = "compiled" if seconds > 2.0 else "loaded from the cache"
+    print(f"sago: renderer ready: kernels {what} in {seconds:.1f} s", file=out, flush=True)
+    return seconds

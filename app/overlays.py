@@ -93,3 +93,21 @@ def orbit_arc(points: np.ndarray, center: np.ndarray, samples: int = 16) -> np.n
             dirs = (np.sin((1 - t) * angle) * da + np.sin(t * angle) * db) / np.sin(angle)
         out.append(dirs * ((1 - t) * ra + t * rb))
     return np.concatenate(out) + np.asarray(center, np.float64)
+
+
+def distinct_masks(masks: np.ndarray, max_iou: float = 0.9) -> list[int]:
+    """Indices of ``masks`` ``[C, H, W]`` worth offering, in order: a mask whose IoU with one kept
+    before it exceeds ``max_iou`` is a near-duplicate and left out (the first always stays)."""
+    check_shape(masks, ["C", "H", "W"], "masks")
+    flat = np.asarray(masks, bool).reshape(len(masks), -1)
+    keep: list[int] = []
+    for i, m in enumerate(flat):
+        ok = True
+        for j in keep:
+            union = np.count_nonzero(m | flat[j])
+            if union and np.count_nonzero(m & flat[j]) / union > max_iou:
+                ok = False
+                break
+        if ok:
+            keep.append(i)
+    return keep or [0]

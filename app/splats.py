@@ -80,3 +80,75 @@ def splat_buffers(scene: GaussianScene, origin: np.ndarray | None = None) -> Spl
         opacities=scene.opacities[:, None].astype(np.float32),
         k=k,
     )
+
+
+def importance(scene: GaussianScene) -> np.ndarray:
+    """``[N]`` how much each Gaussian is worth drawing: log(opacity x footprint), the footprint being the
+    product of the two largest standard deviations (what :func:`display_subset` ranks by)."""
+    ls = np.sort(scene.log_scales, axis=1)
+    return np.log(np.maximum(scene.opacities, 1e-12)) + ls[:, 1] + ls[:, 2]
+
+
+def importance_threshold(values: np.ndarray, budget: int) -> float:
+    """The importance at or above which at most ``budget`` of ``values`` ``[N]`` lie (-inf if all fit)."""
+    if budget <= 0:
+        raise ValueError(f"display budget must be positive, got {budget}")
+    if len(values) <= budget:
+        return -np.inf
+    return float(np.partition(values, len(values) - budget)[len(values) - budget])
+
+
+@dataclass(frozen=True, eq=False)
+class ChunkGrid:
+    """A fixed spatial grid over a scene (per-axis quantile edges) that splits the background into
+    nodes, so an edit re-sends only the chunks whose Gaussians changed.
+
+    Attributes:
+        edges: three arrays of inner edges, one per axis.
+    """
+
+    edges: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+    @classmethod
+    def fit(cls, means: np.ndarray, target: int = 4000, max_per_axis: int = 4) -> "ChunkGrid":
+        """About ``len(means) / target`` chunks (at most ``max_per_axis`` ** 3), split along the axes
+        in proportion to their spread."""
+        check_shape(means, ["N", 3], "means")
+        n = len(means)
+        want = max(1, min(max_per_axis**3, round(n / max(target, 1))))
+        if n == 0:
+            return cls((np.zeros(0),) * 3)
+        lo, hi = np.percentile(means, [5.0, 95.0], axis=0)
+        spread = np.maximum(hi - lo, 1e-9)
+        counts = np.ones(3, dtype=int)
+        while counts.prod() < want:
+            i = int(np.argmax(np.where(counts < max_per_axis, spread / counts, -1.0)))
+            if counts[i] >= max_per_axis:
+                break
+            counts[i] += 1
+        edges = tuple(
+            np.quantile(means[:, a], np.linspace(0, 1, counts[a] + 1)[1:-1]) if counts[a] > 1 else np.zeros(0)
+            for a in range(3)
+        )
+        return cls(edges)  # type: ignore[arg-type]
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(len(e) + 1 for e in self.edges)  # type: ignore[return-value]
+
+    @property
+    def size(self) -> int:
+        a, b, c = self.shape
+        return a * b * c
+
+    def chunk_of(self, means: np.ndarray) -> np.ndarray:
+        """``[N]`` int64 chunk id of each point ``[N, 3]``."""
+        check_shape(means, ["N", 3], "means")
+        _, b, c = self.shape
+        ix, iy, iz = (np.searchsorted(self.edges[a], means[:, a], side="right") for a in range(3))
+        return (ix * b + iy) * c + iz
+
+
+def tinted(rgbs: np.ndarray, color: tuple[int, int, int], strength: float) -> np.ndarray:
+    """``rgbs`` ``[N, 3]`` in [0, 1] blended toward ``color`` (0-255) by ``strength``."""
+    return ((1.0 - strength) * np.asarray(rgbs, np.float32) + strength * np.asarray(color, np.float32) / 255.0).astype(np.float32)

@@ -194,8 +194,33 @@ class SceneView:
 
 
 def object_pivot(scene: GaussianScene) -> np.ndarray:
-    """``[3]`` centre of a non-empty group of Gaussians (median, robust to a few strays)."""
-    return np.median(scene.means.astype(np.float64), axis=0)
+    """``[3]`` centre of a non-empty group of Gaussians: the middle of its 2nd-98th percentile box (the
+    visual centre, where the gizmo sits; robust to a few strays)."""
+    lo, hi = np.percentile(scene.means.astype(np.float64), [2.0, 98.0], axis=0)
+    return 0.5 * (lo + hi)
+
+
+def object_extent(scene: GaussianScene) -> float:
+    """Half the largest side of a group's 2nd-98th percentile box (0 for an empty group)."""
+    if scene.n == 0:
+        return 0.0
+    lo, hi = np.percentile(scene.means.astype(np.float64), [2.0, 98.0], axis=0)
+    return float(0.5 * np.max(hi - lo))
+
+
+@dataclass(frozen=True)
+class Pick:
+    """What lies under a pixel of a view (``Session.pick``).
+
+    Attributes:
+        object_id: the object drawn there, None for the background or nothing.
+        point: ``[3]`` world point of the surface under the pixel, None where nothing is drawn.
+        alpha: accumulated opacity at the pixel.
+    """
+
+    object_id: int | None
+    point: np.ndarray | None
+    alpha: float
 
 
 def compose_view(state: EditState, pool: GaussianScene) -> SceneView:
@@ -241,6 +266,21 @@ def _default_segment(*args, **kwargs) -> Segmentation:
     return segment(*args, **kwargs)
 
 
+def _prepare_scene(scene: GaussianScene) -> None:
+    """Runs ``sago_core.plan.prepare_scene(scene)`` (a one-time per-scene preparation, such as a k-NN
+    graph) if the planner has one; failures are logged, never raised."""
+    try:
+        from . import plan
+
+        prepare = getattr(plan, "prepare_scene", None)
+        if prepare is not None:
+            t = time.perf_counter()
+            prepare(scene)
+            log.info("prepared the scene (%d Gaussians) in %.2f s", scene.n, time.perf_counter() - t)
+    except Exception:
+        log.exception("preparing the scene failed; segmentation prepares on demand")
+
+
 def _default_config(settings: SegmentSettings, up: np.ndarray | None) -> Any:
     from .plan import SegmentConfig
 
@@ -253,7 +293,8 @@ class Session:
     ``segment_fn`` and ``config_fn`` default to ``sago_core.plan``'s ``segment`` and ``SegmentConfig``;
     tests pass fakes. ``segmenters`` maps a name to a loaded 2D segmenter (``"built-in"`` -> None lets
     the planner use its own). ``up`` ``[3]`` is the scene's world up axis when known (None: the planner
-    estimates it).
+    estimates it). With ``prepare``, every scene loaded (the first and each upload) gets the planner's
+    one-time preparation in a background thread (``sago_core.plan.prepare_scene``, where it exists).
     """
 
     def __init__(
@@ -264,6 +305,7 @@ class Session:
         segment_fn: Callable[..., Segmentation] = _default_segment,
         config_fn: Callable[[SegmentSettings, np.ndarray | None], Any] = _default_config,
         up: np.ndarray | None = None,
+        prepare: bool = True,
     ) -> None:
         self._lock = threading.RLock()
         self._segment_fn, self._config_fn = segment_fn, config_fn
@@ -273,15 +315,22 @@ class Session:
         self._clients: dict[int, ClientState] = {}
         self._listeners: list[Callable[[EditState], None]] = []
         self._next_job = 1
+        self._prepare = prepare
+        self.preparing: threading.Thread | None = None
         self._reset(scene, version=0, up=up)
 
     # -- state -----------------------------------------------------------------------------------------
     def _reset(self, scene: GaussianScene, version: int, up: np.ndarray | None) -> None:
+        """The one place a scene is (re)loaded: fresh pool, state and history, then the planner's
+        per-scene preparation in the background."""
         self._pool, self.up = scene, up
         self._state = EditState(background=np.arange(scene.n, dtype=np.int64), scene_version=version)
         self._undo: list[tuple[str, EditState]] = []
         self._redo: list[tuple[str, EditState]] = []
         self._view_cache: SceneView | None = None
+        if self._prepare:
+            self.preparing = threading.Thread(target=_prepare_scene, args=(scene,), name="sago-prepare", daemon=True)
+            self.preparing.start()
 
     @property
     def state(self) -> EditState:
@@ -381,6 +430,31 @@ class Session:
                 self._view_cache = view
         return view
 
+    def pick(self, camera: Camera, u: float, v: float, *, radius: int = 2, min_alpha: float = 0.5) -> Pick:
+        """What lies under pixel ``(u, v)`` of ``camera``: the renderer's index map (the Gaussian with the
+        largest blending weight per pixel) over a small window around the pixel, at the camera's own
+        resolution. The object owning most of the window's opaque pixels (the centre pixel breaking
+        ties) is the pick; the background or an empty pixel gives ``object_id=None``."""
+        from .render import render
+
+        view = self.view()
+        size = 2 * radius + 1
+        x0, y0 = int(np.floor(u)) - radius, int(np.floor(v)) - radius
+        window = Camera(size, size, camera.fx, camera.fy, camera.cx - x0, camera.cy - y0, camera.world_to_camera)
+        out = render(view.scene, window, want_index=True)
+        index, alpha = out.index, out.alpha
+        c = radius
+        if index[c, c] < 0 or alpha[c, c] < min_alpha * 0.5:
+            return Pick(None, None, float(alpha[c, c]))
+        opaque = (index >= 0) & (alpha >= min_alpha)
+        owners = np.where(opaque, view.owners[np.maximum(index, 0)], -2)
+        votes = {int(o): int(n) for o, n in zip(*np.unique(owners[owners > -2], return_counts=True))}
+        centre = int(view.owners[index[c, c]])
+        best = max(votes, key=lambda o: (votes[o], o == centre)) if votes else centre
+        depth = float(out.depth[c, c])
+        point = camera.unproject(np.array([[u, v]], dtype=np.float64), np.array([depth]))[0] if depth > 0 else None
+        return Pick(None if best < 0 else best, point, float(alpha[c, c]))
+
     # -- edits -----------------------------------------------------------------------------------------
     def move(self, object_id: int, pose: Pose) -> None:
         """Sets an object's pose (pool coordinates -> world)."""
@@ -415,13 +489,24 @@ class Session:
             obj = self._state.object(object_id)
             self._commit(f"delete {obj.name}", self._state.without(object_id))
 
-    def duplicate(self, object_id: int) -> int:
-        """A copy of the object in place (same Gaussians, same pose); returns its id."""
+    def duplicate(self, object_id: int, offset: np.ndarray | None = None) -> int:
+        """A copy of the object (same Gaussians) moved by ``offset`` ``[3]`` (world) so that it can be
+        seen beside the original; returns its id. Default offset: 1.2 object widths along a horizontal
+        axis (perpendicular to ``up``; x when up is unknown). ``offset=np.zeros(3)`` copies in place."""
         with self._lock:
             obj, state = self._state.object(object_id), self._state
-            copy = dataclasses.replace(obj, id=state.next_id, name=f"{obj.name} copy", visible=True)
+            if offset is None:
+                offset = self._default_offset(obj)
+            pose = Pose(translation=np.asarray(offset, dtype=np.float64)).compose(obj.pose)
+            copy = dataclasses.replace(obj, id=state.next_id, name=f"{obj.name} copy", visible=True, pose=pose)
             self._commit(f"duplicate {obj.name}", dataclasses.replace(state, objects=state.objects + (copy,), next_id=state.next_id + 1))
             return copy.id
+
+    def _default_offset(self, obj: SceneObject) -> np.ndarray:
+        up = np.array([0.0, 0.0, 1.0]) if self.up is None else np.asarray(self.up, dtype=np.float64)
+        side = np.cross(up, [0.0, 1.0, 0.0]) if abs(up[1]) < 0.9 else np.cross(up, [0.0, 0.0, 1.0])
+        width = 2.0 * object_extent(self._pool.subset(obj.rows)) * obj.pose.scale
+        return 1.2 * max(width, 1e-3) * side / np.linalg.norm(side)
 
     def merge(self, first: int, second: int) -> int:
         """One object made of both (the paper's combination), posed as ``first``; returns its id."""

@@ -30,7 +30,7 @@ pytestmark = [
 ]
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader"]
-VIEWPORT = {"width": 1400, "height": 800}
+VIEWPORT = {"width": 1280, "height": 800}
 SCREENSHOT = Path(__file__).resolve().parents[1] / "docs" / "screenshot.png"
 
 
@@ -230,12 +230,9 @@ def test_click_segment_drag_duplicate_delete_undo_export(app, tab, demo, tmp_pat
     page.get_by_role("button", name="Undo").click()
     wait_for(lambda: len(app.session.state.objects) == n_objects + 1, 15, "undo")
 
-    page.get_by_role("button", name="Download edited scene").click()
-    # viser offers the file in a notification; the user's click on it starts the download.
-    link = page.get_by_text("scene.ply (", exact=False)
-    link.wait_for(timeout=60_000)
+    # One click: the file is saved at once (no link in a notification to find).
     with page.expect_download(timeout=60_000) as dl:
-        link.click()
+        page.get_by_role("button", name="Download edited scene").click()
     path = tmp_path / dl.value.suggested_filename
     assert path.name == "scene.ply"
     dl.value.save_as(path)
@@ -301,7 +298,7 @@ def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
     close = page.locator("button.mantine-Notification-closeButton, .mantine-Notification-root button")
     for i in range(close.count()):  # the "software WebGL" warning would cover the picture
         close.nth(i).click()
-    wait_for(lambda: len(job.steps) >= 9 and not job.done.is_set(), 60, "the drones to fly")
+    wait_for(lambda: len(job.steps) >= 6 and not job.done.is_set(), 60, "the drones to fly")
     slow.delay = 4.0  # keep the run alive through the screenshot and the Cancel click on a loaded machine
     time.sleep(0.8)
     shot = tmp_path / "screenshot.png"

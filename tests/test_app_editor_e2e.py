@@ -1,0 +1,289 @@
+"""The app as an editor, in Debian's headless Chromium (software WebGL) at 1280 x 800, on the demo scene:
+a visible selection (tint, gizmo over the splats, prompt markers), click to pick, edits that send only
+what changed, drone views that stay small and fade, a framed first view, one-click downloads, and the
+latency the user feels. Assertions are on screenshots where pixels are the point.
+
+Latencies are printed (``pytest -s``) as ``LATENCY <what> <seconds>``; docs/app.md lists them.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sync_api = pytest.importorskip("playwright.sync_api")
+
+from _app_browser import (  # noqa: E402
+    CHROMIUM, GIZMO, PANEL_X, color_distance, dilate, drag, erode, launch, open_tab, project, scene_area, server_time,
+    shot, silhouette, until_pixels, wait_for,
+)
+from app.server import FADE_AFTER_S, TINT, AppOptions, SagoApp  # noqa: E402
+from sago_core.scene.io import load_scene, save_scene  # noqa: E402
+from sago_core.scene.synthetic import make_scene  # noqa: E402
+from sago_core.session import Session  # noqa: E402
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.slow,
+    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian chromium not installed"),
+]
+
+
+@pytest.fixture(scope="module")
+def demo():
+    return make_scene("demo")
+
+
+@pytest.fixture(scope="module")
+def app(demo):
+    session = Session(demo.scene, up=demo.up)
+    target = demo.targets[0]
+    view = (target.prompt_camera.position, demo.scene.means[demo.labels == target.object_id].mean(0))
+    app = SagoApp(session, AppOptions(port=0, up=demo.up, initial_view=view, frame=True))
+    yield app
+    app.stop()
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    with sync_api.sync_playwright() as p:
+        ctx = launch(p, tmp_path_factory.mktemp("chromium"))
+        yield ctx
+        ctx.close()
+
+
+@pytest.fixture(scope="module")
+def tab(app, browser):
+    page, client = open_tab(app, browser)
+    console: list[str] = []
+    page.on("console", lambda m: console.append(m.text))
+    page._sago_console = console
+    yield page, client, app._tabs[client.client_id]
+    page.close()
+
+
+def points_of(demo, name: str) -> np.ndarray:
+    oid = next(k for k, v in demo.objects.items() if v == name)
+    return demo.scene.means[demo.labels == oid].astype(np.float64)
+
+
+def click_point(app, client, pts: np.ndarray) -> tuple[float, float]:
+    """A page pixel on the object: the projected point nearest the median of the object's projection."""
+    uv = project(app, client, pts)
+    med = np.nanmedian(uv, axis=0)
+    return tuple(uv[np.nanargmin(np.linalg.norm(uv - med, axis=1))])
+
+
+def tint_gain(img: np.ndarray, ref: np.ndarray, region: np.ndarray) -> float:
+    """How much closer to the tint colour ``region`` got from ``ref`` to ``img`` (0-255 units; the 70th
+    percentile over the region, so that a drone view or the gizmo over a part of it does not hide it)."""
+    return float(np.percentile(color_distance(ref, TINT)[region] - color_distance(img, TINT)[region], 70))
+
+
+def test_first_view_frames_the_scene_left_of_the_panel(app, tab, demo):
+    page, client, _ = tab
+    uv = project(app, client, demo.scene.means[demo.scene.opacities >= 0.2])  # not the faint floaters
+    ok = np.isfinite(uv).all(1)
+    lo, hi = np.percentile(uv[ok], [0.5, 99.5], axis=0)
+    assert lo[0] > 0 and lo[1] > 0 and hi[1] < 800, (lo, hi)
+    assert hi[0] < PANEL_X, f"the scene reaches under the panel: {hi[0]:.0f} px"
+    assert hi[0] - lo[0] > 0.5 * PANEL_X  # framed, not lost in the distance
+    img = shot(page)
+    for name in demo.objects.values():  # every object is on screen and left of the panel
+        u, v = click_point(app, client, points_of(demo, name))
+        assert 0 < u < PANEL_X and 0 < v < 800, name
+    assert img[:, :PANEL_X].std() > 20
+
+
+def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo):
+    page, client, state = tab
+    ball = points_of(demo, "ball")
+    before = shot(page)
+    inside = erode(silhouette(project(app, client, ball), before.shape[:2], 3), 3)
+    mark = len(state.timings)
+    x, y = click_point(app, client, ball)
+    t_click = time.perf_counter()
+    page.mouse.click(x, y)
+    job = wait_for(lambda: app.session.client(client.client_id).job, 15, "the prompt")
+    assert job.wait(60) and job.status == "done", job.error
+    drawn, img = until_pixels(page, lambda im: tint_gain(im, before, inside) > 25, 30, "the tinted object", t0=t_click)
+    t_event = server_time(state, "click", after=state.timings[mark - 1][1] if mark else 0.0)
+    print(f"LATENCY demo click->object drawn {drawn:.2f} (server: click event->committed "
+          f"{server_time(state, 'committed', t_event) - t_event:.2f})")
+    obj = app.session.state.object(job.object_id)
+    assert app.session.client(client.client_id).selected == obj.id
+
+    # The tint is on the object and nowhere else (away from the gizmo, the marker and the drone views).
+    gizmo = state.gizmo
+    from sago_core.math3d import quat_to_rotmat
+
+    t = np.linspace(0, 1.2, 25)[:, None, None]
+    along = np.asarray(gizmo.position) + t * gizmo.scale * quat_to_rotmat(np.asarray(gizmo.wxyz)).T[None]
+    near_gizmo = silhouette(project(app, client, along.reshape(-1, 3)), img.shape[:2], 0)
+    around = dilate(silhouette(project(app, client, ball), img.shape[:2], 4), 110) | dilate(near_gizmo, 30)
+    elsewhere = scene_area(img.shape[:2]) & ~around
+    assert tint_gain(img, before, inside) > 25
+    assert np.abs(img.astype(int) - before.astype(int))[elsewhere].mean() < 4.0
+
+    # The gizmo at the object's centre, drawn over the splats: its axis colours over what was table.
+    np.testing.assert_allclose(gizmo.position, obj.pivot, atol=1e-6)
+    ring = dilate(silhouette(project(app, client, ball), img.shape[:2], 2), 60) & ~silhouette(project(app, client, ball), img.shape[:2], 4)
+    splat_before = color_distance(before, (255, 255, 255)) > 60  # not the white background: splats
+    gizmo_px = np.zeros(img.shape[:2], bool)
+    for c in GIZMO:
+        gizmo_px |= (color_distance(img, c) < 70) & (color_distance(before, c) > 120)
+    assert (gizmo_px & ring & splat_before).sum() > 40, "the gizmo is not seen over the splats"
+
+    # The clicked point is marked green, on the object.
+    near_click = np.zeros(img.shape[:2], bool)
+    near_click[int(y) - 14 : int(y) + 15, int(x) - 14 : int(x) + 15] = True
+    i = img.astype(int)
+    green = (i[..., 1] > i[..., 0] + 50) & (i[..., 1] > i[..., 2] + 50)
+    assert (green & near_click).sum() > 20
+
+    # Drone views: small, around the object; they fade and hide after the run, and the toggle shows them.
+    radius = state.orbit_radius
+    for f in state.overlays:
+        assert np.linalg.norm(np.asarray(f.position) - state.orbit_center) < 3.0 * radius
+    wait_for(lambda: not state.gui["views"].value, FADE_AFTER_S + 10, "the views to fade")
+    assert not any(f.visible for f in state.overlays)
+    time.sleep(1.0)
+    faded = shot(page)
+    state.gui["views"].value = True
+    app._show_views(state, True)
+    _, shown = until_pixels(page, lambda im: (np.abs(im.astype(int) - faded.astype(int)).max(-1) > 60).sum() > 150, 20, "the views")
+    changed = (np.abs(shown.astype(int) - faded.astype(int)).max(-1) > 60) & scene_area(shown.shape[:2])
+    ys, xs = np.nonzero(changed)
+    c_uv = project(app, client, state.orbit_center[None])[0]
+    r_px = np.linalg.norm(project(app, client, state.orbit_center[None] + radius * np.asarray(client.camera.up_direction)[None])[0] - c_uv)
+    far = np.hypot(xs - c_uv[0], ys - c_uv[1]) > 6 * max(r_px, 10)
+    assert far.mean() < 0.05, "drone views drawn far from the object"
+    assert changed.sum() < 0.25 * PANEL_X * 800
+    page.get_by_label("Drone views").uncheck()  # the toggle hides them
+    wait_for(lambda: not any(f.visible for f in state.overlays), 10, "the views to hide")
+    # Not fixed yet: three.js still logs "computeBoundingSphere ... NaN" a few times after a run (its
+    # source was not found: no single node type reproduces it alone); counted here so it shows.
+    print(f"CONSOLE NaN warnings: {sum('computeBoundingSphere' in m for m in page._sago_console)}")
+
+
+def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
+    page, client, state = tab
+    box = points_of(demo, "box")
+    n_jobs = app.session._next_job
+    page.mouse.click(*click_point(app, client, box))  # the box is background: segments
+    job = wait_for(lambda: app.session._next_job > n_jobs and app.session.client(client.client_id).job, 15, "the box prompt")
+    assert job.wait(60) and job.status == "done", job.error
+    box_id = job.object_id
+    wait_for(lambda: app.session.client(client.client_id).selected == box_id, 10, "the box selected")
+    ball_id = next(o.id for o in app.session.state.objects if o.id != box_id)
+    before = shot(page)
+    ball = points_of(demo, "ball")
+    inside = erode(silhouette(project(app, client, ball), before.shape[:2], 3), 3)
+    assert tint_gain(before, before, inside) == 0
+    n_jobs = app.session._next_job
+    mark = time.perf_counter()
+    page.mouse.click(*click_point(app, client, ball))  # an object: picks it, no new segmentation
+    wait_for(lambda: app.session.client(client.client_id).selected == ball_id, 15, "the ball picked")
+    picked, img = until_pixels(page, lambda im: color_distance(im, TINT)[inside].mean() < color_distance(before, TINT)[inside].mean() - 40, 20, "the ball tinted", t0=mark)
+    print(f"LATENCY demo click on an object->selection drawn {picked:.2f} "
+          f"(server: {server_time(state, 'selected', mark) - server_time(state, 'click', mark):.3f})")
+    assert app.session._next_job == n_jobs
+    # The box lost its tint.
+    box_in = erode(silhouette(project(app, client, box), img.shape[:2], 3), 3)
+    assert color_distance(img, TINT)[box_in].mean() > color_distance(before, TINT)[box_in].mean() + 20
+
+    # Ctrl-click: a negative point on the last prompt (the box's view), marked red.
+    table = demo.scene.means[demo.labels == 0].astype(np.float64)
+    uv = project(app, client, table)
+    b_uv = np.nanmedian(project(app, client, box), 0)
+    spot = uv[np.nanargmin(np.linalg.norm(uv - (b_uv + [0, 110]), axis=1))]
+    page.keyboard.down("Control")
+    page.mouse.click(*spot)
+    page.keyboard.up("Control")
+    again = wait_for(lambda: app.session.client(client.client_id).job is not job and app.session.client(client.client_id).job, 15, "the negative point")
+    again.wait(60)
+    assert again.prompt.labels.tolist() == [1, 0]
+    _, img = until_pixels(page, lambda im: True, 5, "a frame")
+    i = img.astype(int)
+    red = (i[..., 0] > i[..., 1] + 90) & (i[..., 0] > i[..., 2] + 90)
+    near = np.zeros(img.shape[:2], bool)
+    near[int(spot[1]) - 14 : int(spot[1]) + 15, int(spot[0]) - 14 : int(spot[0]) + 15] = True
+    assert (red & near).sum() > 20, "no red marker at the negative point"
+
+
+def test_move_duplicate_delete_undo_and_one_click_download(app, tab, demo, tmp_path):
+    page, client, state = tab
+    ball = points_of(demo, "ball")
+    # Select the ball, then drag it by its gizmo's x arrow.
+    objects = {o.id: o for o in app.session.state.objects}
+    ball_rows = np.flatnonzero(demo.labels == next(k for k, v in demo.objects.items() if v == "ball"))
+    ball_id = max(objects, key=lambda i: np.isin(ball_rows, objects[i].rows).mean())
+    app._select(state, ball_id)
+    gizmo = wait_for(lambda: state.gizmo_for == ball_id and state.gizmo, 10, "the gizmo")
+    before = shot(page)
+    obj = app.session.state.object(ball_id)
+    axis = obj.pose.rotation[:, 0]
+    grab = np.asarray(gizmo.position) + 0.75 * gizmo.scale * axis
+    (x0, y0), (x1, y1) = project(app, client, np.stack([grab, grab + 0.25 * axis]))
+    drag(page, (x0, y0), (x1, y1))
+    moved = wait_for(lambda: app.session.state.object(ball_id).pose is not obj.pose and app.session.state.object(ball_id), 15, "the move")
+    released = server_time(state, "released")
+    shift = moved.pose.translation - obj.pose.translation
+    assert shift @ axis > 0.05
+    new_pts = moved.pose.apply(app.session.pool.means[moved.rows])
+    new_in = erode(silhouette(project(app, client, new_pts), before.shape[:2], 3), 3) & ~silhouette(project(app, client, ball), before.shape[:2], 6)
+    assert new_in.sum() > 30
+    drawn, img = until_pixels(page, lambda im: tint_gain(im, before, new_in) > 25, 20, "the moved object", t0=released)
+    print(f"LATENCY demo gizmo release->moved object drawn {drawn:.2f}")
+
+    # Duplicate: the copy lands beside the original (seen), selected and tinted; the original not.
+    n = len(app.session.state.objects)
+    page.get_by_role("button", name="Duplicate").click()
+    wait_for(lambda: len(app.session.state.objects) == n + 1, 15, "the duplicate")
+    copy = app.session.state.objects[-1]
+    assert app.session.client(client.client_id).selected == copy.id
+    offset = copy.pose.translation - moved.pose.translation
+    width = np.ptp(new_pts, axis=0).max()
+    assert np.linalg.norm(offset) > width
+    copy_in = erode(silhouette(project(app, client, copy.pose.apply(app.session.pool.means[copy.rows])), img.shape[:2], 3), 3)
+    copy_in &= ~silhouette(project(app, client, new_pts), img.shape[:2], 6) & scene_area(img.shape[:2])
+    assert copy_in.sum() > 30
+    _, img2 = until_pixels(page, lambda im: tint_gain(im, img, copy_in) > 25, 20, "the copy drawn")
+    assert tint_gain(img2, before, new_in) < tint_gain(img, before, new_in) - 20  # the original lost its tint
+
+    # Delete the copy, undo: it comes back selected.
+    page.get_by_role("button", name="Delete").click()
+    wait_for(lambda: len(app.session.state.objects) == n, 15, "delete")
+    page.get_by_role("button", name="Undo").click()
+    wait_for(lambda: len(app.session.state.objects) == n + 1, 15, "undo")
+    wait_for(lambda: app.session.client(client.client_id).selected == copy.id, 10, "the restored copy selected")
+
+    # One click downloads the selected object.
+    with page.expect_download(timeout=60_000) as dl:
+        page.get_by_role("button", name="Download object").click()
+    path = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(path)
+    back = load_scene(path)
+    assert back.n == len(copy.rows)
+    np.testing.assert_allclose(back.means.mean(0), copy.pose.apply(app.session.pool.means[copy.rows]).mean(0), atol=1e-4)
+
+
+def test_upload_clears_the_old_prompt_and_a_refused_one_says_only_why(app, tab, demo, tmp_path):
+    page, client, state = tab
+    assert state.gui["masks"].visible  # the last prompt's masks are shown
+    bad = tmp_path / "broken.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\nend_header\n\x00\x01")
+    upload = page.locator("input[type=file]").first
+    upload.set_input_files(str(bad))
+    wait_for(lambda: page.get_by_text("the current scene stays", exact=False).count() > 0, 30, "the error message")
+    wait_for(lambda: page.get_by_text("File uploaded successfully", exact=False).count() == 0, 10, "viser's success note to go")
+    version = app.session.state.scene_version
+    good = tmp_path / "part.splat"
+    save_scene(demo.scene.subset(np.arange(0, demo.scene.n, 2)), good)
+    upload.set_input_files(str(good))
+    wait_for(lambda: app.session.state.scene_version == version + 1, 60, "the upload to load")
+    wait_for(lambda: not state.gui["masks"].visible and not state.gui["pick"].visible, 10, "the old masks to go")
+    assert state.markers == [] and state.overlays == [] and state.nodes == {}
