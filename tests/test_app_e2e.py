@@ -2,12 +2,11 @@
 (16k Gaussians: software WebGL is slow). Clicks are placed by projecting an object's 3D centre with the
 tab's own camera as the server sees it.
 
-Set SAGO_WRITE_SCREENSHOT=1 to refresh docs/screenshot.png from the mid-segmentation test.
+docs/screenshot.png comes from tests/test_app_editor_e2e.py (SAGO_WRITE_SCREENSHOT=1).
 """
 
 from __future__ import annotations
 
-import os
 import shutil
 import time
 from pathlib import Path
@@ -31,7 +30,6 @@ pytestmark = [
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader"]
 VIEWPORT = {"width": 1280, "height": 800}
-SCREENSHOT = Path(__file__).resolve().parents[1] / "docs" / "screenshot.png"
 
 
 def wait_for(predicate, timeout: float, what: str, interval: float = 0.05):
@@ -196,7 +194,7 @@ def test_click_segment_drag_duplicate_delete_undo_export(app, tab, demo, tmp_pat
             assert iou(rows, np.flatnonzero(demo.labels == other)) < 0.1
     assert len(job.steps) > 1 and any(s.accepted for s in job.steps if s.drone != "prompt")
     tab_state = app._tabs[client.client_id]
-    assert len(tab_state.overlays) >= len(job.steps)  # every view drawn as a frustum
+    assert len(tab_state.overlays) >= len(job.steps) - 1  # every drone view drawn as a frustum (not the prompt view)
     wait_for(lambda: page.get_by_text("drone view(s) accepted", exact=False).count() > 0, 10, "the status line")
 
     # Drag the object by its gizmo's x arrow; the edit is committed on release.
@@ -307,9 +305,6 @@ def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
     assert shot.stat().st_size > 50_000 and pixels.std() > 10  # not a blank page
     tab_state = app._tabs[client.client_id]
     assert len(tab_state.overlays) >= 5 and tab_state.candidates is not None and tab_state.path_nodes
-    if os.environ.get("SAGO_WRITE_SCREENSHOT") == "1":
-        SCREENSHOT.parent.mkdir(exist_ok=True)
-        shutil.copyfile(shot, SCREENSHOT)
     assert not job.done.is_set()
     page.get_by_role("button", name="Cancel").click()
     assert job.wait(15), "cancel did not stop the run within a view"

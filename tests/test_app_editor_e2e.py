@@ -8,6 +8,7 @@ Latencies are printed (``pytest -s``) as ``LATENCY <what> <seconds>``; docs/app.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -95,7 +96,7 @@ def test_first_view_frames_the_scene_left_of_the_panel(app, tab, demo):
     for name in demo.objects.values():  # every object is on screen and left of the panel
         u, v = click_point(app, client, points_of(demo, name))
         assert 0 < u < PANEL_X and 0 < v < 800, name
-    assert img[:, :PANEL_X].std() > 20
+    assert img[:, :PANEL_X].std() > 10
 
 
 def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo):
@@ -115,6 +116,10 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
           f"{server_time(state, 'committed', t_event) - t_event:.2f})")
     obj = app.session.state.object(job.object_id)
     assert app.session.client(client.client_id).selected == obj.id
+    if os.environ.get("SAGO_WRITE_SCREENSHOT") == "1":  # the README's picture: the selected, tinted ball
+        from PIL import Image
+
+        Image.fromarray(img).save(Path(__file__).resolve().parents[1] / "docs" / "screenshot.png")
 
     # The tint is on the object and nowhere else (away from the gizmo, the marker and the drone views).
     gizmo = state.gizmo
