@@ -1,4 +1,4 @@
-"""The built-in segmenter on rendered synthetic views, and its pure graph pieces."""
+"""The built-in segmenter on rendered synthetic views, and the scene graph's pieces (``graph3d``)."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,9 @@ import pytest
 from sago_core.cameras import orbit_camera, OrbitFrame
 from sago_core.render import render
 from sago_core.scene.synthetic import make_scene
-from sago_core.segmenters.builtin import BuiltinSegmenter, components, cut_ratio, grow, knn_graph
+from sago_core.scene.model import SH_C0, GaussianScene
+from sago_core.segmenters import graph3d
+from sago_core.segmenters.builtin import BuiltinSegmenter
 from sago_core.segmenters.protocol import SegmenterView
 
 
@@ -78,24 +80,145 @@ def test_protocol_order_and_views_without_index_are_refused(demo):
         seg.set_image(SegmenterView(np.zeros((cam.height, cam.width, 3), np.float32), cam))
 
 
-def test_graph_pieces_on_two_touching_clusters():
+def _splats(points, normals, colours, step, opacity=4.0) -> GaussianScene:
+    """Flat splats of side ~``step`` at ``points`` ``[N, 3]`` facing ``normals`` ``[N, 3]``."""
+    from sago_core.math3d import rotmat_to_quat
+
+    nrm = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    helper = np.where(np.abs(nrm[:, 2:3]) > 0.9, [[1.0, 0, 0]], [[0, 0, 1.0]])
+    t1 = np.cross(nrm, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    rot = np.stack([t1, np.cross(nrm, t1), nrm], axis=2)  # columns: local x, y, z = normal
+    n = len(points)
+    return GaussianScene(
+        means=points.astype(np.float32),
+        quats=rotmat_to_quat(rot).astype(np.float32),
+        log_scales=np.log(np.column_stack([np.full(n, 1.1 * step), np.full(n, 1.1 * step), np.full(n, 0.1 * step)])).astype(np.float32),
+        opacity_logits=np.full(n, opacity, np.float32),
+        sh=((np.clip(colours, 0, 1) - 0.5) / SH_C0)[:, None, :].astype(np.float32),
+    )
+
+
+def _squares():
+    """Two touching squares of splats in the z = 0 plane, dark and light: ``(scene, [N] 0/1 labels)``."""
     rng = np.random.default_rng(0)
-    a = rng.uniform(0, 1, (400, 3)) * [1, 1, 0.01]
-    b = a + [1.0, 0, 0]  # a second square touching the first along x = 1
-    pts = np.concatenate([a, b])
-    cols = np.concatenate([np.full((400, 3), 0.2), np.full((400, 3), 0.8)])
-    src, dst, cdiff = knn_graph(pts, cols, 8, 2.0)
-    blocked = np.zeros(800, bool)
-    comp = components(800, src, dst, cdiff < 0.3, blocked)
-    first = grow(comp, np.array([0]))
-    assert first[:400].all() and not first[400:].any()
-    everything = grow(components(800, src, dst, np.ones(len(src), bool), blocked), np.array([0]))
-    assert everything.all()
-    # A whole square is well cut (few links cross the seam); its stripes (a texture patch) are not.
-    stripes = (pts[:, 0] < 1) & (np.floor(pts[:, 0] * 8) % 2 == 0)
-    assert cut_ratio(src, dst, first) < 0.1 < cut_ratio(src, dst, stripes)
-    blocked[400:] = True
-    assert not grow(components(800, src, dst, np.ones(len(src), bool), blocked), np.array([0]))[400:].any()
+    g = (np.stack(np.meshgrid(np.arange(30), np.arange(30)), -1).reshape(-1, 2) + 0.5) / 30
+    a = np.column_stack([g + rng.uniform(-0.004, 0.004, g.shape), np.zeros(900)])
+    pts = np.concatenate([a, a + [1.0, 0, 0]])
+    cols = np.concatenate([np.full((900, 3), 0.2), np.full((900, 3), 0.8)])
+    return _splats(pts, np.tile([0.0, 0.0, 1.0], (1800, 1)), cols, 0.03), np.repeat([0, 1], 900)
+
+
+def test_graph_links_neighbours_and_grows_within_colour_and_allowed_nodes():
+    scene, lab = _squares()
+    g = graph3d.build_graph(scene)
+    assert g.n_nodes == scene.n and len(g.indptr) == scene.n + 1
+    # Symmetric links: b in a's list exactly when a is in b's.
+    pairs = {(a, int(b)) for a in range(g.n_nodes) for b in g.indices[g.indptr[a]:g.indptr[a + 1]]}
+    assert all((b, a) in pairs for a, b in pairs)
+    assert graph3d.grow(g, np.array([0])).all()  # touching: one region without a colour limit
+    dark = graph3d.grow(g, np.array([0]), color_tol=0.3)
+    assert dark[lab == 0].all() and not dark[lab == 1].any()
+    assert not graph3d.grow(g, np.array([0]), lab == 1).any()  # a seed that is not allowed grows nothing
+    assert (graph3d.grow(g, np.array([0, 1799]), lab == 1) == (lab == 1)).all()
+    # A whole square is well cut from the other; a stripe of it (a texture patch) is not.
+    stripe = (lab == 0) & (np.floor(scene.means[:, 0] * 8) % 2 == 0)
+    everything = np.ones(g.n_nodes, bool)
+    assert graph3d.cut_ratio(g, lab == 0, everything) < 0.1 < graph3d.cut_ratio(g, stripe, everything)
+
+
+def test_faint_gaussians_go_with_the_node_beside_them():
+    scene, lab = _squares()
+    scene.opacity_logits[:5] = -6.0  # too faint to be nodes
+    g = graph3d.build_graph(scene)
+    assert g.n_nodes == scene.n - 5 and set(g.faint.tolist()) == {0, 1, 2, 3, 4}
+    assert set(range(5)) <= set(g.scene_ids(lab[g.nodes] == 0).tolist())
+    assert not set(range(5)) & set(g.scene_ids(lab[g.nodes] == 1).tolist())
+
+
+def test_peer_split_cuts_a_touching_box_of_another_colour_but_not_a_stripe():
+    # An L of two faces (a box's side meeting another's top) coloured apart: a fold along the seam.
+    flat, _ = _squares()
+    top = flat.means[:900].astype(np.float64)
+    side = top[:, [2, 1, 0]] + [1.0, 0, 0]
+    pts = np.concatenate([top, side])
+    nrm = np.concatenate([np.tile([0.0, 0, 1], (900, 1)), np.tile([1.0, 0, 0], (900, 1))])
+    cols = np.concatenate([np.full((900, 3), 0.2), np.full((900, 3), 0.8)])
+    g = graph3d.build_graph(_splats(pts, nrm, cols, 0.03))
+    every = np.ones(g.n_nodes, bool)
+    peer = graph3d.peer_split(g, every, np.array([0]))
+    assert peer is not None and peer[:900].mean() > 0.95 and peer[900:].mean() < 0.05
+    # The same two colours on one flat surface are stripes of one object.
+    flat, _ = _squares()
+    g = graph3d.build_graph(flat)
+    assert graph3d.peer_split(g, np.ones(g.n_nodes, bool), np.array([0])) is None
+
+
+def _statue_on_pedestal(tilt_deg=0.0):
+    """A tall cylinder (the statue, r 0.15, 0.8 high) standing on a box pedestal (0.8 x 0.8, 0.6 high)
+    whose top is at z = 0, z up; all of one colour. ``(scene, [N] bool statue)``."""
+    rng = np.random.default_rng(5)
+    step = 0.012
+    parts, normals, statue = [], [], []
+    # Pedestal top (less the statue's footprint) and four sides.
+    top = rng.uniform(-0.4, 0.4, (int(0.64 / step**2), 2))
+    top = top[np.linalg.norm(top, axis=1) > 0.15]
+    parts.append(np.column_stack([top, np.zeros(len(top))]))
+    normals.append(np.tile([0.0, 0, 1], (len(top), 1)))
+    for axis in range(2):
+        for sgn in (-1.0, 1.0):
+            k = int(0.8 * 0.6 / step**2)
+            u, z = rng.uniform(-0.4, 0.4, k), rng.uniform(-0.6, 0, k)
+            p = np.zeros((k, 3))
+            p[:, axis], p[:, 1 - axis], p[:, 2] = sgn * 0.4, u, z
+            n = np.zeros((k, 3))
+            n[:, axis] = sgn
+            parts.append(p)
+            normals.append(n)
+    n_ped = sum(len(p) for p in parts)
+    k = int(2 * np.pi * 0.15 * 0.8 / step**2)
+    a, z = rng.uniform(0, 2 * np.pi, k), rng.uniform(0.005, 0.8, k)
+    ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(k)])
+    parts.append(ring * 0.15 + np.column_stack([np.zeros((k, 2)), z]))
+    normals.append(ring)
+    pts, nrm = np.concatenate(parts), np.concatenate(normals)
+    lab = np.arange(len(pts)) >= n_ped
+    scene = _splats(pts, nrm, np.full((len(pts), 3), 0.8), step)
+    return scene, lab
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 15.0])
+def test_support_cut_keeps_the_statue_above_its_pedestal_top(tilt_deg):
+    scene, statue = _statue_on_pedestal()
+    g = graph3d.build_graph(scene)
+    seeds = g.nearest(np.array([0.15, 0.0, 0.5]), 8)
+    whole = graph3d.grow(g, seeds)
+    assert whole[statue].all() and whole[~statue].mean() > 0.98  # one piece: statue and pedestal
+    t = np.radians(tilt_deg)  # a camera's up is often tilted by its pitch
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([np.sin(t), 0.0, np.cos(t)]))
+    assert support is not None and abs(support.level) < 0.03 and support.normal[2] > 0.999
+    assert above[statue].mean() > 0.95 and above[~statue].mean() < 0.01
+    # One choice away: the statue with its pedestal (the region the cut was made in).
+    assert whole.sum() > above.sum()
+
+
+def test_support_cut_finds_nothing_under_an_object_alone():
+    scene, statue = _statue_on_pedestal()
+    alone = scene.subset(np.flatnonzero(statue))
+    g = graph3d.build_graph(alone)
+    seeds = g.nearest(np.array([0.15, 0.0, 0.5]), 8)
+    whole = graph3d.grow(g, seeds)
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]))
+    assert support is None and above is whole
+
+
+def test_scene_graph_is_built_once_per_scene_object():
+    scene, _ = _squares()
+    g = graph3d.scene_graph(scene)
+    graph3d.prepare_scene(scene)
+    assert graph3d.scene_graph(scene) is g
+    other, _ = _squares()
+    assert graph3d.scene_graph(other) is not g
 
 
 def _touching_cans(rng):
@@ -135,41 +258,48 @@ def _touching_cans(rng):
 
 
 def test_concave_links_mark_the_contact_of_touching_cans_and_not_their_own_edges():
-    from sago_core.segmenters.builtin import concave_links, splat_normals
-
     scene, lab = _touching_cans(np.random.default_rng(1))
-    src, dst, _ = knn_graph(scene.means, scene.base_colors, 10, 2.0)
-    normals, flat = splat_normals(scene.quats, scene.log_scales, 0.5)
-    assert flat.all()
+    g = graph3d.build_graph(scene)
+    counts = np.diff(g.indptr)
+    src = np.repeat(np.arange(g.n_nodes), counts)
+    dst = g.indices.astype(np.int64)
+    assert g.flat.all()
     eye = np.array([0.035, -0.5, 0.25])
     # Orientation must not lean on the camera for the far sides: nothing counts as seen here.
-    cc = concave_links(scene.means, normals, flat, src, dst, eye, np.zeros(scene.n, bool))
+    cc = graph3d.concave_links(g.points, g.normals, g.flat, src, dst, eye, np.zeros(g.n_nodes, bool))
     cross = lab[src] != lab[dst]
-    # Most links across the contact are concave (the segmenter cuts a band around those, which catches
-    # the rest, see the next test); links along the contact line itself are ambiguous.
+    # Most links across the contact are concave (the split cuts a band around those, which catches the
+    # rest); links along the contact line itself are ambiguous.
     assert cross.sum() > 50 and cc[cross].mean() > 0.4
     # A can's own links, its convex rim included, are not concave.
     assert cc[~cross].mean() < 0.005
 
 
+def test_crease_split_cuts_one_of_two_touching_cans_and_leaves_one_can_whole():
+    scene, lab = _touching_cans(np.random.default_rng(2))
+    g = graph3d.build_graph(scene)
+    eye = np.array([0.05, -0.45, 0.22])
+    seeds = g.nearest(np.array([0.105, 0.0, 0.06]), 8)  # on the right can's side
+    split = graph3d.crease_split(g, np.ones(g.n_nodes, bool), seeds, eye, np.ones(g.n_nodes, bool))
+    assert split is not None and _iou(np.flatnonzero(split), np.flatnonzero(lab == 1)) > 0.9
+    one = lab == 1
+    assert graph3d.crease_split(g, one, seeds, eye, np.ones(g.n_nodes, bool)) is None
+
+
 @pytest.mark.parametrize("prompt", ["click", "box"])
-def test_convex_split_separates_touching_cans_of_one_colour(prompt):
+def test_segmenter_separates_touching_cans_of_one_colour(prompt):
     from sago_core.cameras import look_at
-    from sago_core.segmenters.builtin import BuiltinConfig
 
     scene, lab = _touching_cans(np.random.default_rng(2))
     cam = look_at(np.array([0.05, -0.45, 0.22]), np.array([0.035, 0.0, 0.06]), np.array([0.0, 0.0, 1.0]), width=160, height=160)
     uv, _ = cam.project(np.array([[0.07, -0.035, 0.06]]))
-    right = np.flatnonzero(lab == 1)
     lo, _ = cam.project(np.array([[0.035, -0.035, 0.0]]))
     hi, _ = cam.project(np.array([[0.105, -0.035, 0.12]]))
     box = np.array([lo[0, 0], hi[0, 1], hi[0, 0], lo[0, 1]])
     r = render(scene, cam, want_index=True)
-    ious = {}
-    for on in (False, True):
-        seg = BuiltinSegmenter(BuiltinConfig(convex_split=on))
-        seg.set_image(SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene))
-        masks, _ = seg.predict(uv, np.array([1])) if prompt == "click" else seg.predict(box=box)
-        ious[on] = _iou(seg.region_of(masks[0]), right)
-    # Colour and geometry alone take both cans; the crease between them cuts the clicked one out.
-    assert ious[False] < 0.6 and ious[True] > 0.9, ious
+    seg = BuiltinSegmenter()
+    seg.set_image(SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene, up=np.array([0.0, 0.0, 1.0])))
+    masks, _ = seg.predict(uv, np.array([1])) if prompt == "click" else seg.predict(box=box)
+    assert _iou(seg.region_of(masks[0]), np.flatnonzero(lab == 1)) > 0.9
+    # Both cans together stay one choice away.
+    assert any(_iou(seg.region_of(m), np.arange(scene.n)) > 0.9 for m in masks[1:])

@@ -239,7 +239,8 @@ class Planner:
         local: dict[str, float] = {}
         r = self.render(cam, None, local, want_index=True)
         _check_not_empty(p, r, camera.width / cam.width)
-        view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=self.scene, subset=None)
+        self.up = _up_axis(self.scene, camera, self.cfg)
+        view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=self.scene, subset=None, up=self.up)
         self.clock.run("segment", local, self.seg.set_image, view, None)
         pts = p.points if len(p.points) else None
         labs = p.labels if len(p.labels) else None
@@ -284,8 +285,7 @@ class Planner:
         c0 = mask_center(cam, r0, m0)
         if c0 is None:  # no masked pixel has depth: fall back on the candidates
             c0 = scene.means[a0].mean(0) if len(a0) else camera.position + camera.forward
-        up = _up_axis(scene, camera, cfg)
-        self.frame, radius, pitch0 = OrbitFrame.from_camera(camera, c0, up)
+        self.frame, radius, pitch0 = OrbitFrame.from_camera(camera, c0, self.up)
         lo, hi = cfg.pitch_range_deg
         self.theta0 = float(np.clip(math.degrees(pitch0), lo, hi))
         self.radius, self.c0 = radius, c0

@@ -24,6 +24,7 @@ class SegmenterView:
         index: ``[H, W]`` int32 dominant Gaussian per pixel (into the full scene), -1 for none; or None.
         scene: the full scene ``index`` points into (for segmenters that use 3D cues), or None.
         subset: ``[M]`` int64 Gaussians of ``scene`` that were rendered (None: all of them).
+        up: ``[3]`` the world's up axis when known (supports lie below objects), or None.
     """
 
     rgb: np.ndarray
@@ -33,6 +34,7 @@ class SegmenterView:
     index: np.ndarray | None = None
     scene: GaussianScene | None = None
     subset: np.ndarray | None = None
+    up: np.ndarray | None = None
 
 
 class Segmenter(Protocol):

@@ -1,0 +1,671 @@
+"""The Gaussians as a graph, and the object cues the built-in segmenter reads from it.
+
+The graph is built once per scene (``prepare_scene``; the app does it in the background when a scene
+loads) and kept beside the scene object: each opaque Gaussian links to those of its k nearest neighbours
+that lie within ``link_factor`` x the smaller of the two local spacings (median distance to the 4 nearest),
+so a link never bridges a gap wider than the splats around it are spaced. Over it:
+
+* ``grow``: the connected region of some seeds, within allowed nodes and a colour tolerance;
+* ``support_cut``: the support an object rests on (a pedestal's top face, a slab, a table, the ground)
+  found as a horizontal face below the seeds, and the region above it. A face shows as a height slab
+  whose splats cover many more grid cells than the object's slabs above it (a face fills its area, a wall
+  only outlines it), most of them flat splats facing up;
+* ``peer_split``: a part of the object cut from the rest by colour alone with few links across: a touching
+  object of another colour.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..checks import check_shape
+from ..scene.model import GaussianScene
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """Constants of the scene graph and its cues.
+
+    Attributes:
+        knn: neighbours queried per Gaussian.
+        link_factor: a link is kept when shorter than this x the smaller local spacing of its two ends
+            (3: neighbours on one surface, not across a gap).
+        min_opacity: Gaussians below it are not nodes (floaters, haze).
+        slab_factor: height slabs and grid cells of the support search are this x the local spacing at
+            the seeds (2.5: a face's splats fill neighbouring cells without gaps).
+        face_ratio: a support face covers at least this x the median cells of the object's slabs above it
+            (a face fills its area, a wall only outlines it; 3 leaves an object's own narrow ledges).
+        face_min_cells: and at least this many cells (4 x 4: a face is wider than a thin object).
+        face_up_share: and at least this share of its cells hold a flat splat facing up.
+        plinth_ratio: a face with a larger one less than this share of the object's height below it is a
+            plinth standing on that one (a statue's own base on its pedestal): the lower one is the support.
+        up_cone_deg: a flat splat faces up when its normal is within this angle of up.
+        flat_ratio: a splat is flat (its shortest axis is a normal) when that scale is below this share of
+            the middle one.
+        peer_cut: a colour region is cut off from the rest when fewer links leave it than this share of
+            its inner links.
+        peer_max_share: a colour region holding more than this share of the object is the object less
+            texture noise, not a touching peer.
+        crease_deg, crease_share: a colour region is a touching peer only when at least this share of
+            the links across its border join flat splats whose normals differ by more than this angle
+            (a fold between two objects; two colours of one smooth surface do not qualify).
+        color_tols: colour differences (Euclidean RGB in [0, 1]) a link may bridge for ``peer_split``.
+        crease: a link is concave when its oriented normals turn towards each other by more than this
+            (``(n_a - n_b) . unit(p_a - p_b) < -crease``; 0.5 is about a 30 degree fold).
+        smooth_deg: normals within this angle, on a link within this angle of both tangent planes, lie on
+            one smooth surface (orientation is shared over such links).
+        part_ratio: a piece across a crease smaller than this share of the seeds' piece is a part of the
+            object (a mug's handle), not a touching peer.
+        crease_cut_share: a crease split is offered only when at least this share of the links between
+            its two sides run along the crease.
+    """
+
+    knn: int = 10
+    link_factor: float = 3.0
+    min_opacity: float = 0.1
+    slab_factor: float = 2.5
+    face_ratio: float = 3.0
+    face_min_cells: int = 16
+    face_up_share: float = 0.5
+    plinth_ratio: float = 0.1
+    up_cone_deg: float = 25.0
+    flat_ratio: float = 0.5
+    peer_cut: float = 0.06
+    peer_max_share: float = 0.85
+    crease_deg: float = 30.0
+    crease_share: float = 0.5
+    color_tols: tuple[float, ...] = (0.06, 0.09, 0.12, 0.16, 0.2, 0.25, 0.3, 0.4)
+    crease: float = 0.5
+    smooth_deg: float = 30.0
+    part_ratio: float = 0.3
+    crease_cut_share: float = 0.9
+
+
+@dataclass(eq=False)
+class SceneGraph:
+    """The k-NN graph over a scene's opaque Gaussians.
+
+    Attributes:
+        nodes: ``[G]`` int64 scene positions of the nodes.
+        local: ``[N]`` int64 node id of each scene Gaussian, -1 when it is not a node.
+        indptr, indices: the symmetric links as CSR (``indices[indptr[i]:indptr[i + 1]]`` are i's).
+        points: ``[G, 3]`` float32 centres; colors ``[G, 3]`` float32 base colours.
+        spacing: ``[G]`` float32 local spacing (median distance to the 4 nearest neighbours).
+        normals: ``[G, 3]`` float32 unit shortest axes; flat ``[G]`` bool where that axis is a normal.
+        tree: a cKDTree over ``points``.
+        faint: ``[F]`` int64 scene positions of the Gaussians too faint to be nodes that lie within a
+            link of one; faint_node ``[F]`` that node (they go with whatever region holds it).
+    """
+
+    nodes: np.ndarray
+    local: np.ndarray
+    indptr: np.ndarray
+    indices: np.ndarray
+    points: np.ndarray
+    colors: np.ndarray
+    spacing: np.ndarray
+    normals: np.ndarray
+    flat: np.ndarray
+    tree: object
+    config: GraphConfig
+    faint: np.ndarray
+    faint_node: np.ndarray
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.nodes)
+
+    def to_local(self, ids: np.ndarray) -> np.ndarray:
+        """Node ids of scene positions ``ids`` ``[M]`` that are nodes."""
+        loc = self.local[np.asarray(ids, dtype=np.int64)]
+        return loc[loc >= 0]
+
+    def scene_ids(self, region: np.ndarray) -> np.ndarray:
+        """``[M]`` sorted scene positions of the nodes in ``region`` (``[G]`` bool) and of the faint
+        Gaussians attached to them."""
+        return np.union1d(self.nodes[region], self.faint[region[self.faint_node]])
+
+    def nearest(self, point: np.ndarray, k: int) -> np.ndarray:
+        """``[k]`` node ids nearest to ``point`` ``[3]``."""
+        _, idx = self.tree.query(np.asarray(point, dtype=np.float64), k=min(k, self.n_nodes))
+        return np.atleast_1d(idx).astype(np.int64)
+
+
+def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> SceneGraph:
+    """The graph of ``scene`` (see the module docstring); about 1 s per million Gaussians on 2 cores."""
+    from scipy.spatial import cKDTree
+
+    cfg = config or GraphConfig()
+    n = scene.n
+    nodes = np.flatnonzero(scene.opacities > cfg.min_opacity).astype(np.int64)
+    local = np.full(n, -1, np.int64)
+    local[nodes] = np.arange(len(nodes))
+    points = scene.means[nodes]
+    g = len(nodes)
+    tree = cKDTree(points)
+    if g < 2:
+        z = np.zeros(0, np.int64)
+        return SceneGraph(nodes, local, np.zeros(g + 1, np.int64), z.astype(np.int32), points, scene.base_colors[nodes],
+                          np.zeros(g, np.float32), np.zeros((g, 3), np.float32), np.zeros(g, bool), tree, cfg, z, z)
+    k = min(cfg.knn, g - 1)
+    dist, nbr = tree.query(points, k=k + 1, workers=-1)
+    dist, nbr = dist[:, 1:].astype(np.float32), nbr[:, 1:]
+    spacing = np.median(dist[:, : min(4, k)], axis=1).astype(np.float32)
+    src = np.repeat(np.arange(g), k)
+    dst = nbr.ravel()
+    ok = dist.ravel() < cfg.link_factor * np.minimum(spacing[src], spacing[dst])
+    src, dst = src[ok], dst[ok]
+    # Symmetric CSR: a link found from either end is a link both ways.
+    a = np.concatenate([src, dst])
+    b = np.concatenate([dst, src])
+    key = np.sort(a.astype(np.int64) * g + b)
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
+    a, b = key // g, key % g
+    indptr = np.zeros(g + 1, np.int64)
+    np.cumsum(np.bincount(a, minlength=g), out=indptr[1:])
+    normals, flat = splat_normals(scene.quats[nodes], scene.log_scales[nodes], cfg.flat_ratio)
+    faint = np.flatnonzero(local < 0)
+    d, near = tree.query(scene.means[faint], k=1, workers=-1)
+    near = np.asarray(near, dtype=np.int64)
+    close = d < cfg.link_factor * spacing[np.minimum(near, g - 1)]
+    return SceneGraph(nodes, local, indptr, b.astype(np.int32), points, scene.base_colors[nodes], spacing,
+                      normals, flat, tree, cfg, faint[close], near[close])
+
+
+_GRAPHS: "weakref.WeakKeyDictionary[GaussianScene, SceneGraph]" = weakref.WeakKeyDictionary()
+
+
+def scene_graph(scene: GaussianScene, config: GraphConfig | None = None) -> SceneGraph:
+    """The graph of ``scene``, built on first use and kept while the scene object lives."""
+    cfg = config or GraphConfig()
+    g = _GRAPHS.get(scene)
+    if g is None or g.config != cfg or len(g.local) != scene.n:
+        g = build_graph(scene, cfg)
+        _GRAPHS[scene] = g
+    return g
+
+
+def prepare_scene(scene: GaussianScene) -> None:
+    """Builds what segmenting ``scene`` needs once (its graph), so that the first click is as fast as
+    the rest. Safe to call from a background thread."""
+    scene_graph(scene)
+
+
+def splat_normals(quats: np.ndarray, log_scales: np.ndarray, flat_ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unoriented unit normals ``[N, 3]`` (each splat's shortest axis) and ``[N]`` bool: flat enough
+    (shortest scale below ``flat_ratio`` x the middle one) for the normal to mean something."""
+    from ..math3d import quat_to_rotmat
+
+    dims = check_shape(quats, ["N", 4], "quats")
+    check_shape(log_scales, ["N", 3], "log_scales", dims)
+    order = np.argsort(log_scales, axis=1)
+    axis = order[:, 0]
+    rot = quat_to_rotmat(quats)
+    normals = rot[np.arange(len(quats)), :, axis].astype(np.float32)
+    ls = np.take_along_axis(log_scales, order, axis=1)
+    return normals, ls[:, 0] < ls[:, 1] + math.log(flat_ratio)
+
+
+def concave_links(
+    points: np.ndarray,
+    normals: np.ndarray,
+    flat: np.ndarray,
+    src: np.ndarray,
+    dst: np.ndarray,
+    eye: np.ndarray,
+    visible: np.ndarray,
+    crease: float = 0.5,
+    smooth_deg: float = 30.0,
+) -> np.ndarray:
+    """``[E]`` bool: links ``src``/``dst`` ``[E]`` between flat splats (``points``, ``normals`` ``[G, 3]``,
+    ``flat`` ``[G]``) that cross a concave crease.
+
+    Normals are oriented per smooth surface (a connected set of splats whose links stay in both tangent
+    planes): away from that surface's centroid where it is curved enough to tell (a can's side, a ball);
+    a flat one towards ``eye`` ``[3]`` (the prompt camera, which sees the outside) when any of its splats
+    is ``visible`` ``[G]`` bool there, else away from the splats it borders. A link is concave when the
+    oriented normals turn towards each other along it: ``(n_a - n_b) . unit(p_a - p_b) < -crease``."""
+    dims = check_shape(points, ["G", 3], "points")
+    check_shape(normals, ["G", 3], "normals", dims)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = len(points)
+    d = points[src] - points[dst]
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    na, nb = normals[src], normals[dst]
+    both = flat[src] & flat[dst]
+    cos_s, sin_s = math.cos(math.radians(smooth_deg)), math.sin(math.radians(smooth_deg))
+    smooth = both & (np.abs((na * nb).sum(1)) > cos_s) & (np.abs((na * d).sum(1)) < sin_s) & (np.abs((nb * d).sum(1)) < sin_s)
+    adj = coo_matrix((np.ones(int(smooth.sum()), np.int8), (src[smooth], dst[smooth])), shape=(g, g))
+    _, comp = connected_components(adj, directed=False)
+    count = np.bincount(comp, minlength=comp.max() + 1).astype(np.float64)
+    centroid = np.stack([np.bincount(comp, points[:, k], len(count)) for k in range(3)], 1) / count[:, None]
+    off = points - centroid[comp]
+    spread = np.sqrt(np.bincount(comp, (off**2).sum(1), len(count)) / count)[comp]
+    along = (normals * off).sum(1)
+    # Curved or flat is decided per surface: two touching cans' sides may join into one surface at the
+    # contact, whose centroid still lies inside both.
+    bent = np.bincount(comp, np.abs(along) / np.maximum(spread, 1e-12), len(count)) / count
+    # A flat surface's centroid lies in its plane: one the camera sees face-on (splats show from behind
+    # too, at a grazing silhouette) faces it; a hidden one (a box's back face) faces away from the
+    # surfaces it borders (the rest of its object).
+    to_eye = eye - points
+    facing_eye = (normals * to_eye).sum(1)
+    head_on = visible & (np.abs(facing_eye) > 0.3 * np.linalg.norm(to_eye, axis=1))
+    seen = np.bincount(comp, head_on, len(count)) >= np.maximum(3, 0.05 * count)
+    other = comp[src] != comp[dst]
+    ends = np.concatenate([comp[src[other]], comp[dst[other]]])
+    across = np.concatenate([dst[other], src[other]])
+    n_across = np.bincount(ends, minlength=len(count)).astype(np.float64)
+    beside = np.stack([np.bincount(ends, points[across, k], len(count)) for k in range(3)], 1) / np.maximum(n_across, 1)[:, None]
+    facing = np.where((seen | (n_across == 0))[comp], facing_eye, (normals * (points - beside[comp])).sum(1))
+    side = np.where(bent[comp] > 0.2, along, facing)
+    oriented = normals * np.where(side < 0, -1.0, 1.0)[:, None].astype(np.float32)
+    turn = ((oriented[src] - oriented[dst]) * d).sum(1)
+    return both & (turn < -crease)
+
+
+# -- growing ---------------------------------------------------------------------------------------------
+
+
+def _grow_kernel():
+    from numba import njit
+
+    @njit(cache=True)
+    def grow_kernel(indptr, indices, colors, seeds, allowed, tol2, out):
+        stack = np.empty(len(out), np.int64)
+        top = 0
+        for s in seeds:
+            if allowed[s] and not out[s]:
+                out[s] = True
+                stack[top] = s
+                top += 1
+        while top > 0:
+            top -= 1
+            a = stack[top]
+            for e in range(indptr[a], indptr[a + 1]):
+                b = indices[e]
+                if out[b] or not allowed[b]:
+                    continue
+                d2 = 0.0
+                for c in range(3):
+                    t = colors[a, c] - colors[b, c]
+                    d2 += t * t
+                if d2 < tol2:
+                    out[b] = True
+                    stack[top] = b
+                    top += 1
+
+    return grow_kernel
+
+
+_KERNELS: dict = {}
+
+
+def grow(graph: SceneGraph, seeds: np.ndarray, allowed: np.ndarray | None = None, color_tol: float = math.inf) -> np.ndarray:
+    """``[G]`` bool: the nodes reached from node ids ``seeds`` over links between ``allowed`` ``[G]`` bool
+    nodes whose colours differ by less than ``color_tol``."""
+    if "grow" not in _KERNELS:
+        _KERNELS["grow"] = _grow_kernel()
+    g = graph.n_nodes
+    allowed = np.ones(g, dtype=bool) if allowed is None else np.ascontiguousarray(allowed, dtype=bool)
+    out = np.zeros(g, dtype=bool)
+    tol2 = color_tol * color_tol if math.isfinite(color_tol) else np.inf
+    _KERNELS["grow"](graph.indptr, graph.indices, graph.colors, np.asarray(seeds, dtype=np.int64), allowed, float(tol2), out)
+    return out
+
+
+def cut_ratio(graph: SceneGraph, region: np.ndarray, within: np.ndarray) -> float:
+    """Links from ``region`` to the rest of ``within`` (both ``[G]`` bool) per link inside ``region``:
+    small for a whole object touching another, large for a patch cut out of a surface."""
+    ids = np.flatnonzero(region)
+    if not len(ids):
+        return math.inf
+    starts, ends = graph.indptr[ids], graph.indptr[ids + 1]
+    counts = ends - starts
+    nbrs = graph.indices[np.repeat(starts, counts) + _ranges(counts)]
+    inner = int(region[nbrs].sum())
+    leave = int((within[nbrs] & ~region[nbrs]).sum())
+    return leave / max(inner, 1)
+
+
+def _ranges(counts: np.ndarray) -> np.ndarray:
+    """``[sum(counts)]``: 0..c-1 for each c in ``counts``."""
+    total = int(counts.sum())
+    if not total:
+        return np.zeros(0, np.int64)
+    offsets = np.repeat(np.cumsum(counts) - counts, counts)
+    return np.arange(total) - offsets
+
+
+# -- support ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Support:
+    """A support face below an object: the plane ``normal . x = level`` (normal pointing up); the object
+    is what lies above it."""
+
+    normal: np.ndarray
+    level: float
+
+
+def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: float = 45.0) -> np.ndarray:
+    """``[3]`` the densest direction of the flat splats' normals (``[M, 3]``, ``flat`` ``[M]``) within
+    ``start_deg`` of the rough ``up`` ``[3]``, sign-aligned with it: a support face's own normal, when
+    the given up is a camera's (tilted by its pitch). ``up`` itself when too few splats qualify.
+
+    Mean shift on the sphere with a window narrowing from ``start_deg`` to 3 degrees: it settles on the
+    tightest cluster near the start (a face's splats agree to a few degrees; an object's upward normals
+    spread)."""
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    cone = start_deg
+    while cone >= 3.0:
+        dots = normals @ up
+        sel = flat & (np.abs(dots) > math.cos(math.radians(cone)))
+        if sel.sum() < 16:
+            break
+        m = (normals[sel] * np.sign(dots[sel])[:, None]).sum(0)
+        up = m / max(np.linalg.norm(m), 1e-12)
+        cone *= 0.75
+    return up
+
+
+def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray, cell: float) -> Support | None:
+    """The highest support face below the ``seeds`` (node ids) in ``region`` (``[G]`` bool), looking
+    along ``up`` ``[3]`` with slabs and grid cells of side ``cell``; None when there is none.
+
+    The region is swept from the top down, slab by slab; a slab's cross-section is its splats connected
+    to the seeds through what lies above (so objects beside this one do not count). Going down from the
+    seed, a face is the first cross-section covering at least ``face_ratio`` x the median cells of those
+    above it and ``face_min_cells``, at least ``face_up_share`` of them holding a flat splat facing up.
+    A rough ``up`` (a camera's) smears a face over several slabs, so the search runs with slabs twice as
+    thick along ``up`` refined to the region's upward normals; the plane fitted to the face it finds is
+    refitted to the region's upward splats within ``cell`` of it. The level is the face's upper side: the
+    median offset of its splats plus twice their robust spread."""
+    ids = np.flatnonzero(region)
+    if len(ids) < 16 or not cell > 0:
+        return None
+    cfg = graph.config
+    direction = refine_up(graph.normals[ids], graph.flat[ids], up)
+    face = _face_slab(graph, ids, seeds, direction, 2 * cell)
+    if face is None:
+        return None
+    direction, offsets = _fit_plane(graph.points[face].astype(np.float64), direction)
+    # Refit to the region's upward splats near that plane (the thick slabs may have tilted it).
+    near = ids[graph.flat[ids] & (np.abs(graph.normals[ids] @ direction) > math.cos(math.radians(cfg.up_cone_deg)))]
+    off = graph.points[near].astype(np.float64) @ direction - float(np.median(offsets))
+    near = near[np.abs(off) <= cell]
+    if len(near) >= 3:
+        direction, offsets = _fit_plane(graph.points[near].astype(np.float64), direction)
+    # The face's splat centres scatter about its surface; what rests on it starts above the scatter.
+    mid = float(np.median(offsets))
+    sigma = 1.4826 * float(np.median(np.abs(offsets - mid)))
+    return Support(direction, mid + 2.0 * sigma)
+
+
+def _sweep_kernel():
+    from numba import njit
+
+    @njit(cache=True)
+    def find(parent, a):
+        root = a
+        while parent[root] != root:
+            root = parent[root]
+        while parent[a] != root:
+            parent[a], a = root, parent[a]
+        return root
+
+    @njit(cache=True)
+    def sweep(order, slab, indptr, indices, in_region, is_seed, parent, member):
+        """Adds the nodes of ``order`` (top first) slab by slab, joining each to its linked neighbours
+        already added; ``member[k]`` is whether ``order[k]`` belongs to a seed's component once its
+        slab is in."""
+        n = len(order)
+        seed_root = -1
+        start = 0
+        while start < n:
+            stop = start
+            while stop < n and slab[order[stop]] == slab[order[start]]:
+                stop += 1
+            for k in range(start, stop):
+                a = order[k]
+                parent[a] = a
+                in_region[a] = 2  # added
+            for k in range(start, stop):
+                a = order[k]
+                for e in range(indptr[a], indptr[a + 1]):
+                    b = indices[e]
+                    if in_region[b] == 2:
+                        ra, rb = find(parent, a), find(parent, b)
+                        if ra != rb:
+                            parent[ra] = rb
+                if is_seed[a]:
+                    if seed_root < 0:
+                        seed_root = a
+                    else:
+                        ra, rb = find(parent, a), find(parent, seed_root)
+                        if ra != rb:
+                            parent[ra] = rb
+            if seed_root >= 0:
+                root = find(parent, seed_root)
+                for k in range(start, stop):
+                    member[k] = find(parent, order[k]) == root
+            start = stop
+
+    return sweep
+
+
+def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, up: np.ndarray, cell: float) -> np.ndarray | None:
+    """Node ids of the upward-facing flat splats in (and beside) the first face slab below the seeds
+    along ``up`` among the region's nodes ``ids``, or None (see ``find_support``)."""
+    cfg = graph.config
+    p = graph.points[ids].astype(np.float64)
+    seed_h = float(np.median(graph.points[seeds].astype(np.float64) @ up))
+    slab_of = np.floor((seed_h - p @ up) / cell).astype(np.int64)  # slab 0 holds the seed; they count down
+    n_slabs = int(slab_of.max()) + 1
+    if n_slabs < 2:
+        return None
+    if "sweep" not in _KERNELS:
+        _KERNELS["sweep"] = _sweep_kernel()
+    g = graph.n_nodes
+    slab = np.zeros(g, np.int64)
+    slab[ids] = slab_of
+    order = ids[np.argsort(slab_of, kind="stable")]
+    in_region = np.zeros(g, np.int8)
+    in_region[ids] = 1
+    is_seed = np.zeros(g, dtype=bool)
+    is_seed[seeds] = True
+    member = np.zeros(len(order), dtype=bool)
+    _KERNELS["sweep"](order, slab, graph.indptr, graph.indices, in_region, is_seed, np.zeros(g, np.int64), member)
+    order, sl = order[member], slab[order[member]]
+    keep = sl >= 0
+    order, sl = order[keep], sl[keep]
+    if not len(order):
+        return None
+    facing_up = graph.flat[order] & (np.abs(graph.normals[order] @ up) > math.cos(math.radians(cfg.up_cone_deg)))
+    a = np.cross(up, [1.0, 0.0, 0.0])
+    if np.linalg.norm(a) < 0.1:
+        a = np.cross(up, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(up, a)
+    q = graph.points[order].astype(np.float64)
+    cu = np.floor(q @ a / cell).astype(np.int64)
+    cv = np.floor(q @ b / cell).astype(np.int64)
+    cu -= cu.min()
+    cv -= cv.min()
+    span_u, span_v = int(cu.max()) + 1, int(cv.max()) + 1
+    key = (sl * span_u + cu) * span_v + cv
+
+    def cells_per_slab(sel: np.ndarray) -> np.ndarray:
+        k = np.sort(key[sel])
+        k = k[np.concatenate([[True], k[1:] != k[:-1]])] if len(k) else k
+        return np.bincount(k // (span_u * span_v), minlength=n_slabs)
+
+    cells = cells_per_slab(np.ones(len(order), dtype=bool))
+    up_cells = cells_per_slab(facing_up)
+    # Below the seed's own slab: a click on a table top is on the face itself.
+    face_at = None
+    for j in range(1, n_slabs):
+        if (cells[j] >= max(cfg.face_ratio * float(np.median(cells[:j])), cfg.face_min_cells)
+                and up_cells[j] >= cfg.face_up_share * cells[j]):
+            face_at = j
+            break
+    if face_at is None:
+        return None
+    # A ledge just above a larger face is a plinth standing on it: the larger face is the support.
+    ref = max(cfg.face_ratio * float(np.median(cells[:face_at])), cfg.face_min_cells)
+    height = float((p @ up).max()) - (seed_h - face_at * cell)
+    for k in range(face_at + 1, min(n_slabs, face_at + 1 + int(cfg.plinth_ratio * height / cell))):
+        if cells[k] > cells[face_at] and cells[k] >= ref and up_cells[k] >= cfg.face_up_share * cells[k]:
+            face_at = k
+    face = order[facing_up & (np.abs(sl - face_at) <= 1)]
+    return face if len(face) >= 3 else None
+
+
+def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares plane through ``points`` ``[F, 3]``, refitted once without its outliers (beyond
+    3 x the median residual): its normal ``[3]`` (on ``up``'s side) and each point's offset ``[F]``
+    along it."""
+    keep = np.ones(len(points), dtype=bool)
+    normal = up
+    for _ in range(2):
+        c = points[keep].mean(0)
+        _, _, vt = np.linalg.svd(points[keep] - c, full_matrices=False)
+        normal = vt[2] if vt[2] @ up > 0 else -vt[2]
+        if normal @ up < math.cos(math.radians(30.0)):
+            normal = up  # a steep fit is not a support face: keep the slab's own direction
+        res = (points - c) @ normal
+        keep = np.abs(res) <= 3 * max(float(np.median(np.abs(res))), 1e-9)
+    return normal, points @ normal
+
+
+def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, Support | None]:
+    """``[G]`` bool: the part of ``region`` (``[G]`` bool) above the highest support face below the
+    ``seeds`` (node ids) that stays connected to them, with the support; ``region`` itself and None when
+    no face is found."""
+    ids = np.flatnonzero(region)
+    near = graph.nearest(np.median(graph.points[seeds], axis=0), 64)
+    cell = graph.config.slab_factor * float(np.median(graph.spacing[near]))
+    sup = find_support(graph, region, seeds, up, cell)
+    if sup is None:
+        return region, None
+    above = np.zeros_like(region)
+    above[ids] = graph.points[ids].astype(np.float64) @ sup.normal > sup.level
+    cut = grow(graph, seeds, above)
+    return (cut, sup) if cut.any() else (region, None)
+
+
+def peer_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray) -> np.ndarray | None:
+    """``[G]`` bool: the smallest colour region around ``seeds`` inside ``obj`` (``[G]`` bool) that is
+    cut off from the rest of it (``peer_cut``), along a fold (``crease_share`` of the links across join
+    splats whose normals differ by more than ``crease_deg``: two objects touching, not two colours of one
+    surface), and is not most of it (``peer_max_share``): the object when what it touches has another
+    colour; None when there is none."""
+    cfg = graph.config
+    n_obj = int(obj.sum())
+    for tol in cfg.color_tols:
+        reg = grow(graph, seeds, obj, tol)
+        n = int(reg.sum())
+        if n > cfg.peer_max_share * n_obj:
+            return None
+        if n >= 16 and cut_ratio(graph, reg, obj) <= cfg.peer_cut and crease_share(graph, reg, obj & ~reg) >= cfg.crease_share:
+            return reg
+    return None
+
+
+def crease_share(graph: SceneGraph, a: np.ndarray, b: np.ndarray) -> float:
+    """Share of the links between node sets ``a`` and ``b`` (``[G]`` bool) whose ends are flat splats
+    with normals more than ``crease_deg`` apart (0 when none link them)."""
+    ids = np.flatnonzero(a)
+    starts, ends = graph.indptr[ids], graph.indptr[ids + 1]
+    counts = ends - starts
+    nbrs = graph.indices[np.repeat(starts, counts) + _ranges(counts)]
+    own = np.repeat(ids, counts)
+    across = b[nbrs]
+    if not across.any():
+        return 0.0
+    i, j = own[across], nbrs[across]
+    cos = np.abs((graph.normals[i] * graph.normals[j]).sum(1))
+    folded = graph.flat[i] & graph.flat[j] & (cos < math.cos(math.radians(graph.config.crease_deg)))
+    return float(folded.mean())
+
+
+def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, eye: np.ndarray, visible: np.ndarray) -> np.ndarray | None:
+    """``[G]`` bool: the seeds' side of ``obj`` (``[G]`` bool) when it is two objects of one colour that
+    touch at a concave crease (LCCP-style: the normals of flat splats turn towards each other along the
+    links there, see ``concave_links``; ``eye`` ``[3]`` and ``visible`` ``[G]`` bool orient them); None
+    when it is not.
+
+    The crease is cut as a band two splats wide. The seeds' piece keeps the pieces across the band that
+    are smaller than ``part_ratio`` x its own (a mug's handle, crease noise); the rest must be a peer:
+    both sides well cut over the links that do not cross the crease (``peer_cut``), at least
+    ``crease_cut_share`` of the links between them at the band, and the seeds' side not most of ``obj``.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    cfg = graph.config
+    ids = np.flatnonzero(obj)
+    m = len(ids)
+    if m < 32:
+        return None
+    loc = np.full(graph.n_nodes, -1, np.int64)
+    loc[ids] = np.arange(m)
+    starts, counts = graph.indptr[ids], graph.indptr[ids + 1] - graph.indptr[ids]
+    nbrs = graph.indices[np.repeat(starts, counts) + _ranges(counts)]
+    own = np.repeat(ids, counts)
+    keep = obj[nbrs] & (own < nbrs)
+    src, dst = loc[own[keep]], loc[nbrs[keep]]
+    concave = concave_links(graph.points[ids], graph.normals[ids], graph.flat[ids], src, dst, eye, visible[ids],
+                            cfg.crease, cfg.smooth_deg)
+    if not concave.any():
+        return None
+    # A few links along a crease look smooth (normal noise): cut a band two splats wide.
+    barrier = np.zeros(m, dtype=bool)
+    barrier[src[concave]] = barrier[dst[concave]] = True
+    band = ~concave & (barrier[src] | barrier[dst])
+    barrier[src[band]] = barrier[dst[band]] = True
+    free = ~concave & ~barrier[src] & ~barrier[dst]
+    adj = coo_matrix((np.ones(int(free.sum()), np.int8), (src[free], dst[free])), shape=(m, m))
+    _, comp = connected_components(adj, directed=False)
+    comp[barrier] = -1
+    s = loc[seeds]
+    s = s[(s >= 0)]
+    s = s[comp[s] >= 0]
+    if not len(s):
+        return None
+    own_labels = np.unique(comp[s])
+    piece = np.isin(comp, own_labels)
+    sizes = np.bincount(comp[comp >= 0])
+    peers = np.flatnonzero(sizes >= cfg.part_ratio * piece.sum())
+    peers = peers[~np.isin(peers, own_labels)]
+    if not len(peers):
+        return None
+    side = (comp >= 0) & ~np.isin(comp, peers)
+    smooth_src, smooth_dst = src[~concave], dst[~concave]
+    for _ in range(2):  # the band is two splats wide: its splats go with the side they link to
+        touch = np.zeros(m, dtype=bool)
+        touch[smooth_src[side[smooth_dst] & barrier[smooth_src]]] = True
+        touch[smooth_dst[side[smooth_src] & barrier[smooth_dst]]] = True
+        side |= touch
+    if side.sum() > cfg.peer_max_share * m:
+        return None
+    rest = ~side
+
+    def cut(a: np.ndarray) -> float:
+        inner = int((a[smooth_src] & a[smooth_dst]).sum())
+        return int((a[smooth_src] != a[smooth_dst]).sum()) / max(inner, 1)
+
+    between = side[src] != side[dst]
+    creased = concave | barrier[src] | barrier[dst]
+    if max(cut(side), cut(rest)) > cfg.peer_cut or (between & creased).sum() < cfg.crease_cut_share * max(between.sum(), 1):
+        return None
+    out = np.zeros(graph.n_nodes, dtype=bool)
+    out[ids[side]] = True
+    return out
