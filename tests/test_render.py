@@ -335,6 +335,31 @@ def test_broken_gaussians_are_skipped_not_crashed(backend):
     assert np.isfinite(out.rgb).all() and np.isfinite(out.depth).all()
 
 
+@pytest.mark.parametrize("k", [1, 4, 16])
+@pytest.mark.parametrize("cam_i", range(len(CAMERAS)))
+def test_index_map_and_position_do_not_change_the_image(k, cam_i):
+    # Each Gaussian's fragments must come out bit-identical whether or not the index map is kept and
+    # wherever it sits in the arrays: the compiler makes separate copies of the pixel loop for
+    # want_index, and with "reassoc" it once unrolled only one of them, reassociating the exp(-d^2/2)
+    # recurrence (1e-6 differences, which broke subset == scene.subset).
+    scene = random_scene(1500, k, seed=40 + cam_i + 10 * k)
+    cam = CAMERAS[cam_i]
+    with_index = render(scene, cam, backend="numba", want_index=True)
+    without = render(scene, cam, backend="numba")
+    assert with_index.alpha.max() > 0.9
+    idx = np.arange(1, scene.n, 3)
+    part = render(scene, cam, subset=idx, backend="numba")
+    alone = render(scene.subset(idx), cam, backend="numba", want_index=True)
+    # The same Gaussians after 5 invisible ones (opacity below 1/255): every one moves 5 rows down.
+    hidden = scene.subset(np.arange(5))
+    hidden = GaussianScene(hidden.means, hidden.quats, hidden.log_scales, np.full(5, -10.0), hidden.sh)
+    shifted = render(GaussianScene.concatenate([hidden, scene.subset(idx)]), cam, backend="numba")
+    for f in ("rgb", "alpha", "depth"):
+        np.testing.assert_array_equal(getattr(with_index, f), getattr(without, f))
+        np.testing.assert_array_equal(getattr(alone, f), getattr(part, f))
+        np.testing.assert_array_equal(getattr(shifted, f), getattr(part, f))
+
+
 def test_concurrent_renders_from_threads_agree():
     # The app renders from a thread pool: the shared work arrays must not be shared by two renders.
     from concurrent.futures import ThreadPoolExecutor

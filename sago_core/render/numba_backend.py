@@ -55,6 +55,16 @@ _ALPHA_MAX = np.float32(ALPHA_MAX)
 _T_MIN = np.float32(T_MIN)
 # fastmath without the no-NaN / no-inf assumptions, so the finiteness tests stay
 _FAST_FINITE = {"contract", "arcp", "reassoc", "nsz", "afn"}
+# The rasteriser's fastmath: everything but "reassoc". With it LLVM unrolled the pixel loop by two and
+# reassociated the exp(-d^2/2) recurrence (gauss * (ratio * (ratio * step2)) per pair of pixels in
+# place of two steps) in one of the two copies of the loop it made (unswitched on want_index) and not
+# in the other, so the same Gaussian gave pixels ~1e-6 apart with and without the index map (unroll
+# choices follow the CPU the kernel is compiled for: presumably why CI passed elsewhere). Without
+# "reassoc" every fragment follows the written order of operations in any copy or unroll of the loop.
+# Cost: raster phase about 2% slower (best of 21-31 interleaved renders, 300k and 1M at 512x512). The
+# projection keeps "reassoc": it has no recurrence across Gaussians, and its rows were checked to be
+# bit-identical for a Gaussian wherever it sits in the scene or subset.
+_FAST_RASTER = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 # Tiles of 32x16 pixels: a splat's row inside a tile is one span to solve, so wider tiles split fewer
 # rows (9-12% faster than 16x16 on both bench scenes at 300k and 1M; 64x8 and 32x8 gained less). A
 # tile row is an int64 bit mask, so TILE_W is at most 64.
@@ -279,7 +289,7 @@ def _sort_by_key(keys, vals):
         vals[:] = va
 
 
-@njit(parallel=True, cache=True, fastmath=True)
+@njit(parallel=True, cache=True, fastmath=_FAST_RASTER)
 def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_index):
     irows = rows.view(np.int32)
     bits = depth.view(np.uint32)
