@@ -82,7 +82,9 @@ class Camera:
         """World points ``[N, 3]`` to camera coordinates ``[N, 3]``."""
         check_shape(points, ["N", 3], "points")
         r, t = self.world_to_camera[:3, :3], self.world_to_camera[:3, 3]
-        return points.astype(np.float64) @ r.T + t
+        p = points.astype(np.float64)
+        # Column by column: a BLAS product with an inner size of 3 is several times slower here.
+        return p[:, 0:1] * r[:, 0] + p[:, 1:2] * r[:, 1] + p[:, 2:3] * r[:, 2] + t
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World points ``[N, 3]`` to pixels ``[N, 2]`` (u, v) and depth ``[N]`` (camera z).

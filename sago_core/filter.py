@@ -36,6 +36,16 @@ def dilate_mask(mask: np.ndarray, expand: int) -> np.ndarray:
     return cv2.dilate(mask.astype(np.uint8), k).astype(bool)
 
 
+def resize_mask(mask: np.ndarray, width: int, height: int) -> np.ndarray:
+    """``[H, W]`` bool mask resampled to ``[height, width]`` (area-weighted, then > 0.5)."""
+    import cv2
+
+    if mask.shape == (height, width):
+        return np.asarray(mask, dtype=bool)
+    interp = cv2.INTER_AREA if width < mask.shape[1] else cv2.INTER_LINEAR
+    return cv2.resize(mask.astype(np.float32), (width, height), interpolation=interp) > 0.5
+
+
 def touches_border(mask: np.ndarray) -> bool:
     """Whether any pixel on the outer rows/columns of ``mask`` ``[H, W]`` is set."""
     check_shape(mask, ["H", "W"], "mask")

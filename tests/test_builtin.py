@@ -146,12 +146,18 @@ def test_peer_split_cuts_a_touching_box_of_another_colour_but_not_a_stripe():
     cols = np.concatenate([np.full((900, 3), 0.2), np.full((900, 3), 0.8)])
     g = graph3d.build_graph(_splats(pts, nrm, cols, 0.03))
     every = np.ones(g.n_nodes, bool)
-    peer = graph3d.peer_split(g, every, np.array([0]))
+    eye = np.array([0.3, 0.5, 1.0])  # above the floor, in front of the wall: the corner is concave
+    links = graph3d.object_links(g, every, eye, every)
+    peer = graph3d.peer_split(g, every, np.array([0]), links)
     assert peer is not None and peer[:900].mean() > 0.95 and peer[900:].mean() < 0.05
+    # Seen from the other side the same fold is a convex edge: stripes over a box's edge, not two objects.
+    outside = graph3d.object_links(g, every, np.array([2.0, 0.5, -1.0]), every)
+    assert graph3d.peer_split(g, every, np.array([0]), outside) is None
     # The same two colours on one flat surface are stripes of one object.
     flat, _ = _squares()
     g = graph3d.build_graph(flat)
-    assert graph3d.peer_split(g, np.ones(g.n_nodes, bool), np.array([0])) is None
+    every = np.ones(g.n_nodes, bool)
+    assert graph3d.peer_split(g, every, np.array([0]), graph3d.object_links(g, every, eye, every)) is None
 
 
 def _statue_on_pedestal(tilt_deg=0.0):
@@ -280,10 +286,11 @@ def test_crease_split_cuts_one_of_two_touching_cans_and_leaves_one_can_whole():
     g = graph3d.build_graph(scene)
     eye = np.array([0.05, -0.45, 0.22])
     seeds = g.nearest(np.array([0.105, 0.0, 0.06]), 8)  # on the right can's side
-    split = graph3d.crease_split(g, np.ones(g.n_nodes, bool), seeds, eye, np.ones(g.n_nodes, bool))
+    every = np.ones(g.n_nodes, bool)
+    split = graph3d.crease_split(g, every, seeds, graph3d.object_links(g, every, eye, every))
     assert split is not None and _iou(np.flatnonzero(split), np.flatnonzero(lab == 1)) > 0.9
     one = lab == 1
-    assert graph3d.crease_split(g, one, seeds, eye, np.ones(g.n_nodes, bool)) is None
+    assert graph3d.crease_split(g, one, seeds, graph3d.object_links(g, one, eye, every)) is None
 
 
 @pytest.mark.parametrize("prompt", ["click", "box"])
@@ -303,3 +310,31 @@ def test_segmenter_separates_touching_cans_of_one_colour(prompt):
     assert _iou(seg.region_of(masks[0]), np.flatnonzero(lab == 1)) > 0.9
     # Both cans together stay one choice away.
     assert any(_iou(seg.region_of(m), np.arange(scene.n)) > 0.9 for m in masks[1:])
+
+
+def test_support_cut_finds_grassy_ground_under_a_bush():
+    """Outdoor captures: a bush of leaves (splats facing every way) standing on grass (small upright
+    blades, few splats facing up), both green: the ground is still the support."""
+    rng = np.random.default_rng(7)
+    step = 0.02
+    n_ground = int(3.0 * 3.0 / step**2)
+    ground = np.column_stack([rng.uniform(-1.5, 1.5, (n_ground, 2)), rng.uniform(0, 0.04, n_ground)])
+    a = rng.uniform(0, 2 * np.pi, n_ground)
+    blade_normals = np.column_stack([np.cos(a), np.sin(a), rng.normal(0, 0.1, n_ground)])
+    n_bush = int(4 * np.pi * 0.3**2 / step**2) * 2
+    d = rng.normal(size=(n_bush, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    bush = d * 0.3 * rng.uniform(0.85, 1.0, (n_bush, 1)) + [0.0, 0.0, 0.32]
+    leaf_normals = rng.normal(size=(n_bush, 3))
+    pts = np.concatenate([ground, bush])
+    nrm = np.concatenate([blade_normals, leaf_normals])
+    cols = np.clip(np.array([0.25, 0.5, 0.2]) + rng.normal(0, 0.05, (len(pts), 3)), 0, 1)
+    scene = _splats(pts, nrm, cols, step)
+    is_bush = np.arange(len(pts)) >= n_ground
+    g = graph3d.build_graph(scene)
+    seeds = g.nearest(np.array([0.0, -0.3, 0.35]), 8)
+    whole = graph3d.grow(g, seeds)
+    assert whole[~is_bush].mean() > 0.9  # the bush touches the lawn: one region
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]))
+    assert support is not None and support.normal[2] > 0.99
+    assert above[is_bush].mean() > 0.85 and above[~is_bush].mean() < 0.01

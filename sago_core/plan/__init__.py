@@ -13,6 +13,7 @@ from ..cameras import Camera
 from ..prompts import Prompt
 from ..render.types import RenderOutput
 from ..scene.model import GaussianScene
+from ..segmenters.graph3d import prepare_scene
 from ..segmenters.protocol import Segmenter
 from .config import SegmentConfig
 from .planner import Cancel, DronePose, DroneState, Planner, resize_mask
@@ -27,6 +28,7 @@ __all__ = [
     "Segmentation",
     "Step",
     "drone_view_prompt",
+    "prepare_scene",
     "prompt_view_masks",
     "segment",
 ]

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..cameras import Camera, OrbitFrame, orbit_camera
 from ..errors import PromptError
-from ..filter import dilate_mask, hidden_behind, mask_frustum_filter, seen_outside
+from ..filter import dilate_mask, hidden_behind, mask_frustum_filter, resize_mask, seen_outside
 from ..prompts import Prompt
 from ..render.types import RenderOutput
 from ..scene.model import GaussianScene
@@ -85,16 +85,6 @@ def working_camera(camera: Camera, size: int) -> Camera:
     if s >= 1.0:
         return camera
     return camera.resized(max(1, round(camera.width * s)), max(1, round(camera.height * s)))
-
-
-def resize_mask(mask: np.ndarray, width: int, height: int) -> np.ndarray:
-    """``[H, W]`` bool mask resampled to ``[height, width]`` (area-weighted, then > 0.5)."""
-    import cv2
-
-    if mask.shape == (height, width):
-        return np.asarray(mask, dtype=bool)
-    interp = cv2.INTER_AREA if width < mask.shape[1] else cv2.INTER_LINEAR
-    return cv2.resize(mask.astype(np.float32), (width, height), interpolation=interp) > 0.5
 
 
 def check_value(alpha: np.ndarray, m0: np.ndarray, kind: str, alpha_threshold: float) -> float:
@@ -362,13 +352,16 @@ class Planner:
                            width=cfg.drone_size, height=cfg.drone_size, fov_y_deg=fov)
         r = self.render(cam, self.A, local, want_index=True)
         view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=self.scene, subset=self.A)
-        t0 = time.perf_counter()
-        dp = drone_view_prompt(cam, r.alpha, r.depth, self.means_of(self.A), self.core_means,
-                               self.click_point, max_points=8, occlusion_margin=self.margin)
-        local["plan"] = (time.perf_counter() - t0) * 1000.0
         self.clock.run("segment", local, self.seg.set_image, view, drone.memory)
         self.last_view = view
-        masks, _ = self.clock.run("segment", local, self.seg.predict, dp.points, dp.labels, dp.box, dp.mask_prompt)
+        if getattr(self.seg, "answers_from_memory", False):
+            masks, _ = self.clock.run("segment", local, self.seg.predict)
+        else:
+            t0 = time.perf_counter()
+            dp = drone_view_prompt(cam, r.alpha, r.depth, self.means_of(self.A), self.core_means,
+                                   self.click_point, max_points=8, occlusion_margin=self.margin)
+            local["plan"] = (time.perf_counter() - t0) * 1000.0
+            masks, _ = self.clock.run("segment", local, self.seg.predict, dp.points, dp.labels, dp.box, dp.mask_prompt)
         mask = np.asarray(masks[0], dtype=bool)
         keep = self.mff(self.A, cam, mask, "border", r.depth if cfg.occlusion_aware else None, local, self.drone_expand)
         if cfg.pixel_vote:

@@ -13,6 +13,7 @@ fall back to the prior with a low confidence.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import Literal
 
@@ -25,6 +26,7 @@ UpSource = Literal["plane", "camera", "plane+camera", "default", "plane+default"
 
 DEFAULT_UP = np.array([0.0, -1.0, 0.0])  # the y-down convention of INRIA-trained scenes
 _AGREE_COS = np.cos(np.radians(45.0))
+_PLANES: "weakref.WeakKeyDictionary[GaussianScene, dict]" = weakref.WeakKeyDictionary()
 _MIN_PLANE_CONF = 0.2  # weaker planes are ignored
 _OVERRULE_CONF = 0.6  # a plane this clear overrules the y-down convention when no camera is given
 
@@ -53,9 +55,14 @@ def guess_up(scene: GaussianScene, camera: Camera | None = None, *, samples: int
     """The up axis with a confidence and the cue that decided (see the module docstring)."""
     if not isinstance(scene, GaussianScene) or scene.n == 0:
         raise ValueError("guess_up: expected a non-empty GaussianScene")
-    rng = np.random.default_rng(seed)
-    points = _sample_centres(scene, samples, rng)
-    plane = dominant_plane(points, rng) if len(points) >= 50 else None
+    key = (samples, seed)
+    cached = _PLANES.get(scene, {})
+    if key not in cached:  # the plane depends on the scene alone: found once per scene object
+        rng = np.random.default_rng(seed)
+        points = _sample_centres(scene, samples, rng)
+        cached[key] = dominant_plane(points, rng) if len(points) >= 50 else None
+        _PLANES[scene] = cached
+    plane = cached[key]
     if camera is not None:
         prior, prior_source = -camera.rotation[1] / np.linalg.norm(camera.rotation[1]), "camera"
     else:

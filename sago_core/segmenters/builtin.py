@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..filter import dilate_mask
+from ..filter import dilate_mask, resize_mask
 from ..scene.up import estimate_up
 from . import graph3d
 from .graph3d import GraphConfig, scene_graph
@@ -66,6 +66,7 @@ class BuiltinSegmenter:
     with the index map (``SegmenterView.scene`` and ``.index``)."""
 
     name = "builtin"
+    answers_from_memory = True  # drone views: the remembered region where it is visible
 
     def __init__(self, config: BuiltinConfig | None = None, graph_config: GraphConfig | None = None, *, backend="auto"):
         self.cfg = config or BuiltinConfig()
@@ -95,8 +96,15 @@ class BuiltinSegmenter:
             inner = ~dilate_mask(~mask, 2)
             region = np.unique(v.index[inner & (v.index >= 0)])
         seen_out = ~dilate_mask(mask, 3) & (v.alpha > 0.5) & (v.index >= 0)
-        memory.inside = np.union1d(memory.inside, region)
-        memory.outside = np.setdiff1d(np.union1d(memory.outside, np.unique(v.index[seen_out])), memory.inside)
+        # Set algebra on masks over the scene: numpy's sorting set functions cost more at these sizes.
+        inside = np.zeros(v.scene.n, dtype=bool)
+        inside[memory.inside] = True
+        inside[region] = True
+        outside = np.zeros(v.scene.n, dtype=bool)
+        outside[memory.outside] = True
+        outside[v.index[seen_out]] = True
+        memory.inside = np.flatnonzero(inside)
+        memory.outside = np.flatnonzero(outside & ~inside)
 
     @property
     def last_masks(self) -> list[np.ndarray]:
@@ -155,7 +163,8 @@ class BuiltinSegmenter:
                 continue
             keys.add(key)
             ids = graph.scene_ids(regions[i])
-            picked.append((self._silhouette(ids), ids, scores[i]))
+            # The first is m_0 (its MFF selects the candidates); the others are shown, at half the cost.
+            picked.append((self._silhouette(ids, 1 if not picked else 2), ids, scores[i]))
             if len(picked) == self.cfg.n_masks:
                 break
         self._regions = [(m, reg) for m, reg, _ in picked]
@@ -211,11 +220,12 @@ class BuiltinSegmenter:
         whole = graph3d.grow(graph, seeds, within)
         up = v.up if v.up is not None else estimate_up(v.scene, v.camera)
         above, support = graph3d.support_cut(graph, whole, seeds, up)
-        obj = graph3d.peer_split(graph, above, seeds)
+        visible = np.zeros(v.scene.n + 1, dtype=bool)
+        visible[v.index] = True  # index -1 lands on the spare last slot
+        links = graph3d.object_links(graph, above, v.camera.position, visible[graph.nodes])
+        obj = graph3d.peer_split(graph, above, seeds, links)
         if obj is None:
-            visible = np.zeros(v.scene.n + 1, dtype=bool)
-            visible[v.index] = True  # index -1 lands on the spare last slot
-            obj = graph3d.crease_split(graph, above, seeds, v.camera.position, visible[graph.nodes])
+            obj = graph3d.crease_split(graph, above, seeds, links)
         out = [above] if obj is None else [obj, above]
         if support is not None:
             out.append(whole)
@@ -228,9 +238,13 @@ class BuiltinSegmenter:
         """A drone view: the remembered region's Gaussians where they are visible (one mask)."""
         v, mem = self.view, self.memory
         scene = v.scene
-        region = mem.inside if v.subset is None else np.intersect1d(mem.inside, v.subset, assume_unique=True)
         member = np.zeros(scene.n + 1, dtype=bool)
-        member[region] = True
+        member[mem.inside] = True
+        if v.subset is not None:
+            rendered = np.zeros(scene.n + 1, dtype=bool)
+            rendered[v.subset] = True
+            member &= rendered
+        region = np.flatnonzero(member)
         mask = member[v.index] & (v.alpha > 0.3)
         mask = ~dilate_mask(~dilate_mask(mask, 1), 1)  # close pinholes between splats
         self._regions = [(mask, region)]
@@ -262,15 +276,18 @@ class BuiltinSegmenter:
                     sets.append(ids)
         return sets
 
-    def _silhouette(self, region: np.ndarray) -> np.ndarray:
-        """``[H, W]`` bool: where the region's render is opaque, plus where it is the dominant Gaussian."""
+    def _silhouette(self, region: np.ndarray, step: int = 1) -> np.ndarray:
+        """``[H, W]`` bool: where the region's render (at 1/``step`` of the view's resolution) is opaque,
+        plus where it is the dominant Gaussian."""
         from ..render import render
 
         v = self.view
-        r = render(v.scene, v.camera, subset=region, backend=self.backend)
+        h, w = v.index.shape
+        cam = v.camera if step == 1 else v.camera.resized(max(1, w // step), max(1, h // step))
+        r = render(v.scene, cam, subset=region, backend=self.backend)
         member = np.zeros(v.scene.n + 1, dtype=bool)
         member[region] = True
-        return (r.alpha > self.cfg.mask_alpha) | member[v.index]
+        return resize_mask(r.alpha > self.cfg.mask_alpha, w, h) | member[v.index]
 
     @staticmethod
     def _box_score(mask: np.ndarray, box: np.ndarray) -> float:

@@ -40,7 +40,9 @@ class GraphConfig:
         face_ratio: a support face covers at least this x the median cells of the object's slabs above it
             (a face fills its area, a wall only outlines it; 3 leaves an object's own narrow ledges).
         face_min_cells: and at least this many cells (4 x 4: a face is wider than a thin object).
-        face_up_share: and at least this share of its cells hold a flat splat facing up.
+        face_up_share: and at least this share of its cells hold a flat splat facing up,
+        ground_ratio: unless it covers this x the median cells of the slabs above: the ground around an
+            object, whatever its splats' shapes (grass).
         plinth_ratio: a face with a larger one less than this share of the object's height below it is a
             plinth standing on that one (a statue's own base on its pedestal): the lower one is the support.
         up_cone_deg: a flat splat faces up when its normal is within this angle of up.
@@ -50,9 +52,11 @@ class GraphConfig:
             its inner links.
         peer_max_share: a colour region holding more than this share of the object is the object less
             texture noise, not a touching peer.
-        crease_deg, crease_share: a colour region is a touching peer only when at least this share of
-            the links across its border join flat splats whose normals differ by more than this angle
-            (a fold between two objects; two colours of one smooth surface do not qualify).
+        peer_min_contact: and when at least this many links cross to the rest (a contact a few links long
+            is a gap in the sampling, not a seam between two objects).
+        crease_share: a colour region is a touching peer only when at least this share of the links
+            across its border are at a concave crease (two objects touching; two colours of one surface,
+            or stripes over a convex edge, do not qualify).
         color_tols: colour differences (Euclidean RGB in [0, 1]) a link may bridge for ``peer_split``.
         crease: a link is concave when its oriented normals turn towards each other by more than this
             (``(n_a - n_b) . unit(p_a - p_b) < -crease``; 0.5 is about a 30 degree fold).
@@ -60,6 +64,8 @@ class GraphConfig:
             one smooth surface (orientation is shared over such links).
         part_ratio: a piece across a crease smaller than this share of the seeds' piece is a part of the
             object (a mug's handle), not a touching peer.
+        crease_band: the crease is cut as a band this many splats wide (a few links along it look smooth:
+            normal noise).
         crease_cut_share: a crease split is offered only when at least this share of the links between
             its two sides run along the crease.
     """
@@ -71,17 +77,19 @@ class GraphConfig:
     face_ratio: float = 3.0
     face_min_cells: int = 16
     face_up_share: float = 0.5
+    ground_ratio: float = 10.0
     plinth_ratio: float = 0.1
     up_cone_deg: float = 25.0
     flat_ratio: float = 0.5
     peer_cut: float = 0.06
     peer_max_share: float = 0.85
-    crease_deg: float = 30.0
+    peer_min_contact: int = 16
     crease_share: float = 0.5
     color_tols: tuple[float, ...] = (0.06, 0.09, 0.12, 0.16, 0.2, 0.25, 0.3, 0.4)
     crease: float = 0.5
     smooth_deg: float = 30.0
     part_ratio: float = 0.3
+    crease_band: int = 3
     crease_cut_share: float = 0.9
 
 
@@ -127,7 +135,7 @@ class SceneGraph:
     def scene_ids(self, region: np.ndarray) -> np.ndarray:
         """``[M]`` sorted scene positions of the nodes in ``region`` (``[G]`` bool) and of the faint
         Gaussians attached to them."""
-        return np.union1d(self.nodes[region], self.faint[region[self.faint_node]])
+        return np.sort(np.concatenate([self.nodes[region], self.faint[region[self.faint_node]]]))  # disjoint
 
     def nearest(self, point: np.ndarray, k: int) -> np.ndarray:
         """``[k]`` node ids nearest to ``point`` ``[3]``."""
@@ -355,7 +363,7 @@ class Support:
     level: float
 
 
-def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: float = 45.0) -> np.ndarray:
+def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: float = 60.0) -> np.ndarray:
     """``[3]`` the densest direction of the flat splats' normals (``[M, 3]``, ``flat`` ``[M]``) within
     ``start_deg`` of the rough ``up`` ``[3]``, sign-aligned with it: a support face's own normal, when
     the given up is a camera's (tilted by its pitch). ``up`` itself when too few splats qualify.
@@ -509,23 +517,25 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, up: np.nda
 
     cells = cells_per_slab(np.ones(len(order), dtype=bool))
     up_cells = cells_per_slab(facing_up)
+
+    def is_face(j: int, above: float) -> bool:
+        wide = cells[j] >= max(cfg.face_ratio * above, cfg.face_min_cells)
+        return wide and (up_cells[j] >= cfg.face_up_share * cells[j] or cells[j] >= cfg.ground_ratio * above)
+
     # Below the seed's own slab: a click on a table top is on the face itself.
-    face_at = None
-    for j in range(1, n_slabs):
-        if (cells[j] >= max(cfg.face_ratio * float(np.median(cells[:j])), cfg.face_min_cells)
-                and up_cells[j] >= cfg.face_up_share * cells[j]):
-            face_at = j
-            break
+    face_at = next((j for j in range(1, n_slabs) if is_face(j, float(np.median(cells[:j])))), None)
     if face_at is None:
         return None
     # A ledge just above a larger face is a plinth standing on it: the larger face is the support.
-    ref = max(cfg.face_ratio * float(np.median(cells[:face_at])), cfg.face_min_cells)
+    above = float(np.median(cells[:face_at]))
     height = float((p @ up).max()) - (seed_h - face_at * cell)
     for k in range(face_at + 1, min(n_slabs, face_at + 1 + int(cfg.plinth_ratio * height / cell))):
-        if cells[k] > cells[face_at] and cells[k] >= ref and up_cells[k] >= cfg.face_up_share * cells[k]:
+        if cells[k] > cells[face_at] and is_face(k, above):
             face_at = k
-    face = order[facing_up & (np.abs(sl - face_at) <= 1)]
-    return face if len(face) >= 3 else None
+    near = np.abs(sl - face_at) <= 1
+    face = order[facing_up & near]
+    # Ground under grass has few flat splats facing up: fit its plane to all its splats then.
+    return face if len(face) >= max(3, cfg.face_up_share * cells[face_at]) else order[near & (sl == face_at)]
 
 
 def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -561,12 +571,44 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     return (cut, sup) if cut.any() else (region, None)
 
 
-def peer_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray) -> np.ndarray | None:
-    """``[G]`` bool: the smallest colour region around ``seeds`` inside ``obj`` (``[G]`` bool) that is
-    cut off from the rest of it (``peer_cut``), along a fold (``crease_share`` of the links across join
-    splats whose normals differ by more than ``crease_deg``: two objects touching, not two colours of one
-    surface), and is not most of it (``peer_max_share``): the object when what it touches has another
-    colour; None when there is none."""
+@dataclass(eq=False)
+class ObjectLinks:
+    """The links inside an object region, each once, with their concave creases (see
+    ``object_links``): ``ids`` ``[M]`` its node ids, ``src``/``dst`` ``[E]`` local ends (into ``ids``),
+    ``concave`` ``[E]`` bool."""
+
+    ids: np.ndarray
+    src: np.ndarray
+    dst: np.ndarray
+    concave: np.ndarray
+
+
+def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: np.ndarray) -> ObjectLinks:
+    """The links inside ``obj`` (``[G]`` bool) and their concave creases, normals oriented towards
+    ``eye`` ``[3]`` where ``visible`` (``[G]`` bool, see ``concave_links``)."""
+    cfg = graph.config
+    ids = np.flatnonzero(obj)
+    loc = np.full(graph.n_nodes, -1, np.int64)
+    loc[ids] = np.arange(len(ids))
+    starts, counts = graph.indptr[ids], graph.indptr[ids + 1] - graph.indptr[ids]
+    nbrs = graph.indices[np.repeat(starts, counts) + _ranges(counts)]
+    own = np.repeat(ids, counts)
+    keep = obj[nbrs] & (own < nbrs)
+    src, dst = loc[own[keep]], loc[nbrs[keep]]
+    if len(src):
+        concave = concave_links(graph.points[ids], graph.normals[ids], graph.flat[ids], src, dst, eye, visible[ids],
+                                cfg.crease, cfg.smooth_deg)
+    else:
+        concave = np.zeros(0, dtype=bool)
+    return ObjectLinks(ids, src, dst, concave)
+
+
+def peer_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: ObjectLinks) -> np.ndarray | None:
+    """``[G]`` bool: the smallest colour region around ``seeds`` inside ``obj`` (``[G]`` bool, its
+    ``links``) that is cut off from the rest of it (``peer_cut``) along a concave crease (at least
+    ``crease_share`` of the links across are concave: two objects touching, not two colours of one
+    surface, nor stripes over a convex edge), and is not most of it (``peer_max_share``): the object when
+    what it touches has another colour; None when there is none."""
     cfg = graph.config
     n_obj = int(obj.sum())
     for tol in cfg.color_tols:
@@ -574,63 +616,43 @@ def peer_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray) -> np.ndar
         n = int(reg.sum())
         if n > cfg.peer_max_share * n_obj:
             return None
-        if n >= 16 and cut_ratio(graph, reg, obj) <= cfg.peer_cut and crease_share(graph, reg, obj & ~reg) >= cfg.crease_share:
+        if n < 16 or cut_ratio(graph, reg, obj) > cfg.peer_cut:
+            continue
+        inside = reg[links.ids]
+        across = inside[links.src] != inside[links.dst]
+        if across.sum() >= cfg.peer_min_contact and links.concave[across].mean() >= cfg.crease_share:
             return reg
     return None
 
 
-def crease_share(graph: SceneGraph, a: np.ndarray, b: np.ndarray) -> float:
-    """Share of the links between node sets ``a`` and ``b`` (``[G]`` bool) whose ends are flat splats
-    with normals more than ``crease_deg`` apart (0 when none link them)."""
-    ids = np.flatnonzero(a)
-    starts, ends = graph.indptr[ids], graph.indptr[ids + 1]
-    counts = ends - starts
-    nbrs = graph.indices[np.repeat(starts, counts) + _ranges(counts)]
-    own = np.repeat(ids, counts)
-    across = b[nbrs]
-    if not across.any():
-        return 0.0
-    i, j = own[across], nbrs[across]
-    cos = np.abs((graph.normals[i] * graph.normals[j]).sum(1))
-    folded = graph.flat[i] & graph.flat[j] & (cos < math.cos(math.radians(graph.config.crease_deg)))
-    return float(folded.mean())
+def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: ObjectLinks) -> np.ndarray | None:
+    """``[G]`` bool: the seeds' side of ``obj`` (``[G]`` bool, its ``links``) when it is two objects of
+    one colour that touch at a concave crease (LCCP-style: the normals of flat splats turn towards each
+    other along the links there, see ``concave_links``); None when it is not.
 
-
-def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, eye: np.ndarray, visible: np.ndarray) -> np.ndarray | None:
-    """``[G]`` bool: the seeds' side of ``obj`` (``[G]`` bool) when it is two objects of one colour that
-    touch at a concave crease (LCCP-style: the normals of flat splats turn towards each other along the
-    links there, see ``concave_links``; ``eye`` ``[3]`` and ``visible`` ``[G]`` bool orient them); None
-    when it is not.
-
-    The crease is cut as a band two splats wide. The seeds' piece keeps the pieces across the band that
-    are smaller than ``part_ratio`` x its own (a mug's handle, crease noise); the rest must be a peer:
-    both sides well cut over the links that do not cross the crease (``peer_cut``), at least
+    The crease is cut as a band ``crease_band`` splats wide. The seeds' piece keeps the pieces across the
+    band that are smaller than ``part_ratio`` x its own (a mug's handle, crease noise); the rest must be a
+    peer: both sides well cut over the links that do not cross the crease (``peer_cut``), at least
     ``crease_cut_share`` of the links between them at the band, and the seeds' side not most of ``obj``.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     cfg = graph.config
-    ids = np.flatnonzero(obj)
+    ids, src, dst, concave = links.ids, links.src, links.dst, links.concave
     m = len(ids)
     if m < 32:
         return None
     loc = np.full(graph.n_nodes, -1, np.int64)
     loc[ids] = np.arange(m)
-    starts, counts = graph.indptr[ids], graph.indptr[ids + 1] - graph.indptr[ids]
-    nbrs = graph.indices[np.repeat(starts, counts) + _ranges(counts)]
-    own = np.repeat(ids, counts)
-    keep = obj[nbrs] & (own < nbrs)
-    src, dst = loc[own[keep]], loc[nbrs[keep]]
-    concave = concave_links(graph.points[ids], graph.normals[ids], graph.flat[ids], src, dst, eye, visible[ids],
-                            cfg.crease, cfg.smooth_deg)
     if not concave.any():
         return None
-    # A few links along a crease look smooth (normal noise): cut a band two splats wide.
+    # A few links along a crease look smooth (normal noise): cut a band ``crease_band`` splats wide.
     barrier = np.zeros(m, dtype=bool)
     barrier[src[concave]] = barrier[dst[concave]] = True
-    band = ~concave & (barrier[src] | barrier[dst])
-    barrier[src[band]] = barrier[dst[band]] = True
+    for _ in range(cfg.crease_band - 1):
+        band = ~concave & (barrier[src] | barrier[dst])
+        barrier[src[band]] = barrier[dst[band]] = True
     free = ~concave & ~barrier[src] & ~barrier[dst]
     adj = coo_matrix((np.ones(int(free.sum()), np.int8), (src[free], dst[free])), shape=(m, m))
     _, comp = connected_components(adj, directed=False)
@@ -649,7 +671,7 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, eye: np.
         return None
     side = (comp >= 0) & ~np.isin(comp, peers)
     smooth_src, smooth_dst = src[~concave], dst[~concave]
-    for _ in range(2):  # the band is two splats wide: its splats go with the side they link to
+    for _ in range(cfg.crease_band):  # the band's splats go with the side they link to
         touch = np.zeros(m, dtype=bool)
         touch[smooth_src[side[smooth_dst] & barrier[smooth_src]]] = True
         touch[smooth_dst[side[smooth_src] & barrier[smooth_dst]]] = True

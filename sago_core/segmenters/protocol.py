@@ -47,7 +47,8 @@ class Segmenter(Protocol):
 
     Memory: ``new_memory()`` gives a per-drone handle; ``set_image(view, memory)`` conditions on it and
     ``remember(memory, mask)`` adds the current view with its accepted mask. Segmenters without memory
-    return a handle and ignore it.
+    return a handle and ignore it. A segmenter that answers views with a non-empty memory from the memory
+    alone may set ``answers_from_memory = True``: the planner then asks it without prompts there.
     """
 
     name: str
