@@ -40,6 +40,7 @@ class BuiltinConfig:
             their depth (an object the user points at shows whole in the view; 1.5 leaves room for a
             click off its centre). Keeps big scenes cheap.
         max_seed_sets: most grid points of a box that start a region of their own.
+        box_fit: a grid point's object whose bounding box fits the box this well (IoU) ends the search.
         finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate.
         mask_alpha: alpha above which the region's render counts as mask.
     """
@@ -49,6 +50,7 @@ class BuiltinConfig:
     seed_neighbours: int = 8
     domain_factor: float = 1.5
     max_seed_sets: int = 8
+    box_fit: float = 0.8
     finer_tol: float = 0.12
     mask_alpha: float = 0.5
 
@@ -144,15 +146,12 @@ class BuiltinSegmenter:
             if box is None or self._inside_box(graph.nodes[found[0]], box):
                 objects.append(found[0])
             regions.extend(found)
+            if box is not None and self._box_score(self._visible(graph.nodes[found[0]]), box) >= self.cfg.box_fit:
+                break  # an object that fills the box: the other grid points would find it again
         if not regions:
             return np.zeros((1, h, w), dtype=bool), np.zeros(1)
         if box is not None:
-            member = np.zeros(v.scene.n + 1, dtype=bool)
-            scores = []
-            for r in regions:
-                member[graph.nodes[r]] = True
-                scores.append(self._box_score(member[v.index], box))
-                member[graph.nodes[r]] = False
+            scores = [self._box_score(self._visible(graph.nodes[r]), box) for r in regions]
             order = sorted(range(len(regions)), key=lambda i: -scores[i])
         else:
             order, scores = list(range(len(regions))), [1.0 - 0.1 * i for i in range(len(regions))]
@@ -170,12 +169,15 @@ class BuiltinSegmenter:
         self._regions = [(m, reg) for m, reg, _ in picked]
         return np.stack([m for m, _, _ in picked]), np.array([sc for _, _, sc in picked])
 
+    def _visible(self, ids: np.ndarray) -> np.ndarray:
+        """``[H, W]`` bool: where the Gaussians ``ids`` are the dominant ones in this view."""
+        member = np.zeros(self.view.scene.n + 1, dtype=bool)
+        member[ids] = True
+        return member[self.view.index]
+
     def _inside_box(self, ids: np.ndarray, box: np.ndarray) -> bool:
         """Whether the Gaussians ``ids`` seen in this view lie within ``box`` grown by a tenth."""
-        v = self.view
-        member = np.zeros(v.scene.n + 1, dtype=bool)
-        member[ids] = True
-        ys, xs = np.nonzero(member[v.index])
+        ys, xs = np.nonzero(self._visible(ids))
         if not len(xs):
             return False
         x0, y0, x1, y1 = box
@@ -195,8 +197,9 @@ class BuiltinSegmenter:
 
     def _seeds(self, graph, ids: np.ndarray, allowed: np.ndarray) -> np.ndarray:
         """Node ids to grow from: the nodes under the prompt and the ``seed_neighbours`` nodes nearest
-        their centre (the splat under a pixel may be a faint one that is no node); restricted to a ball
-        of ``domain_factor`` x the view's half-diagonal at their depth (big scenes stay cheap)."""
+        their centre (the splat under a pixel may be a faint one that is no node). Sets the ball the
+        region stays in: ``domain_factor`` x the view's half-diagonal at the seeds' depth (big scenes stay
+        cheap)."""
         v, cfg = self.view, self.cfg
         if not len(ids):
             return np.zeros(0, np.int64)
@@ -204,9 +207,8 @@ class BuiltinSegmenter:
         seeds = np.union1d(graph.to_local(ids), graph.nearest(centre, cfg.seed_neighbours))
         seeds = seeds[allowed[seeds]]
         cam = v.camera
-        z = float(cam.to_camera(centre[None])[0, 2])
-        r = cfg.domain_factor * 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * max(z, 1e-6)
-        self._ball = (centre, r)
+        z = max(float(cam.to_camera(centre[None])[0, 2]), 1e-6)
+        self._ball = (centre, cfg.domain_factor * 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * z)
         return seeds
 
     def _candidates(self, graph, seeds: np.ndarray, allowed: np.ndarray) -> list[np.ndarray]:
@@ -266,15 +268,20 @@ class BuiltinSegmenter:
         return np.unique(np.concatenate(out)).astype(np.int64) if out else np.zeros(0, np.int64)
 
     def _box_seeds(self, box: np.ndarray) -> list[np.ndarray]:
-        """Seed sets on a 5x5 grid over the box: each may start a different object."""
+        """Seed sets on a 5x5 grid over the box, nearest first (what a box holds is in front of what shows
+        through its holes and around it): each may start a different object."""
+        v = self.view
+        h, w = v.index.shape
         x0, y0, x1, y1 = box
         sets = []
         for fy in (0.5, 0.3, 0.7, 0.15, 0.85):
             for fx in (0.5, 0.3, 0.7, 0.15, 0.85):
-                ids = self._ids_at(np.array([[x0 + fx * (x1 - x0), y0 + fy * (y1 - y0)]]))
+                u, vv = x0 + fx * (x1 - x0), y0 + fy * (y1 - y0)
+                ids = self._ids_at(np.array([[u, vv]]))
                 if len(ids):
-                    sets.append(ids)
-        return sets
+                    d = float(v.depth[min(int(vv), h - 1), min(int(u), w - 1)]) if v.depth is not None else 0.0
+                    sets.append((d if d > 0 else math.inf, len(sets), ids))
+        return [ids for _, _, ids in sorted(sets, key=lambda t: t[:2])]
 
     def _silhouette(self, region: np.ndarray, step: int = 1) -> np.ndarray:
         """``[H, W]`` bool: where the region's render (at 1/``step`` of the view's resolution) is opaque,
