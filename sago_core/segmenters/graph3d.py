@@ -10,8 +10,12 @@ so a link never bridges a gap wider than the splats around it are spaced. Over i
   found as a horizontal face below the seeds, and the region above it. A face shows as a height slab
   whose splats cover many more grid cells than the object's slabs above it (a face fills its area, a wall
   only outlines it), most of them flat splats facing up;
-* ``peer_split``: a part of the object cut from the rest by colour alone with few links across: a touching
-  object of another colour.
+* ``peer_split``: a colour region of the object cut from the rest along a concave crease: a touching
+  object of another colour;
+* ``crease_split``: the seeds' side of a concave crease (LCCP-style local convexity): a touching object of
+  the same colour.
+
+The splats' own geometry carries the cues: a flat splat's shortest axis is its surface normal.
 """
 
 from __future__ import annotations
@@ -327,6 +331,8 @@ _KERNELS: dict = {}
 def grow(graph: SceneGraph, seeds: np.ndarray, allowed: np.ndarray | None = None, color_tol: float = math.inf) -> np.ndarray:
     """``[G]`` bool: the nodes reached from node ids ``seeds`` over links between ``allowed`` ``[G]`` bool
     nodes whose colours differ by less than ``color_tol``."""
+    if allowed is not None:
+        check_shape(allowed, [graph.n_nodes], "allowed")
     if "grow" not in _KERNELS:
         _KERNELS["grow"] = _grow_kernel()
     g = graph.n_nodes
@@ -568,9 +574,10 @@ def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, Support | None]:
-    """``[G]`` bool: the part of ``region`` (``[G]`` bool) above the highest support face below the
-    ``seeds`` (node ids) that stays connected to them, with the support; ``region`` itself and None when
-    no face is found."""
+    """``[G]`` bool: the part of ``region`` (``[G]`` bool) above the support face below the ``seeds``
+    (node ids, see ``find_support``) that stays connected to them, with the support; ``region`` itself
+    and None when no face is found."""
+    check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
     near = graph.nearest(np.median(graph.points[seeds], axis=0), 64)
     cell = graph.config.slab_factor * float(np.median(graph.spacing[near]))
