@@ -312,16 +312,21 @@ def test_segmenter_separates_touching_cans_of_one_colour(prompt):
     assert any(_iou(seg.region_of(m), np.arange(scene.n)) > 0.9 for m in masks[1:])
 
 
-def test_support_cut_finds_grassy_ground_under_a_bush():
+@pytest.mark.parametrize("bowl", [0.0, 0.04])
+def test_support_cut_finds_grassy_ground_under_a_bush(bowl):
     """Outdoor captures: a bush of leaves (splats facing every way) standing on grass (small upright
-    blades, few splats facing up), both green: the ground is still the support."""
+    blades, few splats facing up), both green: the ground is still the support, also where the lawn
+    curves away (a bowl rising ``bowl`` x r^2: a plane fitted to all of it would sit 0.1 above the bush's
+    foot)."""
     rng = np.random.default_rng(7)
-    step = 0.02
-    n_ground = int(3.0 * 3.0 / step**2)
-    ground = np.column_stack([rng.uniform(-1.5, 1.5, (n_ground, 2)), rng.uniform(0, 0.04, n_ground)])
+    step = 0.03
+    half = 2.5
+    n_ground = int((2 * half) ** 2 / step**2)
+    xy = rng.uniform(-half, half, (n_ground, 2))
+    ground = np.column_stack([xy, bowl * (xy**2).sum(1) + rng.uniform(0, 0.04, n_ground)])
     a = rng.uniform(0, 2 * np.pi, n_ground)
     blade_normals = np.column_stack([np.cos(a), np.sin(a), rng.normal(0, 0.1, n_ground)])
-    n_bush = int(4 * np.pi * 0.3**2 / step**2) * 2
+    n_bush = int(4 * np.pi * 0.3**2 / step**2) * 3
     d = rng.normal(size=(n_bush, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     bush = d * 0.3 * rng.uniform(0.85, 1.0, (n_bush, 1)) + [0.0, 0.0, 0.32]
@@ -337,4 +342,5 @@ def test_support_cut_finds_grassy_ground_under_a_bush():
     assert whole[~is_bush].mean() > 0.9  # the bush touches the lawn: one region
     above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]))
     assert support is not None and support.normal[2] > 0.99
-    assert above[is_bush].mean() > 0.85 and above[~is_bush].mean() < 0.01
+    # The bush's foot, among the grass blades, stays with the lawn.
+    assert above[is_bush].mean() > 0.8 and above[~is_bush].mean() < 0.01

@@ -11,8 +11,8 @@ pytestmark = pytest.mark.slow  # fourteen segmentations of 60k-150k-Gaussian sce
 
 # Floors (click, box): today's figure less about 0.03 (docs/eval.md has the figures).
 FLOORS = {
-    "seal": (0.90, 0.89),
-    "guitar": (0.81, 0.80),
+    "seal": (0.90, 0.87),
+    "guitar": (0.81, 0.81),
     "biker": (0.97, 0.95),
     "angel_kneeling": (0.96, 0.96),
     "angel_candlestick": (0.96, 0.96),

@@ -402,7 +402,7 @@ def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: 
 
 
 def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray, cell: float) -> Support | None:
-    """The highest support face below the ``seeds`` (node ids) in ``region`` (``[G]`` bool), looking
+    """The support face below the ``seeds`` (node ids) in ``region`` (``[G]`` bool), looking
     along ``up`` ``[3]`` with slabs and grid cells of side ``cell``; None when there is none.
 
     The region is swept from the top down, slab by slab; a slab's cross-section is its splats connected
@@ -411,21 +411,28 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     above it and ``face_min_cells``, at least ``face_up_share`` of them holding a flat splat facing up.
     A rough ``up`` (a camera's) smears a face over several slabs, so the search runs with slabs twice as
     thick along ``up`` refined to the region's upward normals; the plane fitted to the face it finds is
-    refitted to the region's upward splats within ``cell`` of it. The level is the face's upper side: the
-    median offset of its splats plus twice their robust spread."""
+    refitted to the region's upward splats within ``cell`` of it, both within twice the object's reach
+    around the seeds' vertical. The level is the face's upper side: the median offset of its splats plus
+    twice their robust spread."""
     ids = np.flatnonzero(region)
     if len(ids) < 16 or not cell > 0:
         return None
     cfg = graph.config
     direction = refine_up(graph.normals[ids], graph.flat[ids], up)
-    face = _face_slab(graph, ids, seeds, direction, 2 * cell)
-    if face is None:
+    found = _face_slab(graph, ids, seeds, direction, 2 * cell)
+    if found is None:
         return None
+    face, reach = found
+    # The face is fitted where the object stands on it: within twice the object's own reach around the
+    # seeds' vertical (a lawn or a floor curves away from there).
+    axis = np.median(graph.points[seeds].astype(np.float64), axis=0)
+    local = _horizontal_distance(graph.points[face], axis, direction) <= 2.0 * reach + 2 * cell
+    face = face[local] if local.sum() >= 3 else face
     direction, offsets = _fit_plane(graph.points[face].astype(np.float64), direction)
     # Refit to the region's upward splats near that plane (the thick slabs may have tilted it).
     near = ids[graph.flat[ids] & (np.abs(graph.normals[ids] @ direction) > math.cos(math.radians(cfg.up_cone_deg)))]
     off = graph.points[near].astype(np.float64) @ direction - float(np.median(offsets))
-    near = near[np.abs(off) <= cell]
+    near = near[(np.abs(off) <= cell) & (_horizontal_distance(graph.points[near], axis, direction) <= 2.0 * reach + 2 * cell)]
     if len(near) >= 3:
         direction, offsets = _fit_plane(graph.points[near].astype(np.float64), direction)
     # The face's splat centres scatter about its surface; what rests on it starts above the scatter.
@@ -486,9 +493,11 @@ def _sweep_kernel():
     return sweep
 
 
-def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, up: np.ndarray, cell: float) -> np.ndarray | None:
+def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, up: np.ndarray,
+               cell: float) -> tuple[np.ndarray, float] | None:
     """Node ids of the upward-facing flat splats in (and beside) the first face slab below the seeds
-    along ``up`` among the region's nodes ``ids``, or None (see ``find_support``)."""
+    along ``up`` among the region's nodes ``ids``, and the object's reach above it (the farthest its
+    cross-sections spread from the seeds' vertical); None when there is no face (see ``find_support``)."""
     cfg = graph.config
     p = graph.points[ids].astype(np.float64)
     seed_h = float(np.median(graph.points[seeds].astype(np.float64) @ up))
@@ -552,7 +561,18 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, up: np.nda
     near = np.abs(sl - face_at) <= 1
     face = order[facing_up & near]
     # Ground under grass has few flat splats facing up: fit its plane to all its splats then.
-    return face if len(face) >= max(3, cfg.face_up_share * cells[face_at]) else order[near & (sl == face_at)]
+    if len(face) < max(3, cfg.face_up_share * cells[face_at]):
+        face = order[near & (sl == face_at)]
+    # The object's reach: how far its cross-sections above the face spread from the seeds' vertical.
+    axis = np.median(graph.points[seeds].astype(np.float64), axis=0)
+    reach = float(_horizontal_distance(graph.points[order[sl < face_at]], axis, up).max(initial=cell))
+    return face, reach
+
+
+def _horizontal_distance(points: np.ndarray, axis_point: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """``[M]`` distances of ``points`` ``[M, 3]`` from the vertical line through ``axis_point`` ``[3]``."""
+    d = points.astype(np.float64) - axis_point
+    return np.linalg.norm(d - np.outer(d @ up, up), axis=1)
 
 
 def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
