@@ -5,10 +5,16 @@ what is shared between tabs).
 
 Scene tree. Server scope (every tab): ``/scene/<chunk>`` the background, split by a fixed spatial grid
 so that an edit re-sends only the chunks whose Gaussians changed. Client scope (one tab): ``/objects/<id>``
-one frame per object at its pose with its splats below (per tab, so that the tab's selected object can
-be tinted in its own colours), ``/sago/...`` the drones' frustums and paths, the prompt markers, the
-candidates and the transform gizmo. A move only sets a frame's pose; hide only its visibility; a
-duplicate sends the copy's Gaussians once; a segmentation sends the new object and the touched chunks.
+one node per object at its pose with its splats below (per tab, so that the tab's selected object can
+be tinted in its own colours; the selected object's node is its transform gizmo, so that the browser
+moves it while dragging without a round trip), ``/sago/...`` the drones' frustums and paths, the prompt
+markers and the candidates. A move only sets a node's pose; hide only its visibility; a duplicate sends
+the copy's Gaussians once; a segmentation sends the new object and the touched chunks.
+
+A tab whose browser renders WebGL in software (it reports its renderer through a hidden text field)
+draws a light view: its own client-scope ``/scene/<chunk>`` nodes, which viser draws instead of the
+server's of the same name, hold ``AppOptions.software_splats`` Gaussians in all, chosen for few
+fragments, and its objects are decimated too.
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ from sago_core.scene.model import GaussianScene
 from sago_core.session import EditState, JobListener, SceneObject, SegmentJob, Session, object_extent, pose_to_gizmo
 
 from .overlays import DRONE_PATH, accepted_color, candidate_strip, distinct_masks, orbit_arc, step_thumbnail
-from .splats import ChunkGrid, display_subset, importance, importance_threshold, splat_buffers, tinted
+from .splats import ChunkGrid, importance, importance_threshold, is_software_renderer, lite_score, splat_buffers, tinted
 from .view import content_bounds, frame_view, view_direction
 
 log = logging.getLogger(__name__)
@@ -42,6 +48,7 @@ NONE = "(none)"
 TINT, TINT_STRENGTH = (255, 170, 0), 0.55  # SuperSplat-like amber over the selected object's own colours
 POSITIVE, NEGATIVE = (30, 200, 60), (230, 40, 40)
 FADE_AFTER_S = 2.5  # after a run, the drone views shrink and pale, then hide
+LITE_MAX_FOOTPRINT = 0.01  # software WebGL: Gaussians wider than this part of the scene's bulk are left out
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,9 @@ class AppOptions:
         frame: re-frame the initial view (same direction) so that the scene fills the part of the
             window left of the panel, once the tab's window size is known.
         fov_deg: the tabs' vertical field of view.
+        software_splats: most Gaussians drawn in all by a tab whose browser renders WebGL in software
+            (SwiftShader, llvmpipe: the tab reports its renderer), chosen for few fragments; objects get
+            at most a quarter each. 0: every tab draws ``max_splats``.
     """
 
     host: str = "127.0.0.1"
@@ -67,14 +77,57 @@ class AppOptions:
     initial_view: tuple[np.ndarray, np.ndarray] | None = None
     frame: bool = False
     fov_deg: float = 50.0
+    software_splats: int = 4_000
+
+
+@dataclass(eq=False)
+class _Profile:
+    """What a kind of tab draws: the pool rows it shows (``mask``, extended to baked rows by
+    ``threshold`` on ``score``) and the most Gaussians of one object drawn whole."""
+
+    name: str
+    budget: int
+    score: Any  # GaussianScene -> [N] float
+    object_cap: int
+    mask: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    threshold: float = -np.inf
+
+    def reset(self, pool: GaussianScene) -> None:
+        values = self.score(pool)
+        self.mask = np.zeros(pool.n, bool)
+        if pool.n <= self.budget:
+            self.mask[:] = True
+        else:
+            self.mask[np.argpartition(-values, self.budget - 1)[: self.budget]] = True
+        self.mask &= np.isfinite(values)  # a score of -inf: never drawn
+        self.threshold = importance_threshold(values, self.budget)
+
+    def rows(self, pool: GaussianScene, rows: np.ndarray) -> np.ndarray:
+        """The rows (of ``rows``) drawn: the pool's ``budget`` best by ``score`` (ties by row), and baked
+        rows added later if at or above the last one's score."""
+        if len(self.mask) < pool.n:  # baked rows were appended to the pool
+            values = self.score(pool.subset(np.arange(len(self.mask), pool.n)))
+            extra = (values >= self.threshold) & np.isfinite(values)
+            self.mask = np.concatenate([self.mask, extra])
+        return rows[self.mask[rows]]
+
+    def object_rows(self, pool: GaussianScene, rows: np.ndarray) -> np.ndarray:
+        """An object's rows drawn: all of them up to ``object_cap``, else its ``object_cap`` best."""
+        if len(rows) <= self.object_cap:
+            return rows
+        values = self.score(pool.subset(rows))
+        best = np.argpartition(-values, self.object_cap - 1)[: self.object_cap]
+        return np.sort(rows[best[np.isfinite(values[best])]])
 
 
 @dataclass(eq=False)
 class _Buffers:
-    """An object's splat arguments, built once per (rows, pivot) and shared by every tab."""
+    """An object's splat arguments, built once per (rows, pivot, profile) and shared by every tab of
+    that profile."""
 
     rows: np.ndarray
     pivot: np.ndarray
+    n: int  # Gaussians drawn
     centers: np.ndarray
     covariances: np.ndarray
     rgbs: np.ndarray
@@ -110,6 +163,31 @@ class _Tab:
     mask_choices: tuple[int, ...] = ()
     run: int = 0  # bumped by every prompt: a pending fade belongs to one run
     timings: list[tuple[str, float]] = field(default_factory=list)  # (event, perf_counter) for tests
+    renderer: str = ""  # the browser's WebGL renderer, as the tab reported it
+    lite: bool = False  # software WebGL: draws the light profile, its own background chunks
+    lite_chunks: dict[int, Any] = field(default_factory=dict)  # chunk -> client-scope node shadowing /scene/<chunk>
+
+
+# Reports the page's WebGL renderer string through the hidden "WebGL renderer" text field (viser runs
+# no script a server sends; an image's error handler in an HTML element does). The same check as viser's
+# "Software WebGL rendering detected" note: a fresh canvas's UNMASKED_RENDERER_WEBGL.
+_RENDERER_JS = (
+    "var n=0,f=function(){var l=document.querySelector('label[for=\\'UUID\\']');"
+    "if(!l){if(n++<100)setTimeout(f,100);return;}"
+    "var box=l.closest('.mantine-Flex-root');if(box&&box.parentElement)box.parentElement.style.display='none';"
+    "var i=box?box.querySelector('input'):null;if(!i){if(n++<100)setTimeout(f,100);return;}"
+    "var r='unknown';try{var c=document.createElement('canvas');var gl=c.getContext('webgl2')||c.getContext('webgl');"
+    "if(gl){var e=gl.getExtension('WEBGL_debug_renderer_info');r=e?String(gl.getParameter(e.UNMASKED_RENDERER_WEBGL)):'no debug info';}"
+    "else{r='no webgl';}}catch(x){r='error';}"
+    "var set=Object.getOwnPropertyDescriptor(HTMLInputElement.prototype,'value').set;set.call(i,r);"
+    "i.dispatchEvent(new Event('input',{bubbles:true}));};f();"
+)
+
+
+def _renderer_probe(uuid: str) -> str:
+    """HTML that hides the renderer field at once (CSS) and fills it in (an image's error handler)."""
+    style = f'<style>div:has(> div.mantine-Flex-root label[for="{uuid}"]){{display:none!important}}</style>'
+    return style + f'<img src="x:renderer" style="display:none" onerror="{_RENDERER_JS.replace("UUID", uuid)}">'
 
 
 def _label(obj: SceneObject) -> str:
@@ -134,10 +212,11 @@ class SagoApp:
         self._grid: ChunkGrid | None = None
         self._chunks: dict[int, tuple[np.ndarray, Any]] = {}  # chunk -> (background rows in it, handle)
         self._chunk_shown: dict[int, int] = {}
-        self._shown_mask = np.zeros(0, bool)
-        self._threshold = -np.inf
-        self._buffers: dict[int, _Buffers] = {}
-        self._shown = (0, 0)
+        self._full = _Profile("full", options.max_splats, importance, max(20_000, options.max_splats // 4))
+        self._light = _Profile("light", max(1, options.software_splats), lite_score, max(1, options.software_splats // 4))
+        self._chunk_rows: dict[int, np.ndarray] = {}  # chunk -> its background rows
+        self._buffers: dict[tuple[int, str], _Buffers] = {}
+        self._shown: dict[str, tuple[int, int]] = {"full": (0, 0), "light": (0, 0)}
         self._tabs: dict[int, _Tab] = {}
         self._help = (STATIC / "help.md").read_text()
         self._redraw()
@@ -175,16 +254,6 @@ class SagoApp:
             except Exception:  # keep drawing later states
                 log.exception("redraw failed")
 
-    def _shown_rows(self, rows: np.ndarray) -> np.ndarray:
-        """The rows (of ``rows``) the browser draws: the scene's ``max_splats`` most important Gaussians
-        (exactly, ties broken by row), and baked rows added later if at or above the last one's
-        importance."""
-        pool = self.session.pool
-        if len(self._shown_mask) < pool.n:  # baked rows were appended to the pool
-            extra = importance(pool.subset(np.arange(len(self._shown_mask), pool.n))) >= self._threshold
-            self._shown_mask = np.concatenate([self._shown_mask, extra])
-        return rows[self._shown_mask[rows]]
-
     def _redraw(self) -> None:
         """Brings the drawn nodes to the session's latest state, sending only what changed."""
         with self._draw_lock:
@@ -194,24 +263,31 @@ class SagoApp:
                     handle.remove()
                 self._chunks.clear()
                 self._chunk_shown.clear()
+                self._chunk_rows.clear()
                 self._buffers.clear()
                 for tab in list(self._tabs.values()):
                     self._clear_nodes(tab)
+                    self._clear_lite_chunks(tab)
                 self._grid = ChunkGrid.fit(pool.means)
-                self._shown_mask = np.zeros(pool.n, bool)
-                self._shown_mask[display_subset(pool, self.options.max_splats)] = True
-                self._threshold = importance_threshold(importance(pool), self.options.max_splats)
+                self._full.reset(pool)
+                low, high = content_bounds(pool)
+                cap = LITE_MAX_FOOTPRINT * float(np.linalg.norm(high - low))
+                self._light.score = lambda scene, cap=cap: lite_score(scene, cap)
+                if self.options.software_splats > 0:
+                    self._light.reset(pool)
             if prev is None or prev.background is not state.background:
                 self._draw_background(state, pool)
             keep = {o.id for o in state.objects}
-            for oid in [i for i in self._buffers if i not in keep]:
-                del self._buffers[oid]
+            for key in [k for k in self._buffers if k[0] not in keep]:
+                del self._buffers[key]
             for tab in list(self._tabs.values()):
+                self._sync_lite_chunks(tab)
                 self._sync_tab(tab, state)
             self._drawn = state
-            shown = sum(self._chunk_shown.values()) + sum(len(self._object_buffers(o).rows) for o in state.objects)
             total = len(state.background) + sum(len(o.rows) for o in state.objects)
-            self._shown = (shown, total)
+            self._shown["full"] = (sum(self._chunk_shown.values()) + sum(self._object_buffers(o, self._full).n for o in state.objects), total)
+            if any(t.lite for t in self._tabs.values()):
+                self._shown["light"] = (self._lite_background_count() + sum(self._object_buffers(o, self._light).n for o in state.objects), total)
             for tab in list(self._tabs.values()):
                 self._refresh_panel(tab)
 
@@ -223,10 +299,11 @@ class SagoApp:
         bounds = np.searchsorted(ids[order], np.arange(self._grid.size + 1))
         for c in range(self._grid.size):
             rows = bg[order[bounds[c] : bounds[c + 1]]]
+            self._chunk_rows[c] = rows
             old = self._chunks.get(c)
             if old is not None and len(old[0]) == len(rows) and np.array_equal(old[0], rows):
                 continue
-            shown = self._shown_rows(rows)
+            shown = self._full.rows(pool, rows)
             if old is not None:
                 old[1].remove()
                 self._chunks.pop(c)
@@ -237,53 +314,139 @@ class SagoApp:
             handle = self.server.scene.add_gaussian_splats(f"/scene/{c}", b.centers, b.covariances, b.rgbs, b.opacities, scale=1.0 / b.k)
             self._chunks[c] = (rows, handle)
 
-    def _object_buffers(self, obj: SceneObject) -> _Buffers:
-        b = self._buffers.get(obj.id)
+    # -- software WebGL: a light view per tab ------------------------------------------------------------
+    def _lite_background_count(self) -> int:
+        pool = self.session.pool
+        return sum(len(self._light.rows(pool, rows)) for rows in self._chunk_rows.values())
+
+    def _sync_lite_chunks(self, tab: _Tab) -> None:
+        """A light tab shadows every server-wide chunk ``/scene/<c>`` with its own client-scope node of
+        the same name (viser draws a client's variant of a name instead of the server's): the chunk's
+        light rows, or an empty frame. Re-sent only when the chunk's rows changed (draw lock held)."""
+        if not tab.lite:
+            return
+        pool, scene = self.session.pool, tab.client.scene
+        for c, rows in self._chunk_rows.items():
+            old = tab.lite_chunks.get(c)
+            if old is not None and old[0] is rows:
+                continue
+            if old is not None and len(old[0]) == len(rows) and np.array_equal(old[0], rows):
+                tab.lite_chunks[c] = (rows, old[1])
+                continue
+            # Replaced under the same name (not removed first: removing the tab's variant would let
+            # viser draw the server's full chunk until the new one arrives).
+            shown = self._light.rows(pool, rows)
+            if len(shown) == 0:
+                handle = scene.add_frame(f"/scene/{c}", show_axes=False)
+            else:
+                b = splat_buffers(pool.subset(shown))
+                handle = scene.add_gaussian_splats(f"/scene/{c}", b.centers, b.covariances, b.rgbs, b.opacities, scale=1.0 / b.k)
+            tab.lite_chunks[c] = (rows, handle)
+
+    def _clear_lite_chunks(self, tab: _Tab) -> None:
+        for _, handle in tab.lite_chunks.values():
+            handle.remove()
+        tab.lite_chunks.clear()
+
+    def _set_renderer(self, tab: _Tab, renderer: str) -> None:
+        """The tab told its WebGL renderer: a software one gets the light view (its own chunks and
+        decimated objects); the panel says so."""
+        lite = self.options.software_splats > 0 and is_software_renderer(renderer)
+        with self._draw_lock:
+            tab.renderer = renderer
+            if lite == tab.lite:
+                return
+            tab.lite = lite
+            log.info("tab %s renders WebGL with %r: %s view", tab.client.client_id, renderer, "light" if lite else "full")
+            self._clear_nodes(tab)
+            self._clear_lite_chunks(tab)
+            self._sync_lite_chunks(tab)
+            state = self.session.state
+            self._sync_tab(tab, state)
+            total = len(state.background) + sum(len(o.rows) for o in state.objects)
+            self._shown["light"] = (self._lite_background_count() + sum(self._object_buffers(o, self._light).n for o in state.objects), total)
+            self._refresh_panel(tab)
+
+    def _object_buffers(self, obj: SceneObject, profile: _Profile) -> _Buffers:
+        key = (obj.id, profile.name)
+        b = self._buffers.get(key)
         if b is not None and b.rows is obj.rows and b.pivot is obj.pivot:
             return b
-        rows = obj.rows
         # Objects are what the user works on: drawn whole unless they are a large part of the budget.
-        shown = rows if len(rows) <= max(20_000, self.options.max_splats // 4) else self._shown_rows(rows)
+        shown = profile.object_rows(self.session.pool, obj.rows)
         s = splat_buffers(self.session.pool.subset(shown), origin=obj.pivot)
-        b = self._buffers[obj.id] = _Buffers(obj.rows, obj.pivot, s.centers, s.covariances, s.rgbs, s.opacities, s.k)
+        b = self._buffers[key] = _Buffers(obj.rows, obj.pivot, len(shown), s.centers, s.covariances, s.rgbs, s.opacities, s.k)
         return b
 
     def _sync_tab(self, tab: _Tab, state: EditState) -> None:
         """The tab's object nodes to ``state``: new nodes for new or re-cut objects, a pose or a
-        visibility for the rest, and the tint on the tab's selected object."""
+        visibility for the rest. The tab's selected (visible) object is tinted and its node is the
+        transform gizmo itself, its splats a child of it: the browser moves them with the gizmo in the
+        same frame while dragging, with no round trip to the server (a selection change re-sends the
+        object's splats, which the tint needs anyway)."""
         keep = {o.id for o in state.objects}
         for oid in [i for i in tab.nodes if i not in keep]:
-            tab.nodes.pop(oid).frame.remove()
+            self._remove_node(tab, tab.nodes.pop(oid))
         selected = self.session.client(tab.client.client_id).selected
         scene = tab.client.scene
+        profile = self._light if tab.lite else self._full
         for obj in state.objects:
             node = tab.nodes.get(obj.id)
-            b = self._object_buffers(obj)
+            b = self._object_buffers(obj, profile)
             wxyz, position = pose_to_gizmo(obj.pose, obj.pivot)
-            want_tint = obj.id == selected
-            if node is None or node.buffers is not b:
+            want_gizmo = obj.id == selected and obj.visible
+            if node is None or node.buffers is not b or node.tinted != want_gizmo:
                 if node is not None:
-                    node.frame.remove()
-                frame = scene.add_frame(f"/objects/{obj.id}", show_axes=False, wxyz=wxyz, position=position, visible=obj.visible)
-                rgbs = tinted(b.rgbs, TINT, TINT_STRENGTH) if want_tint else b.rgbs
+                    self._remove_node(tab, node)
+                if want_gizmo:
+                    frame = self._add_gizmo(tab, obj, wxyz, position)
+                else:
+                    frame = scene.add_frame(f"/objects/{obj.id}", show_axes=False, wxyz=wxyz, position=position, visible=obj.visible)
+                rgbs = tinted(b.rgbs, TINT, TINT_STRENGTH) if want_gizmo else b.rgbs
                 splats = scene.add_gaussian_splats(
                     f"/objects/{obj.id}/splats", b.centers, b.covariances, rgbs, b.opacities, scale=obj.pose.scale / b.k
                 )
-                node = tab.nodes[obj.id] = _ObjectNode(obj, b, frame, splats, want_tint)
+                node = tab.nodes[obj.id] = _ObjectNode(obj, b, frame, splats, want_gizmo)
             else:
                 if node.obj.pose is not obj.pose:
                     node.frame.wxyz, node.frame.position = wxyz, position
                     node.splats.scale = obj.pose.scale / b.k
                 if node.obj.visible != obj.visible:
                     node.frame.visible = obj.visible
-                if node.tinted != want_tint:
-                    node.splats.set_gaussians(b.centers, b.covariances, tinted(b.rgbs, TINT, TINT_STRENGTH) if want_tint else b.rgbs, b.opacities)
-                    node.tinted = want_tint
             node.obj = obj
+
+    def _remove_node(self, tab: _Tab, node: _ObjectNode) -> None:
+        if tab.gizmo is node.frame:
+            tab.gizmo, tab.gizmo_for = None, None
+        node.frame.remove()
+
+    def _add_gizmo(self, tab: _Tab, obj: SceneObject, wxyz: np.ndarray, position: np.ndarray) -> Any:
+        """The selected object's node: a transform gizmo at its centre (the pivot), sized past it."""
+        extent = object_extent(self.session.pool.subset(obj.rows)) * obj.pose.scale if len(obj.rows) else 0.05
+        # Splats are drawn after every other node, so a gizmo without depth test is painted over. With
+        # depth test (and depth writes) it hides the splats behind it instead: sized past the object's
+        # own surface, its arrows and rings show over everything around the object.
+        gizmo = tab.client.scene.add_transform_controls(
+            f"/objects/{obj.id}", scale=max(2.8 * extent, 0.05), line_width=4.0, depth_test=True, wxyz=wxyz, position=position
+        )
+        oid = obj.id
+
+        @gizmo.on_update
+        def _(event) -> None:
+            for other in list(self._tabs.values()):  # live preview in the other tabs; committed on release
+                node = other.nodes.get(oid)
+                if other is not tab and node is not None:
+                    node.frame.wxyz, node.frame.position = gizmo.wxyz, gizmo.position
+            if event.phase == "end":
+                tab.timings.append(("released", time.perf_counter()))
+                self._guarded(tab, lambda: self.session.move_pivot_to(oid, np.asarray(gizmo.wxyz), np.asarray(gizmo.position)))
+
+        tab.gizmo, tab.gizmo_for = gizmo, oid
+        return gizmo
 
     def _clear_nodes(self, tab: _Tab) -> None:
         for node in tab.nodes.values():
-            node.frame.remove()
+            self._remove_node(tab, node)
         tab.nodes.clear()
 
     # -- tabs ------------------------------------------------------------------------------------------
@@ -333,6 +496,9 @@ class SagoApp:
             g["upload"] = gui.add_upload_button("Open scene file", icon="upload", hint=".ply, .compressed.ply, .splat or .spz")
             g["download_scene"] = gui.add_button("Download edited scene", icon="download", hint="in the format chosen under Export")
             g["script"] = gui.add_html("")
+            # The browser's WebGL renderer, filled in and hidden by the page itself (_RENDERER_JS).
+            g["renderer"] = gui.add_text("WebGL renderer", "")
+            g["probe"] = gui.add_html(_renderer_probe(g["renderer"]._impl.uuid))
         with gui.add_folder("Segment"):
             gui.add_markdown(self._help)
             if len(self.session.segmenters) > 1:
@@ -378,6 +544,7 @@ class SagoApp:
             return run
 
         s = self.session
+        g["renderer"].on_update(user(lambda: self._set_renderer(tab, str(g["renderer"].value))))
         g["upload"].on_upload(user(lambda: self._upload_or_explain(tab)))
         if "segmenter" in g:
             g["segmenter"].on_update(user(lambda: s.update_settings(cid, segmenter=g["segmenter"].value)))
@@ -413,9 +580,10 @@ class SagoApp:
         if not g:
             return
         client = self.session.client(tab.client.client_id)
-        shown, total = self._shown
+        shown, total = self._shown["light" if tab.lite else "full"]
         decimated = f" (the least visible left out of the browser's view; segmentation and export use all {total:,})" if shown < total else ""
-        g["info"].content = f"Showing **{shown:,}** of {total:,} Gaussians{decimated}."
+        software = " Software WebGL: a light view, so that edits draw at once." if tab.lite else ""
+        g["info"].content = f"Showing **{shown:,}** of {total:,} Gaussians{decimated}.{software}"
         labels = tuple(_label(o) for o in state.objects)
         selected = next((o for o in state.objects if o.id == client.selected), None)
         if selected is None and client.selected is not None:
@@ -428,7 +596,6 @@ class SagoApp:
         g["download_object"].disabled = selected is None
         undo, redo = self.session.history()
         g["history"].content = (f"Undo: *{undo[-1]}*" if undo else "Nothing to undo.") + (f"  \nRedo: *{redo[-1]}*" if redo else "")
-        self._place_gizmo(tab, selected)
 
     # -- selection and the gizmo -----------------------------------------------------------------------
     def _select(self, tab: _Tab, object_id: int | None) -> None:
@@ -465,39 +632,6 @@ class SagoApp:
         if other is None:
             raise SagoError("choose the object to merge with")
         self._on_selected(tab, lambda oid: self._select(tab, self.session.merge(oid, other)))
-
-    def _place_gizmo(self, tab: _Tab, obj: SceneObject | None) -> None:
-        if obj is None or not obj.visible:
-            if tab.gizmo is not None:
-                tab.gizmo.remove()
-                tab.gizmo, tab.gizmo_for = None, None
-            return
-        wxyz, position = pose_to_gizmo(obj.pose, obj.pivot)
-        if tab.gizmo is not None and tab.gizmo_for == obj.id:
-            tab.gizmo.wxyz, tab.gizmo.position = wxyz, position
-            return
-        if tab.gizmo is not None:
-            tab.gizmo.remove()
-        extent = object_extent(self.session.pool.subset(obj.rows)) * obj.pose.scale if len(obj.rows) else 0.05
-        # Splats are drawn after every other node, so a gizmo without depth test is painted over. With
-        # depth test (and depth writes) it hides the splats behind it instead: sized past the object's
-        # own surface, its arrows and rings show over everything around the object.
-        gizmo = tab.client.scene.add_transform_controls(
-            "/sago/gizmo", scale=max(2.8 * extent, 0.05), line_width=4.0, depth_test=True, wxyz=wxyz, position=position
-        )
-        oid = obj.id
-
-        @gizmo.on_update
-        def _(event) -> None:
-            for other in list(self._tabs.values()):  # live preview in every tab; committed on release
-                node = other.nodes.get(oid)
-                if node is not None:
-                    node.frame.wxyz, node.frame.position = gizmo.wxyz, gizmo.position
-            if event.phase == "end":
-                tab.timings.append(("released", time.perf_counter()))
-                self._guarded(tab, lambda: self.session.move_pivot_to(oid, np.asarray(gizmo.wxyz), np.asarray(gizmo.position)))
-
-        tab.gizmo, tab.gizmo_for = gizmo, oid
 
     # -- clicks and prompts ----------------------------------------------------------------------------
     def _client_camera(self, client: Any) -> Camera:

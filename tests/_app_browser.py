@@ -138,9 +138,155 @@ def server_time(tab, event: str, after: float = 0.0) -> float:
     return wait_for(lambda: next((t for e, t in tab.timings if e == event and t > after), None), 30, f"the server's {event!r}")
 
 
-def drag(page, start: tuple[float, float], end: tuple[float, float], steps: int = 4) -> None:
+def drag(page, start: tuple[float, float], end: tuple[float, float], steps: int = 4) -> float:
+    """Drags with the left button; returns the epoch time (time.time()) of the release (the
+    mouse-up sent)."""
     page.mouse.move(*start)
+    time.sleep(0.4)  # the gizmo under the pointer is found by a raycast in a frame
     page.mouse.down()
     for t in np.linspace(1.0 / steps, 1, steps):  # each move costs a software-rendered frame
         page.mouse.move(start[0] + t * (end[0] - start[0]), start[1] + t * (end[1] - start[1]))
+    released = time.time()
     page.mouse.up()
+    return released
+
+
+# -- frames as the page draws them --------------------------------------------------------------------
+# A screenshot makes the page draw several software-rendered frames (seconds at 40k splats), so it
+# says little about when something was drawn. Instead the page's WebGL context is hooked: after every
+# frame that draws splats (the splat mesh is drawn last), a microtask records the frame's end time
+# (epoch ms, the same clock as Python's time.time()) and, while a watch is set, the mean distance to a
+# colour over watched pixels read back from the drawing buffer (viser keeps it: preserveDrawingBuffer).
+_FRAME_HOOK = """() => {
+  if (window.__sagoFrames) return true;
+  const canvases = Array.from(document.querySelectorAll('canvas')).sort((a, b) => b.width * b.height - a.width * a.height);
+  let gl = null;
+  for (const c of canvases) { if (c.width > 0) { gl = c.getContext('webgl2'); if (gl) break; } }
+  if (!gl) return false;
+  const st = window.__sagoFrames = {log: [], watch: null, pending: false, last: 0};
+  const measure = (w) => {
+      const W = gl.drawingBufferWidth, H = gl.drawingBufferHeight, sx = W / w.cssW, sy = H / w.cssH;
+      const x0 = Math.floor(w.x0 * sx), y0 = Math.floor(w.y0 * sy), x1 = Math.ceil(w.x1 * sx), y1 = Math.ceil(w.y1 * sy);
+      const bw = Math.max(1, x1 - x0), bh = Math.max(1, y1 - y0);
+      const buf = new Uint8Array(bw * bh * 4);
+      gl.readPixels(x0, H - y1, bw, bh, gl.RGBA, gl.UNSIGNED_BYTE, buf);
+      let sum = 0;
+      for (let i = 0; i < w.px.length; i += 2) {
+        const x = Math.min(bw - 1, Math.max(0, Math.floor(w.px[i] * sx) - x0));
+        const y = Math.min(bh - 1, Math.max(0, Math.floor(w.px[i + 1] * sy) - y0));
+        const k = ((bh - 1 - y) * bw + x) * 4, a = buf[k + 3] / 255;
+        // composited over the page's white background
+        const r = buf[k] + (1 - a) * 255 - w.color[0], g = buf[k + 1] + (1 - a) * 255 - w.color[1], b = buf[k + 2] + (1 - a) * 255 - w.color[2];
+        sum += Math.sqrt(r * r + g * g + b * b);
+      }
+      return sum / Math.max(1, w.px.length / 2);
+  };
+  st.measure = measure;
+  const after = () => {
+    st.pending = false;
+    let value = null;
+    if (st.watch) value = measure(st.watch); else gl.finish();
+    const t = performance.timeOrigin + performance.now();
+    st.last = t;
+    st.log.push([t, value]);
+    if (st.log.length > 2000) st.log.splice(0, 1000);
+  };
+  const hook = (name) => {
+    const orig = gl[name].bind(gl);
+    gl[name] = function (...a) { orig(...a); st.instances = a[4]; if (!st.pending) { st.pending = true; queueMicrotask(after); } };
+  };
+  hook('drawElementsInstanced');
+  return true;
+}"""
+
+
+def hook_frames(page) -> None:
+    """Installs the frame hook (see ``_FRAME_HOOK``) once the page has its WebGL canvas."""
+    wait_for(lambda: page.evaluate(_FRAME_HOOK), 30, "the WebGL canvas")
+
+
+def watch_pixels(page, mask: np.ndarray, color, max_px: int = 3000) -> float:
+    """From now on every drawn frame logs the mean distance to ``color`` over the pixels of ``mask``
+    ``[H, W]`` (page pixels; at most ``max_px`` of them, evenly taken). The frame on screen now (the
+    drawing buffer is kept) is measured at once, logged at the time it was drawn and returned; earlier
+    frames are forgotten."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        raise AssertionError("nothing to watch")
+    step = max(1, len(xs) // max_px)
+    xs, ys = xs[::step], ys[::step]
+    px = np.stack([xs, ys], 1).ravel().astype(float).tolist()
+    return page.evaluate(
+        "(w) => { const st = window.__sagoFrames; st.watch = w; st.log = [[st.last, st.measure(w)]]; return st.log[0][1]; }",
+        {"px": px, "x0": int(xs.min()), "y0": int(ys.min()), "x1": int(xs.max()) + 1, "y1": int(ys.max()) + 1,
+         "cssW": mask.shape[1], "cssH": mask.shape[0], "color": [float(c) for c in color]},
+    )
+
+
+def frame_log(page, since: float = 0.0) -> list[tuple[float, float | None]]:
+    """``[(epoch seconds at the end of a drawn frame, watched value or None)]`` after ``since``."""
+    return [(t / 1000.0, v) for t, v in page.evaluate("() => window.__sagoFrames.log") if t / 1000.0 > since]
+
+
+def until_frame(page, predicate, since: float, timeout: float, what: str) -> float:
+    """Seconds from ``since`` (epoch, time.time()) to the end of the first watched frame whose value
+    satisfies ``predicate`` (0 if that is the frame on screen when the watch was set, drawn before
+    ``since``); the watch is then cleared."""
+    end = time.monotonic() + timeout
+    try:
+        while time.monotonic() < end:
+            for t, v in frame_log(page, since - 60.0):
+                if v is not None and predicate(v):
+                    return max(0.0, t - since)
+            time.sleep(0.1)
+    finally:
+        page.evaluate("() => { window.__sagoFrames.watch = null; }")
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}: values {[round(v or -1, 1) for _, v in frame_log(page, since)][-12:]}")
+
+
+def frame_ms(page, since: float) -> float:
+    """Median milliseconds between consecutive drawn frames after ``since`` (frames closer than 0.6 s
+    apart count: a run of frames, not idle gaps)."""
+    t = np.array([t for t, _ in frame_log(page, since)])
+    d = np.diff(t) * 1000.0
+    d = d[d < 600.0]
+    return float(np.median(d)) if len(d) else float("nan")
+
+
+def to_epoch(perf: float) -> float:
+    """A ``time.perf_counter()`` reading as epoch seconds (the clock of :func:`frame_log`)."""
+    return time.time() - (time.perf_counter() - perf)
+
+
+def region_value(img: np.ndarray, mask: np.ndarray, color, max_px: int = 3000) -> float:
+    """What :func:`watch_pixels` measures, on a screenshot: the mean distance to ``color`` over the
+    same pixels of ``mask``."""
+    ys, xs = np.nonzero(mask)
+    step = max(1, len(xs) // max_px)
+    return float(color_distance(img[ys[::step], xs[::step]], color).mean())
+
+
+# three.js logs "computeBoundingSphere(): Computed radius is NaN" for a geometry whose positions hold NaN.
+# viser's own splat mesh draws a quad with a 2-component "position" attribute, whose bounding sphere
+# three.js computes with z undefined: NaN once per resize of the splat buffer (a splat node added or
+# removed), harmless (a NaN sphere is never culled). This init script says which geometry each warning
+# is about, so that tests can require that no node of the app's own has NaN or empty positions.
+NAN_HOOK = """(() => { for (const k of ['warn', 'error']) { const o = console[k]; console[k] = function (...a) {
+  if (String(a[0]).includes('computeBoundingSphere')) {
+    const g = a[1], p = g && g.attributes ? g.attributes.position : null;
+    const splat = !!(g && g.attributes && g.attributes.sortedIndex && p && p.itemSize === 2);
+    o.call(console, 'SAGO-NAN ' + (splat ? 'viser-splat-mesh' : 'node type=' + (g ? g.type : '?') + ' n=' + (p ? p.count : -1)));
+  }
+  return o.apply(console, a); }; } })()"""
+
+
+def nan_warnings(console: list[str]) -> tuple[int, list[str]]:
+    """``(warnings about viser's splat mesh, warnings about any other geometry)`` in console texts
+    logged with :data:`NAN_HOOK` installed."""
+    tags = [m for m in console if m.startswith("SAGO-NAN ")]
+    return sum(m == "SAGO-NAN viser-splat-mesh" for m in tags), [m for m in tags if m != "SAGO-NAN viser-splat-mesh"]
+
+
+def drawn_splats(page) -> int:
+    """How many splats the page's last frame drew (the splat mesh's instance count)."""
+    return int(page.evaluate("() => window.__sagoFrames.instances || 0"))

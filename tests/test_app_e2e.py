@@ -356,4 +356,6 @@ def test_upload_bad_file_keeps_scene_good_file_replaces_it(app, tab, demo, tmp_p
     upload.set_input_files(str(good))
     wait_for(lambda: app.session.state.scene_version == version + 1, 60, "the upload to load")
     assert app.session.pool.n == len(range(0, demo.scene.n, 4))
-    wait_for(lambda: page.get_by_text(f"{app.session.pool.n:,} of {app.session.pool.n:,}", exact=False).count() > 0, 30, "the new count")
+    # The count this tab is shown: every Gaussian, or its light view's share under software WebGL.
+    shown = lambda: app._shown["light" if app._tabs[client.client_id].lite else "full"]  # noqa: E731
+    wait_for(lambda: shown()[1] == app.session.pool.n and page.get_by_text(f"{shown()[0]:,} of {app.session.pool.n:,}", exact=False).count() > 0, 30, "the new count")

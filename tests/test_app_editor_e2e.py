@@ -3,7 +3,11 @@ a visible selection (tint, gizmo over the splats, prompt markers), click to pick
 what changed, drone views that stay small and fade, a framed first view, one-click downloads, and the
 latency the user feels. Assertions are on screenshots where pixels are the point.
 
-Latencies are printed (``pytest -s``) as ``LATENCY <what> <seconds>``; docs/app.md lists them.
+Latencies are printed (``pytest -s``) as ``LATENCY <what> <seconds>``; docs/app.md lists them. "Drawn"
+is the end of the first frame the page drew that shows it (its WebGL context is hooked and the watched
+pixels read back: tests/_app_browser.py), not a screenshot, which makes a software-WebGL page draw
+several frames. Chromium renders WebGL in software here, so the tab reports SwiftShader and gets the
+app's light view (``AppOptions.software_splats``); the README screenshot is taken with the full view.
 """
 
 from __future__ import annotations
@@ -18,14 +22,16 @@ import pytest
 sync_api = pytest.importorskip("playwright.sync_api")
 
 from _app_browser import (  # noqa: E402
-    CHROMIUM, GIZMO, PANEL_X, color_distance, dilate, drag, erode, launch, open_tab, project, scene_area, server_time,
-    shot, silhouette, until_pixels, wait_for,
+    CHROMIUM, GIZMO, NAN_HOOK, PANEL_X, close_notifications, color_distance, dilate, drag, erode, frame_ms, hook_frames,
+    launch, nan_warnings, open_tab, project, region_value, scene_area, server_time, shot, silhouette, to_epoch,
+    until_frame, until_pixels, wait_for, watch_pixels,
 )
 from app.server import FADE_AFTER_S, TINT, AppOptions, SagoApp  # noqa: E402
 from sago_core.scene.io import load_scene, save_scene  # noqa: E402
 from sago_core.scene.synthetic import make_scene  # noqa: E402
 from sago_core.session import Session  # noqa: E402
 
+SCREENSHOT = os.environ.get("SAGO_WRITE_SCREENSHOT") == "1"  # the README's picture, in the full view
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.slow,
@@ -43,7 +49,7 @@ def app(demo):
     session = Session(demo.scene, up=demo.up)
     target = demo.targets[0]
     view = (target.prompt_camera.position, demo.scene.means[demo.labels == target.object_id].mean(0))
-    app = SagoApp(session, AppOptions(port=0, up=demo.up, initial_view=view, frame=True))
+    app = SagoApp(session, AppOptions(port=0, up=demo.up, initial_view=view, frame=True, software_splats=0 if SCREENSHOT else 4000))
     yield app
     app.stop()
 
@@ -52,6 +58,7 @@ def app(demo):
 def browser(tmp_path_factory):
     with sync_api.sync_playwright() as p:
         ctx = launch(p, tmp_path_factory.mktemp("chromium"))
+        ctx.add_init_script(NAN_HOOK)
         yield ctx
         ctx.close()
 
@@ -62,7 +69,12 @@ def tab(app, browser):
     console: list[str] = []
     page.on("console", lambda m: console.append(m.text))
     page._sago_console = console
-    yield page, client, app._tabs[client.client_id]
+    state = app._tabs[client.client_id]
+    wait_for(lambda: state.renderer, 20, "the tab's WebGL renderer")
+    assert state.lite == (not SCREENSHOT and "swiftshader" in state.renderer.lower()), state.renderer
+    hook_frames(page)
+    time.sleep(1.0)
+    yield page, client, state
     page.close()
 
 
@@ -102,21 +114,27 @@ def test_first_view_frames_the_scene_left_of_the_panel(app, tab, demo):
 def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo):
     page, client, state = tab
     ball = points_of(demo, "ball")
+    if SCREENSHOT:  # viser's "Software WebGL rendering detected" note would cover the picture
+        wait_for(lambda: page.get_by_text("Software WebGL", exact=False).count() > 0, 10, "viser's software note")
+        close_notifications(page)
+        wait_for(lambda: page.get_by_text("Software WebGL", exact=False).count() == 0, 10, "the note to close")
     before = shot(page)
     inside = erode(silhouette(project(app, client, ball), before.shape[:2], 3), 3)
     mark = len(state.timings)
     x, y = click_point(app, client, ball)
-    t_click = time.perf_counter()
+    base = watch_pixels(page, inside, TINT)
+    t_click = time.time()
     page.mouse.click(x, y)
     job = wait_for(lambda: app.session.client(client.client_id).job, 15, "the prompt")
     assert job.wait(60) and job.status == "done", job.error
-    drawn, img = until_pixels(page, lambda im: tint_gain(im, before, inside) > 25, 30, "the tinted object", t0=t_click)
+    drawn = until_frame(page, lambda v: v < base - 40, t_click, 30, "the tinted object")
     t_event = server_time(state, "click", after=state.timings[mark - 1][1] if mark else 0.0)
     print(f"LATENCY demo click->object drawn {drawn:.2f} (server: click event->committed "
-          f"{server_time(state, 'committed', t_event) - t_event:.2f})")
+          f"{server_time(state, 'committed', t_event) - t_event:.2f}; click event {to_epoch(t_event) - t_click:.2f} after the click)")
+    _, img = until_pixels(page, lambda im: tint_gain(im, before, inside) > 25, 30, "the tinted object")
     obj = app.session.state.object(job.object_id)
     assert app.session.client(client.client_id).selected == obj.id
-    if os.environ.get("SAGO_WRITE_SCREENSHOT") == "1":  # the README's picture: the selected, tinted ball
+    if SCREENSHOT:  # the README's picture: the selected, tinted ball
         from PIL import Image
 
         Image.fromarray(img).save(Path(__file__).resolve().parents[1] / "docs" / "screenshot.png")
@@ -169,9 +187,11 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
     assert changed.sum() < 0.25 * PANEL_X * 800
     page.get_by_label("Drone views").uncheck()  # the toggle hides them
     wait_for(lambda: not any(f.visible for f in state.overlays), 10, "the views to hide")
-    # Not fixed yet: three.js still logs "computeBoundingSphere ... NaN" a few times after a run (its
-    # source was not found: no single node type reproduces it alone); counted here so it shows.
-    print(f"CONSOLE NaN warnings: {sum('computeBoundingSphere' in m for m in page._sago_console)}")
+    # three.js's "computeBoundingSphere ... NaN": none about a node of the app (see NAN_HOOK); viser's
+    # splat mesh logs it once per splat-buffer resize, counted.
+    viser_mesh, ours = nan_warnings(page._sago_console)
+    print(f"CONSOLE NaN warnings: {viser_mesh} about viser's splat mesh, {len(ours)} about other nodes")
+    assert ours == []
 
 
 def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
@@ -190,11 +210,14 @@ def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     assert tint_gain(before, before, inside) == 0
     n_jobs = app.session._next_job
     mark = time.perf_counter()
+    base = watch_pixels(page, inside, TINT)
+    t_click = time.time()
     page.mouse.click(*click_point(app, client, ball))  # an object: picks it, no new segmentation
     wait_for(lambda: app.session.client(client.client_id).selected == ball_id, 15, "the ball picked")
-    picked, img = until_pixels(page, lambda im: color_distance(im, TINT)[inside].mean() < color_distance(before, TINT)[inside].mean() - 40, 20, "the ball tinted", t0=mark)
+    picked = until_frame(page, lambda v: v < base - 40, t_click, 20, "the ball tinted")
     print(f"LATENCY demo click on an object->selection drawn {picked:.2f} "
           f"(server: {server_time(state, 'selected', mark) - server_time(state, 'click', mark):.3f})")
+    _, img = until_pixels(page, lambda im: color_distance(im, TINT)[inside].mean() < color_distance(before, TINT)[inside].mean() - 40, 20, "the ball tinted")
     assert app.session._next_job == n_jobs
     # The box lost its tint.
     box_in = erode(silhouette(project(app, client, box), img.shape[:2], 3), 3)
@@ -233,16 +256,21 @@ def test_move_duplicate_delete_undo_and_one_click_download(app, tab, demo, tmp_p
     axis = obj.pose.rotation[:, 0]
     grab = np.asarray(gizmo.position) + 0.75 * gizmo.scale * axis
     (x0, y0), (x1, y1) = project(app, client, np.stack([grab, grab + 0.25 * axis]))
-    drag(page, (x0, y0), (x1, y1))
+    t_release = drag(page, (x0, y0), (x1, y1))
     moved = wait_for(lambda: app.session.state.object(ball_id).pose is not obj.pose and app.session.state.object(ball_id), 15, "the move")
-    released = server_time(state, "released")
     shift = moved.pose.translation - obj.pose.translation
     assert shift @ axis > 0.05
     new_pts = moved.pose.apply(app.session.pool.means[moved.rows])
     new_in = erode(silhouette(project(app, client, new_pts), before.shape[:2], 3), 3) & ~silhouette(project(app, client, ball), before.shape[:2], 6)
     assert new_in.sum() > 30
-    drawn, img = until_pixels(page, lambda im: tint_gain(im, before, new_in) > 25, 20, "the moved object", t0=released)
-    print(f"LATENCY demo gizmo release->moved object drawn {drawn:.2f}")
+    # The object is a child of its gizmo in the browser, so it is drawn moved without waiting for
+    # the server; the watch starts after the release (the frame on screen counts, at its time).
+    ref = region_value(before, new_in, TINT)
+    watch_pixels(page, new_in, TINT)
+    drawn = until_frame(page, lambda v: v < ref - 40, t_release, 20, "the moved object")
+    print(f"LATENCY demo gizmo release->moved object drawn {drawn:.2f} (frames {frame_ms(page, t_release - 5):.0f} ms)")
+    assert drawn <= 0.5, f"moved object drawn {drawn:.2f} s after the release"
+    _, img = until_pixels(page, lambda im: tint_gain(im, before, new_in) > 25, 20, "the moved object")
 
     # Duplicate: the copy lands beside the original (seen), selected and tinted; the original not.
     n = len(app.session.state.objects)
@@ -291,4 +319,4 @@ def test_upload_clears_the_old_prompt_and_a_refused_one_says_only_why(app, tab, 
     upload.set_input_files(str(good))
     wait_for(lambda: app.session.state.scene_version == version + 1, 60, "the upload to load")
     wait_for(lambda: not state.gui["masks"].visible and not state.gui["pick"].visible, 10, "the old masks to go")
-    assert state.markers == [] and state.overlays == [] and state.nodes == {}
+    wait_for(lambda: state.markers == [] and state.overlays == [] and state.nodes == {}, 10, "the old overlays and objects to go")

@@ -52,7 +52,7 @@ def test_served_page_and_port_released_after_stop(tmp_path):
         with urllib.request.urlopen(app.url, timeout=10) as r:
             assert r.status == 200 and b"<html" in r.read(2000).lower()
         np.testing.assert_allclose(app.options.up, [0, 0, 1])
-        assert app._shown == (50, 200)  # decimated for the browser, counted for the user
+        assert app._shown["full"] == (50, 200)  # decimated for the browser, counted for the user
     finally:
         app.stop()
     with socket.socket() as s:
