@@ -82,7 +82,7 @@ class Camera:
         """World points ``[N, 3]`` to camera coordinates ``[N, 3]``."""
         check_shape(points, ["N", 3], "points")
         r, t = self.world_to_camera[:3, :3], self.world_to_camera[:3, 3]
-        p = points.astype(np.float64)
+        p = np.asarray(points, dtype=np.float64)  # no copy when the caller already has float64
         # Column by column: a BLAS product with an inner size of 3 is several times slower here.
         return p[:, 0:1] * r[:, 0] + p[:, 1:2] * r[:, 1] + p[:, 2:3] * r[:, 2] + t
 

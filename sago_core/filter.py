@@ -161,17 +161,19 @@ def mask_frustum_filter(
     if offscreen == "keep" or (offscreen == "border" and touches_border(m)):
         keep |= ~on
     if depth is not None:
-        keep |= hidden_behind(means, camera, depth, occlusion_margin)
+        keep |= hidden_behind(means, camera, depth, occlusion_margin, projected=(uv, z))
     return keep
 
 
-def hidden_behind(means: np.ndarray, camera: Camera, depth: np.ndarray, margin: float = 0.01) -> np.ndarray:
+def hidden_behind(means: np.ndarray, camera: Camera, depth: np.ndarray, margin: float = 0.01, *,
+                  projected: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """``[N]`` bool: centres ``means`` ``[N, 3]`` on-screen in ``camera`` that lie behind the rendered
-    surface ``depth`` ``[H, W]`` at their pixel by more than ``margin`` (world units, along z)."""
+    surface ``depth`` ``[H, W]`` at their pixel by more than ``margin`` (world units, along z).
+    ``projected``: ``camera.project(means)`` when the caller has it already."""
     check_shape(means, ["N", 3], "means")
     check_shape(depth, [camera.height, camera.width], "depth")
     h, w = depth.shape
-    uv, z = camera.project(means)
+    uv, z = camera.project(means) if projected is None else projected
     with np.errstate(invalid="ignore"):
         on = (z > _NEAR) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
     out = np.zeros(len(means), dtype=bool)

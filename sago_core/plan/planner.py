@@ -189,7 +189,8 @@ class Planner:
         """``[M, 3]`` centres of the Gaussians ``ids``; the last gather is kept, since every trial of a
         yaw step (and its MFF) reads the same candidate set."""
         if self._gathered[0] is not ids:
-            self._gathered = (ids, self.scene.means[ids])
+            # float64 once: every projection of the set would convert it again.
+            self._gathered = (ids, self.scene.means[ids].astype(np.float64))
         return self._gathered[1]
 
     def emit(self, step: Step) -> None:
