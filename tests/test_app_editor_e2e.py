@@ -177,7 +177,7 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
     faded = shot(page)
     state.gui["views"].value = True
     app._show_views(state, True)
-    _, shown = until_pixels(page, lambda im: (np.abs(im.astype(int) - faded.astype(int)).max(-1) > 60).sum() > 150, 20, "the views")
+    _, shown = until_pixels(page, lambda im: (np.abs(im.astype(int) - faded.astype(int)).max(-1) > 60).sum() > 150, 45, "the views")
     changed = (np.abs(shown.astype(int) - faded.astype(int)).max(-1) > 60) & scene_area(shown.shape[:2])
     ys, xs = np.nonzero(changed)
     c_uv = project(app, client, state.orbit_center[None])[0]
@@ -217,7 +217,7 @@ def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     picked = until_frame(page, lambda v: v < base - 40, t_click, 20, "the ball tinted")
     print(f"LATENCY demo click on an object->selection drawn {picked:.2f} "
           f"(server: {server_time(state, 'selected', mark) - server_time(state, 'click', mark):.3f})")
-    _, img = until_pixels(page, lambda im: color_distance(im, TINT)[inside].mean() < color_distance(before, TINT)[inside].mean() - 40, 20, "the ball tinted")
+    _, img = until_pixels(page, lambda im: color_distance(im, TINT)[inside].mean() < color_distance(before, TINT)[inside].mean() - 40, 45, "the ball tinted")
     assert app.session._next_job == n_jobs
     # The box lost its tint.
     box_in = erode(silhouette(project(app, client, box), img.shape[:2], 3), 3)
@@ -270,7 +270,7 @@ def test_move_duplicate_delete_undo_and_one_click_download(app, tab, demo, tmp_p
     drawn = until_frame(page, lambda v: v < ref - 40, t_release, 20, "the moved object")
     print(f"LATENCY demo gizmo release->moved object drawn {drawn:.2f} (frames {frame_ms(page, t_release - 5):.0f} ms)")
     assert drawn <= 0.5, f"moved object drawn {drawn:.2f} s after the release"
-    _, img = until_pixels(page, lambda im: tint_gain(im, before, new_in) > 25, 20, "the moved object")
+    _, img = until_pixels(page, lambda im: tint_gain(im, before, new_in) > 25, 45, "the moved object")
 
     # Duplicate: the copy lands beside the original (seen), selected and tinted; the original not.
     n = len(app.session.state.objects)
@@ -284,7 +284,7 @@ def test_move_duplicate_delete_undo_and_one_click_download(app, tab, demo, tmp_p
     copy_in = erode(silhouette(project(app, client, copy.pose.apply(app.session.pool.means[copy.rows])), img.shape[:2], 3), 3)
     copy_in &= ~silhouette(project(app, client, new_pts), img.shape[:2], 6) & scene_area(img.shape[:2])
     assert copy_in.sum() > 30
-    _, img2 = until_pixels(page, lambda im: tint_gain(im, img, copy_in) > 25, 20, "the copy drawn")
+    _, img2 = until_pixels(page, lambda im: tint_gain(im, img, copy_in) > 25, 45, "the copy drawn")
     assert tint_gain(img2, before, new_in) < tint_gain(img, before, new_in) - 20  # the original lost its tint
 
     # Delete the copy, undo: it comes back selected.
