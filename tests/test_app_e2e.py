@@ -7,7 +7,6 @@ docs/screenshot.png comes from tests/test_app_editor_e2e.py (SAGO_WRITE_SCREENSH
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 
@@ -16,30 +15,17 @@ import pytest
 
 sync_api = pytest.importorskip("playwright.sync_api")
 
+from _app_browser import ARGS, CHROMIUM, VIEWPORT, wait_for  # noqa: E402
 from app.server import AppOptions, SagoApp  # noqa: E402
 from sago_core.scene.io import load_scene, save_scene  # noqa: E402
 from sago_core.scene.synthetic import make_scene  # noqa: E402
 from sago_core.session import Session  # noqa: E402
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.slow,
     pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian chromium not installed"),
 ]
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader"]
-VIEWPORT = {"width": 1280, "height": 800}
-
-
-def wait_for(predicate, timeout: float, what: str, interval: float = 0.05):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 class SlowSteps:

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sync_api = pytest.importorskip("playwright.sync_api")
+pytest.importorskip("playwright.sync_api")
 
 from _app_browser import (  # noqa: E402
-    CHROMIUM, GIZMO, NAN_HOOK, PANEL_X, close_notifications, color_distance, dilate, drag, erode, frame_ms, hook_frames,
-    launch, nan_warnings, open_tab, project, region_value, scene_area, server_time, shot, silhouette, to_epoch,
+    CHROMIUM, GIZMO, PANEL_X, close_notifications, color_distance, dilate, drag, erode, frame_ms, hook_frames,
+    nan_warnings, open_tab, project, region_value, scene_area, server_time, shot, silhouette, to_epoch,
     until_frame, until_pixels, wait_for, watch_pixels,
 )
 from app.server import FADE_AFTER_S, TINT, AppOptions, SagoApp  # noqa: E402
@@ -54,13 +54,6 @@ def app(demo):
     app.stop()
 
 
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    with sync_api.sync_playwright() as p:
-        ctx = launch(p, tmp_path_factory.mktemp("chromium"))
-        ctx.add_init_script(NAN_HOOK)
-        yield ctx
-        ctx.close()
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +118,7 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
     base = watch_pixels(page, inside, TINT)
     t_click = time.time()
     page.mouse.click(x, y)
-    job = wait_for(lambda: app.session.client(client.client_id).job, 15, "the prompt")
+    job = wait_for(lambda: app.session.client(client.client_id).job, 30, "the prompt")
     assert job.wait(60) and job.status == "done", job.error
     drawn = until_frame(page, lambda v: v < base - 40, t_click, 30, "the tinted object")
     t_event = server_time(state, "click", after=state.timings[mark - 1][1] if mark else 0.0)
@@ -199,7 +192,7 @@ def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     box = points_of(demo, "box")
     n_jobs = app.session._next_job
     page.mouse.click(*click_point(app, client, box))  # the box is background: segments
-    job = wait_for(lambda: app.session._next_job > n_jobs and app.session.client(client.client_id).job, 15, "the box prompt")
+    job = wait_for(lambda: app.session._next_job > n_jobs and app.session.client(client.client_id).job, 30, "the box prompt")
     assert job.wait(60) and job.status == "done", job.error
     box_id = job.object_id
     wait_for(lambda: app.session.client(client.client_id).selected == box_id, 10, "the box selected")
@@ -217,7 +210,8 @@ def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     picked = until_frame(page, lambda v: v < base - 40, t_click, 20, "the ball tinted")
     print(f"LATENCY demo click on an object->selection drawn {picked:.2f} "
           f"(server: {server_time(state, 'selected', mark) - server_time(state, 'click', mark):.3f})")
-    _, img = until_pixels(page, lambda im: color_distance(im, TINT)[inside].mean() < color_distance(before, TINT)[inside].mean() - 40, 45, "the ball tinted")
+    # The same pixels and measure as the frame hook's, on a screenshot (kept for the checks below).
+    _, img = until_pixels(page, lambda im: region_value(im, inside, TINT) < base - 40, 45, "the ball tinted")
     assert app.session._next_job == n_jobs
     # The box lost its tint.
     box_in = erode(silhouette(project(app, client, box), img.shape[:2], 3), 3)

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sync_api = pytest.importorskip("playwright.sync_api")
+pytest.importorskip("playwright.sync_api")
 
 from _app_browser import (  # noqa: E402
-    CHROMIUM, NAN_HOOK, PANEL_X, color_distance, drag, drawn_splats, erode, frame_ms, hook_frames, launch, nan_warnings, open_tab, project,
+    CHROMIUM, PANEL_X, color_distance, drag, drawn_splats, erode, frame_ms, hook_frames, nan_warnings, open_tab, project,
     region_value, scene_area, server_time, shot, silhouette, to_epoch, until_frame, until_pixels, wait_for, watch_pixels,
 )
 from _formats_factory import shared_data  # noqa: E402
@@ -46,13 +46,6 @@ pytestmark = [
 ]
 
 
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    with sync_api.sync_playwright() as p:
-        ctx = launch(p, tmp_path_factory.mktemp("chromium"))
-        ctx.add_init_script(NAN_HOOK)
-        yield ctx
-        ctx.close()
 
 
 def start(name: str):
