@@ -136,22 +136,31 @@ class BuiltinSegmenter:
             seed_sets = self._box_seeds(np.asarray(box, dtype=np.float64))
         else:
             seed_sets = []
+        if not seed_sets:
+            return np.zeros((1, h, w), dtype=bool), np.zeros(1)
+        # Per view, not per seed set: the up axis, and which nodes this view shows (orients normals).
+        up = v.up if v.up is not None else estimate_up(v.scene, v.camera)
+        shown = np.zeros(v.scene.n + 1, dtype=bool)
+        shown[v.index] = True  # index -1 lands on the spare last slot
+        shown = shown[graph.nodes]
         regions: list[np.ndarray] = []  # node masks, in the order of preference for a click
+        scores: list[float] = []  # with a box: how well each region's bounding box fits it
         objects: list[np.ndarray] = []
         for ids in seed_sets[: self.cfg.max_seed_sets]:
-            seeds = self._seeds(graph, ids, allowed)
+            seeds, within = self._seeds(graph, ids, allowed)
             if not len(seeds) or any(o[seeds].all() for o in objects):
                 continue  # a box's grid point on an object already found inside the box
-            found = self._candidates(graph, seeds, allowed)
+            found = self._candidates(graph, seeds, within, up, shown)
             if box is None or self._inside_box(graph.nodes[found[0]], box):
                 objects.append(found[0])
             regions.extend(found)
-            if box is not None and self._box_score(self._visible(graph.nodes[found[0]]), box) >= self.cfg.box_fit:
-                break  # an object that fills the box: the other grid points would find it again
+            if box is not None:
+                scores.extend(self._box_score(self._visible(graph.nodes[r]), box) for r in found)
+                if scores[-len(found)] >= self.cfg.box_fit:
+                    break  # an object that fills the box: the other grid points would find it again
         if not regions:
             return np.zeros((1, h, w), dtype=bool), np.zeros(1)
         if box is not None:
-            scores = [self._box_score(self._visible(graph.nodes[r]), box) for r in regions]
             order = sorted(range(len(regions)), key=lambda i: -scores[i])
         else:
             order, scores = list(range(len(regions))), [1.0 - 0.1 * i for i in range(len(regions))]
@@ -187,7 +196,7 @@ class BuiltinSegmenter:
     def _allowed(self, graph, negative_ids: np.ndarray) -> np.ndarray:
         """``[G]`` bool: the nodes a region may hold: those rendered in this view, less those under
         negative clicks."""
-        v, cfg = self.view, self.cfg
+        v = self.view
         allowed = np.ones(graph.n_nodes, dtype=bool)
         if v.subset is not None:
             allowed[:] = False
@@ -195,36 +204,32 @@ class BuiltinSegmenter:
         allowed[graph.to_local(negative_ids)] = False
         return allowed
 
-    def _seeds(self, graph, ids: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    def _seeds(self, graph, ids: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Node ids to grow from: the nodes under the prompt and the ``seed_neighbours`` nodes nearest
-        their centre (the splat under a pixel may be a faint one that is no node). Sets the ball the
-        region stays in: ``domain_factor`` x the view's half-diagonal at the seeds' depth (big scenes stay
-        cheap)."""
+        their centre (the splat under a pixel may be a faint one that is no node); and ``[G]`` bool the
+        ``allowed`` nodes the region may reach: within ``domain_factor`` x the view's half-diagonal at the
+        seeds' depth (big scenes stay cheap)."""
         v, cfg = self.view, self.cfg
         if not len(ids):
-            return np.zeros(0, np.int64)
+            return np.zeros(0, np.int64), None
         centre = np.median(v.scene.means[ids], axis=0)
         seeds = np.union1d(graph.to_local(ids), graph.nearest(centre, cfg.seed_neighbours))
         seeds = seeds[allowed[seeds]]
         cam = v.camera
         z = max(float(cam.to_camera(centre[None])[0, 2]), 1e-6)
-        self._ball = (centre, cfg.domain_factor * 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * z)
-        return seeds
-
-    def _candidates(self, graph, seeds: np.ndarray, allowed: np.ndarray) -> list[np.ndarray]:
-        """``[G]`` bool regions for one seed set, the object first: the connected region above its
-        support, less a touching peer (of another colour, or across a concave crease); then that region
-        before the peer was cut off, the region with its support, and a finer colour region of the
-        object."""
-        v = self.view
-        centre, r = self._ball
+        r = cfg.domain_factor * 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * z
         within = allowed & (((graph.points - centre.astype(np.float32)) ** 2).sum(1) <= r * r)
+        return seeds, within
+
+    def _candidates(self, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray, shown: np.ndarray) -> list[np.ndarray]:
+        """``[G]`` bool regions for one seed set grown ``within`` (``[G]`` bool), the object first: the
+        connected region above its support (along ``up`` ``[3]``), less a touching peer (of another colour,
+        or across a concave crease; normals oriented by the nodes ``shown`` ``[G]`` bool in this view);
+        then that region before the peer was cut off, the region with its support, and a finer colour
+        region of the object."""
         whole = graph3d.grow(graph, seeds, within)
-        up = v.up if v.up is not None else estimate_up(v.scene, v.camera)
         above, support = graph3d.support_cut(graph, whole, seeds, up)
-        visible = np.zeros(v.scene.n + 1, dtype=bool)
-        visible[v.index] = True  # index -1 lands on the spare last slot
-        links = graph3d.object_links(graph, above, v.camera.position, visible[graph.nodes])
+        links = graph3d.object_links(graph, above, self.view.camera.position, shown)
         obj = graph3d.peer_split(graph, above, seeds, links)
         if obj is None:
             obj = graph3d.crease_split(graph, above, seeds, links)
@@ -292,9 +297,7 @@ class BuiltinSegmenter:
         h, w = v.index.shape
         cam = v.camera if step == 1 else v.camera.resized(max(1, w // step), max(1, h // step))
         r = render(v.scene, cam, subset=region, backend=self.backend)
-        member = np.zeros(v.scene.n + 1, dtype=bool)
-        member[region] = True
-        return resize_mask(r.alpha > self.cfg.mask_alpha, w, h) | member[v.index]
+        return resize_mask(r.alpha > self.cfg.mask_alpha, w, h) | self._visible(region)
 
     @staticmethod
     def _box_score(mask: np.ndarray, box: np.ndarray) -> float:

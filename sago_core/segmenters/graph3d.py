@@ -343,15 +343,19 @@ def grow(graph: SceneGraph, seeds: np.ndarray, allowed: np.ndarray | None = None
     return out
 
 
+def _links_of(graph: SceneGraph, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every link of the nodes ``ids`` ``[M]``: its two ends ``(own [L], neighbour [L])``."""
+    starts, counts = graph.indptr[ids], graph.indptr[ids + 1] - graph.indptr[ids]
+    return np.repeat(ids, counts), graph.indices[np.repeat(starts, counts) + _ranges(counts)]
+
+
 def cut_ratio(graph: SceneGraph, region: np.ndarray, within: np.ndarray) -> float:
     """Links from ``region`` to the rest of ``within`` (both ``[G]`` bool) per link inside ``region``:
     small for a whole object touching another, large for a patch cut out of a surface."""
     ids = np.flatnonzero(region)
     if not len(ids):
         return math.inf
-    starts, ends = graph.indptr[ids], graph.indptr[ids + 1]
-    counts = ends - starts
-    nbrs = graph.indices[np.repeat(starts, counts) + _ranges(counts)]
+    _, nbrs = _links_of(graph, ids)
     inner = int(region[nbrs].sum())
     leave = int((within[nbrs] & ~region[nbrs]).sum())
     return leave / max(inner, 1)
@@ -388,11 +392,10 @@ def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: 
     spread)."""
     up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
     normals = normals[flat][:: max(1, int(flat.sum()) // _MAX_SAMPLES)]  # an even sample is as good
-    flat = np.ones(len(normals), dtype=bool)
     cone = start_deg
     while cone >= 3.0:
         dots = normals @ up
-        sel = flat & (np.abs(dots) > math.cos(math.radians(cone)))
+        sel = np.abs(dots) > math.cos(math.radians(cone))
         if sel.sum() < 16:
             break
         m = (normals[sel] * np.sign(dots[sel])[:, None]).sum(0)
@@ -419,20 +422,21 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
         return None
     cfg = graph.config
     direction = refine_up(graph.normals[ids], graph.flat[ids], up)
-    found = _face_slab(graph, ids, seeds, direction, 2 * cell)
+    axis = np.median(graph.points[seeds].astype(np.float64), axis=0)
+    found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell)
     if found is None:
         return None
     face, reach = found
     # The face is fitted where the object stands on it: within twice the object's own reach around the
     # seeds' vertical (a lawn or a floor curves away from there).
-    axis = np.median(graph.points[seeds].astype(np.float64), axis=0)
-    local = _horizontal_distance(graph.points[face], axis, direction) <= 2.0 * reach + 2 * cell
+    radius = 2.0 * reach + 2 * cell
+    local = _horizontal_distance(graph.points[face], axis, direction) <= radius
     face = face[local] if local.sum() >= 3 else face
     direction, offsets = _fit_plane(graph.points[face].astype(np.float64), direction)
     # Refit to the region's upward splats near that plane (the thick slabs may have tilted it).
     near = ids[graph.flat[ids] & (np.abs(graph.normals[ids] @ direction) > math.cos(math.radians(cfg.up_cone_deg)))]
     off = graph.points[near].astype(np.float64) @ direction - float(np.median(offsets))
-    near = near[(np.abs(off) <= cell) & (_horizontal_distance(graph.points[near], axis, direction) <= 2.0 * reach + 2 * cell)]
+    near = near[(np.abs(off) <= cell) & (_horizontal_distance(graph.points[near], axis, direction) <= radius)]
     if len(near) >= 3:
         direction, offsets = _fit_plane(graph.points[near].astype(np.float64), direction)
     # The face's splat centres scatter about its surface; what rests on it starts above the scatter.
@@ -493,11 +497,12 @@ def _sweep_kernel():
     return sweep
 
 
-def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, up: np.ndarray,
+def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.ndarray, up: np.ndarray,
                cell: float) -> tuple[np.ndarray, float] | None:
     """Node ids of the upward-facing flat splats in (and beside) the first face slab below the seeds
     along ``up`` among the region's nodes ``ids``, and the object's reach above it (the farthest its
-    cross-sections spread from the seeds' vertical); None when there is no face (see ``find_support``)."""
+    cross-sections spread from the vertical through ``axis`` ``[3]``, the seeds' centre); None when there
+    is no face (see ``find_support``)."""
     cfg = graph.config
     p = graph.points[ids].astype(np.float64)
     seed_h = float(np.median(graph.points[seeds].astype(np.float64) @ up))
@@ -564,7 +569,6 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, up: np.nda
     if len(face) < max(3, cfg.face_up_share * cells[face_at]):
         face = order[near & (sl == face_at)]
     # The object's reach: how far its cross-sections above the face spread from the seeds' vertical.
-    axis = np.median(graph.points[seeds].astype(np.float64), axis=0)
     reach = float(_horizontal_distance(graph.points[order[sl < face_at]], axis, up).max(initial=cell))
     return face, reach
 
@@ -621,6 +625,12 @@ class ObjectLinks:
     dst: np.ndarray
     concave: np.ndarray
 
+    def to_local(self, nodes: np.ndarray) -> np.ndarray:
+        """Local ids (into ``ids``, which is sorted) of the ``nodes`` that are in the region."""
+        pos = np.searchsorted(self.ids, nodes)
+        pos = np.minimum(pos, max(len(self.ids) - 1, 0))
+        return pos[self.ids[pos] == nodes] if len(self.ids) else np.zeros(0, np.int64)
+
 
 def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: np.ndarray) -> ObjectLinks:
     """The links inside ``obj`` (``[G]`` bool) and their concave creases, normals oriented towards
@@ -629,9 +639,7 @@ def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: n
     ids = np.flatnonzero(obj)
     loc = np.full(graph.n_nodes, -1, np.int64)
     loc[ids] = np.arange(len(ids))
-    starts, counts = graph.indptr[ids], graph.indptr[ids + 1] - graph.indptr[ids]
-    nbrs = graph.indices[np.repeat(starts, counts) + _ranges(counts)]
-    own = np.repeat(ids, counts)
+    own, nbrs = _links_of(graph, ids)
     keep = obj[nbrs] & (own < nbrs)
     src, dst = loc[own[keep]], loc[nbrs[keep]]
     if len(src):
@@ -680,11 +688,7 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: O
     cfg = graph.config
     ids, src, dst, concave = links.ids, links.src, links.dst, links.concave
     m = len(ids)
-    if m < 32:
-        return None
-    loc = np.full(graph.n_nodes, -1, np.int64)
-    loc[ids] = np.arange(m)
-    if not concave.any():
+    if m < 32 or not concave.any():
         return None
     # A few links along a crease look smooth (normal noise): cut a band ``crease_band`` splats wide.
     barrier = np.zeros(m, dtype=bool)
@@ -696,8 +700,7 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: O
     adj = coo_matrix((np.ones(int(free.sum()), np.int8), (src[free], dst[free])), shape=(m, m))
     _, comp = connected_components(adj, directed=False)
     comp[barrier] = -1
-    s = loc[seeds]
-    s = s[(s >= 0)]
+    s = links.to_local(seeds)
     s = s[comp[s] >= 0]
     if not len(s):
         return None
