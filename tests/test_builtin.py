@@ -263,7 +263,7 @@ def _touching_cans(rng):
     return scene, lab
 
 
-def test_concave_links_mark_the_contact_of_touching_cans_and_not_their_own_edges():
+def test_link_turns_mark_the_contact_of_touching_cans_and_not_their_own_edges():
     scene, lab = _touching_cans(np.random.default_rng(1))
     g = graph3d.build_graph(scene)
     counts = np.diff(g.indptr)
@@ -272,7 +272,7 @@ def test_concave_links_mark_the_contact_of_touching_cans_and_not_their_own_edges
     assert g.flat.all()
     eye = np.array([0.035, -0.5, 0.25])
     # Orientation must not lean on the camera for the far sides: nothing counts as seen here.
-    cc = graph3d.concave_links(g.points, g.normals, g.flat, src, dst, eye, np.zeros(g.n_nodes, bool))
+    cc = graph3d.link_turns(g.points, g.normals, g.flat, src, dst, eye, np.zeros(g.n_nodes, bool)) < -g.config.crease
     cross = lab[src] != lab[dst]
     # Most links across the contact are concave (the split cuts a band around those, which catches the
     # rest); links along the contact line itself are ambiguous.
@@ -300,9 +300,9 @@ def test_segmenter_separates_touching_cans_of_one_colour(prompt):
     scene, lab = _touching_cans(np.random.default_rng(2))
     cam = look_at(np.array([0.05, -0.45, 0.22]), np.array([0.035, 0.0, 0.06]), np.array([0.0, 0.0, 1.0]), width=160, height=160)
     uv, _ = cam.project(np.array([[0.07, -0.035, 0.06]]))
-    lo, _ = cam.project(np.array([[0.035, -0.035, 0.0]]))
-    hi, _ = cam.project(np.array([[0.105, -0.035, 0.12]]))
-    box = np.array([lo[0, 0], hi[0, 1], hi[0, 0], lo[0, 1]])
+    # The box a user draws: the can's silhouette plus 3 px (the real benchmark's boxes are made so).
+    px, _ = cam.project(scene.means[lab == 1])
+    box = np.concatenate([px.min(0) - 3, px.max(0) + 3])
     r = render(scene, cam, want_index=True)
     seg = BuiltinSegmenter()
     seg.set_image(SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene, up=np.array([0.0, 0.0, 1.0])))

@@ -23,6 +23,7 @@ import numpy as np
 from ..filter import dilate_mask, resize_mask
 from ..scene.up import estimate_up
 from . import graph3d
+from .cut import CutConfig, cut_object
 from .graph3d import GraphConfig, scene_graph
 from .protocol import SegmenterView
 
@@ -70,9 +71,11 @@ class BuiltinSegmenter:
     name = "builtin"
     answers_from_memory = True  # drone views: the remembered region where it is visible
 
-    def __init__(self, config: BuiltinConfig | None = None, graph_config: GraphConfig | None = None, *, backend="auto"):
+    def __init__(self, config: BuiltinConfig | None = None, graph_config: GraphConfig | None = None,
+                 cut_config: CutConfig | None = None, *, backend="auto"):
         self.cfg = config or BuiltinConfig()
         self.graph_cfg = graph_config or GraphConfig()
+        self.cut_cfg = cut_config or CutConfig()
         self.backend = backend
         self.view: SegmenterView | None = None
         self.memory: BuiltinMemory | None = None
@@ -128,14 +131,18 @@ class BuiltinSegmenter:
         pts = np.zeros((0, 2)) if points is None else np.asarray(points, dtype=np.float64).reshape(-1, 2)
         labs = np.ones(len(pts), np.int64) if labels is None else np.asarray(labels).reshape(-1)
         graph = scene_graph(v.scene, self.graph_cfg)
-        allowed = self._allowed(graph, self._ids_at(pts[labs == 0]))
-        pos = self._ids_at(pts[labs == 1])
+        allowed = self._allowed(graph)
+        negatives = [self._click_nodes(graph, pt, allowed) for pt in pts[labs == 0]]
+        clicks = [self._click_nodes(graph, pt, allowed) for pt in pts[labs == 1]]
+        # The first positive click anchors the region and its support; later ones correct it.
+        pos = self._ids_at(pts[labs == 1][:1])
         if len(pos):
             seed_sets = [pos]
         elif box is not None:
             seed_sets = self._box_seeds(np.asarray(box, dtype=np.float64))
         else:
             seed_sets = []
+        excluded = None if box is None else self._outside_box(graph, np.asarray(box, dtype=np.float64))
         if not seed_sets:
             return np.zeros((1, h, w), dtype=bool), np.zeros(1)
         # Per view, not per seed set: the up axis, and which nodes this view shows (orients normals).
@@ -150,7 +157,7 @@ class BuiltinSegmenter:
             seeds, within = self._seeds(graph, ids, allowed)
             if not len(seeds) or any(o[seeds].all() for o in objects):
                 continue  # a box's grid point on an object already found inside the box
-            found = self._candidates(graph, seeds, within, up, shown)
+            found = self._candidates(graph, seeds, within, up, shown, clicks or [seeds], negatives, excluded)
             if box is None or self._inside_box(graph.nodes[found[0]], box):
                 objects.append(found[0])
             regions.extend(found)
@@ -193,16 +200,34 @@ class BuiltinSegmenter:
         mx, my = 0.1 * (x1 - x0), 0.1 * (y1 - y0)
         return xs.min() >= x0 - mx and xs.max() < x1 + mx and ys.min() >= y0 - my and ys.max() < y1 + my
 
-    def _allowed(self, graph, negative_ids: np.ndarray) -> np.ndarray:
-        """``[G]`` bool: the nodes a region may hold: those rendered in this view, less those under
-        negative clicks."""
+    def _allowed(self, graph) -> np.ndarray:
+        """``[G]`` bool: the nodes a region may hold: those rendered in this view."""
         v = self.view
         allowed = np.ones(graph.n_nodes, dtype=bool)
         if v.subset is not None:
             allowed[:] = False
             allowed[graph.to_local(v.subset)] = True
-        allowed[graph.to_local(negative_ids)] = False
         return allowed
+
+    def _click_nodes(self, graph, uv: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+        """Node ids one click ``uv`` ``[2]`` points at: the nodes under it and the ``seed_neighbours``
+        nearest their centre (the splat under a pixel may be a faint one that is no node)."""
+        ids = self._ids_at(np.asarray(uv, dtype=np.float64)[None])
+        if not len(ids):
+            return np.zeros(0, np.int64)
+        near = graph.nearest(np.median(self.view.scene.means[ids], axis=0), self.cfg.seed_neighbours)
+        nodes = np.union1d(graph.to_local(ids), near)
+        return nodes[allowed[nodes]]
+
+    def _outside_box(self, graph, box: np.ndarray) -> np.ndarray:
+        """``[G]`` bool: the nodes whose centres project outside ``box`` grown by a tenth (a hand-drawn box
+        is loose by about that; a silhouette's splat centres lie inside it), or lie behind the camera."""
+        uv, z = self.view.camera.project(graph.points)
+        x0, y0, x1, y1 = box
+        mx, my = 0.1 * (x1 - x0), 0.1 * (y1 - y0)
+        x0, y0, x1, y1 = x0 - mx, y0 - my, x1 + mx, y1 + my
+        with np.errstate(invalid="ignore"):
+            return ~((z > 0) & (uv[:, 0] >= x0) & (uv[:, 0] <= x1) & (uv[:, 1] >= y0) & (uv[:, 1] <= y1))
 
     def _seeds(self, graph, ids: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Node ids to grow from: the nodes under the prompt and the ``seed_neighbours`` nodes nearest
@@ -221,19 +246,35 @@ class BuiltinSegmenter:
         within = allowed & (((graph.points - centre.astype(np.float32)) ** 2).sum(1) <= r * r)
         return seeds, within
 
-    def _candidates(self, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray, shown: np.ndarray) -> list[np.ndarray]:
+    def _candidates(self, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray, shown: np.ndarray,
+                    positives: list[np.ndarray], negatives: list[np.ndarray], excluded: np.ndarray | None) -> list[np.ndarray]:
         """``[G]`` bool regions for one seed set grown ``within`` (``[G]`` bool), the object first: the
-        connected region above its support (along ``up`` ``[3]``), less a touching peer (of another colour,
-        or across a concave crease; normals oriented by the nodes ``shown`` ``[G]`` bool in this view);
-        then that region before the peer was cut off, the region with its support, and a finer colour
-        region of the object."""
+        cut of the seeds' connected region (``cut.cut_object``: the ``positives`` and ``negatives`` node
+        sets, one per click, the support face below along ``up`` ``[3]``, the nodes a box leaves out
+        ``excluded``; normals oriented by the nodes ``shown`` ``[G]`` bool in this view), on the object's
+        side of the support less, for a first prompt, a touching peer (``graph3d.peer_split`` /
+        ``crease_split``); then the region above the support, the region with its support, and a finer
+        colour region."""
         whole = graph3d.grow(graph, seeds, within)
         above, support = graph3d.support_cut(graph, whole, seeds, up)
-        links = graph3d.object_links(graph, above, self.view.camera.position, shown)
-        obj = graph3d.peer_split(graph, above, seeds, links)
-        if obj is None:
-            obj = graph3d.crease_split(graph, above, seeds, links)
-        out = [above] if obj is None else [obj, above]
+        eye = self.view.camera.position
+        bound = above
+        if len(positives) <= 1 and not negatives:
+            # A first prompt: a touching peer (same colour across a crease, or another colour cut off
+            # along one) is left out; the walk stays above the support. A correction is the user's
+            # word instead, and may reach below it.
+            links = graph3d.object_links(graph, above, eye, shown)
+            peer = graph3d.peer_split(graph, above, seeds, links)
+            if peer is None:
+                peer = graph3d.crease_split(graph, above, seeds, links)
+            if peer is not None:
+                bound = peer
+                links = links.within(peer)  # the peer is cut off where it touches
+        else:
+            links = graph3d.object_links(graph, whole, eye, shown)
+        obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg)
+        out = [obj] if obj.any() else []
+        out.append(above)
         if support is not None:
             out.append(whole)
         finer = graph3d.grow(graph, seeds, out[0], self.cfg.finer_tol)

@@ -10,6 +10,8 @@ so a link never bridges a gap wider than the splats around it are spaced. Over i
   found as a horizontal face below the seeds, and the region above it. A face shows as a height slab
   whose splats cover many more grid cells than the object's slabs above it (a face fills its area, a wall
   only outlines it), most of them flat splats facing up;
+* ``link_turns``: how the splats' normals fold along each link (concave where two surfaces meet, as
+  where two objects touch): a term of the cut (``cut.py``);
 * ``peer_split``: a colour region of the object cut from the rest along a concave crease: a touching
   object of another colour;
 * ``crease_split``: the seeds' side of a concave crease (LCCP-style local convexity): a touching object of
@@ -39,8 +41,9 @@ class GraphConfig:
         link_factor: a link is kept when shorter than this x the smaller local spacing of its two ends
             (3: neighbours on one surface, not across a gap).
         min_opacity: Gaussians below it are not nodes (floaters, haze).
-        slab_factor: height slabs and grid cells of the support search are this x the local spacing at
-            the seeds (2.5: a face's splats fill neighbouring cells without gaps).
+        slab_factor: height slabs and grid cells of the support search are this x the local spacing
+            (the finer of the seeds' and the region's median; 2.5: a face's splats fill neighbouring cells
+            without gaps).
         face_ratio: a support face covers at least this x the median cells of the object's slabs above it
             (a face fills its area, a wall only outlines it; 3 leaves an object's own narrow ledges).
         face_min_cells: and at least this many cells (4 x 4: a face is wider than a thin object).
@@ -231,7 +234,7 @@ def splat_normals(quats: np.ndarray, log_scales: np.ndarray, flat_ratio: float) 
     return normals, ls[:, 0] < ls[:, 1] + math.log(flat_ratio)
 
 
-def concave_links(
+def link_turns(
     points: np.ndarray,
     normals: np.ndarray,
     flat: np.ndarray,
@@ -239,17 +242,17 @@ def concave_links(
     dst: np.ndarray,
     eye: np.ndarray,
     visible: np.ndarray,
-    crease: float = 0.5,
     smooth_deg: float = 30.0,
 ) -> np.ndarray:
-    """``[E]`` bool: links ``src``/``dst`` ``[E]`` between flat splats (``points``, ``normals`` ``[G, 3]``,
-    ``flat`` ``[G]``) that cross a concave crease.
+    """``[E]`` float: how much the oriented normals of links ``src``/``dst`` ``[E]`` between flat splats
+    (``points``, ``normals`` ``[G, 3]``, ``flat`` ``[G]``) turn towards each other along the link
+    (negative at a concave crease; 0 where either splat is not flat).
 
     Normals are oriented per smooth surface (a connected set of splats whose links stay in both tangent
     planes): away from that surface's centroid where it is curved enough to tell (a can's side, a ball);
     a flat one towards ``eye`` ``[3]`` (the prompt camera, which sees the outside) when any of its splats
-    is ``visible`` ``[G]`` bool there, else away from the splats it borders. A link is concave when the
-    oriented normals turn towards each other along it: ``(n_a - n_b) . unit(p_a - p_b) < -crease``."""
+    is ``visible`` ``[G]`` bool there, else away from the splats it borders. The turn is
+    ``(n_a - n_b) . unit(p_a - p_b)``: about -1.4 at a right-angle concave fold, positive at a convex one."""
     dims = check_shape(points, ["G", 3], "points")
     check_shape(normals, ["G", 3], "normals", dims)
     from scipy.sparse import coo_matrix
@@ -288,7 +291,7 @@ def concave_links(
     side = np.where(bent[comp] > 0.2, along, facing)
     oriented = normals * np.where(side < 0, -1.0, 1.0)[:, None].astype(np.float32)
     turn = ((oriented[src] - oriented[dst]) * d).sum(1)
-    return both & (turn < -crease)
+    return np.where(both, turn, 0.0)
 
 
 # -- growing ---------------------------------------------------------------------------------------------
@@ -385,12 +388,13 @@ class Support:
 def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: float = 60.0) -> np.ndarray:
     """``[3]`` the densest direction of the flat splats' normals (``[M, 3]``, ``flat`` ``[M]``) within
     ``start_deg`` of the rough ``up`` ``[3]``, sign-aligned with it: a support face's own normal, when
-    the given up is a camera's (tilted by its pitch). ``up`` itself when too few splats qualify.
+    the given up is a camera's (tilted by its pitch). ``up`` itself when too few splats qualify or they
+    form no cluster there.
 
     Mean shift on the sphere with a window narrowing from ``start_deg`` to 3 degrees: it settles on the
     tightest cluster near the start (a face's splats agree to a few degrees; an object's upward normals
     spread)."""
-    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    start = up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
     normals = normals[flat][:: max(1, int(flat.sum()) // _MAX_SAMPLES)]  # an even sample is as good
     cone = start_deg
     while cone >= 3.0:
@@ -400,8 +404,12 @@ def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: 
             break
         m = (normals[sel] * np.sign(dots[sel])[:, None]).sum(0)
         up = m / max(np.linalg.norm(m), 1e-12)
-        cone *= 0.75
-    return up
+        cone *= 0.9  # narrowing slowly, each window settles before the next: starts from any side agree
+    # A face is a cluster: at least twice as many normals within the last window as normals spread
+    # evenly over the sphere would put there (measured: 3.5-15x on the statue and seal captures, 0.2x
+    # on grass blades and leaves, which have no such direction).
+    near = float(np.mean(np.abs(normals @ up) > math.cos(math.radians(cone)))) if len(normals) else 0.0
+    return up if near >= 2.0 * (1.0 - math.cos(math.radians(cone))) else start
 
 
 def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray, cell: float) -> Support | None:
@@ -423,7 +431,11 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     cfg = graph.config
     direction = refine_up(graph.normals[ids], graph.flat[ids], up)
     axis = np.median(graph.points[seeds].astype(np.float64), axis=0)
-    found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell)
+    # The slab grid's phase is arbitrary, and a face straddling two slabs of one grid may fail the
+    # tests: a face found on either of two grids half a slab apart is a face.
+    found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.0)
+    if found is None:
+        found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.5)
     if found is None:
         return None
     face, reach = found
@@ -498,15 +510,21 @@ def _sweep_kernel():
 
 
 def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.ndarray, up: np.ndarray,
-               cell: float) -> tuple[np.ndarray, float] | None:
+               cell: float, phase: float = 0.0) -> tuple[np.ndarray, float] | None:
     """Node ids of the upward-facing flat splats in (and beside) the first face slab below the seeds
-    along ``up`` among the region's nodes ``ids``, and the object's reach above it (the farthest its
+    along ``up`` among the region's nodes ``ids`` (slabs of ``cell`` on a grid from the region's top,
+    shifted up by ``phase`` x ``cell``), and the object's reach above it (the farthest its
     cross-sections spread from the vertical through ``axis`` ``[3]``, the seeds' centre); None when there
     is no face (see ``find_support``)."""
     cfg = graph.config
     p = graph.points[ids].astype(np.float64)
-    seed_h = float(np.median(graph.points[seeds].astype(np.float64) @ up))
-    slab_of = np.floor((seed_h - p @ up) / cell).astype(np.int64)  # slab 0 holds the seed; they count down
+    h = p @ up
+    top = float(h.max()) + phase * cell
+    # Slabs lie on a grid from the region's top, so that clicks at any height on one object sweep the
+    # same slabs; slab 0 holds the seeds' median height, and they count down.
+    seed_slab = math.floor((top - float(np.median(graph.points[seeds].astype(np.float64) @ up))) / cell)
+    slab_of = np.floor((top - h) / cell).astype(np.int64) - seed_slab
+    seed_h = top - seed_slab * cell
     n_slabs = int(slab_of.max()) + 1
     if n_slabs < 2:
         return None
@@ -603,8 +621,12 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     and None when no face is found."""
     check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
-    near = graph.nearest(np.median(graph.points[seeds], axis=0), 64)
-    cell = graph.config.slab_factor * float(np.median(graph.spacing[near]))
+    # Cells resolve both the object and what it stands on: the finer of the median spacing around the
+    # seeds (over a thousand nodes, a few percent of a captured object, so that clicks anywhere on it
+    # agree) and over the whole region.
+    near = graph.nearest(np.median(graph.points[seeds], axis=0), 1024)
+    spacing = min(float(np.median(graph.spacing[near])), float(np.median(graph.spacing[ids])))
+    cell = graph.config.slab_factor * spacing
     sup = find_support(graph, region, seeds, up, cell)
     if sup is None:
         return region, None
@@ -616,14 +638,22 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
 
 @dataclass(eq=False)
 class ObjectLinks:
-    """The links inside an object region, each once, with their concave creases (see
+    """The links inside an object region, each once, with how their normals turn (see
     ``object_links``): ``ids`` ``[M]`` its node ids, ``src``/``dst`` ``[E]`` local ends (into ``ids``),
-    ``concave`` ``[E]`` bool."""
+    ``turn`` ``[E]`` float (negative at a concave crease), ``concave`` ``[E]`` bool (beyond ``crease``)."""
 
     ids: np.ndarray
     src: np.ndarray
     dst: np.ndarray
+    turn: np.ndarray
     concave: np.ndarray
+
+    def within(self, part: np.ndarray) -> "ObjectLinks":
+        """The links among the nodes of ``part`` (``[G]`` bool, inside the region), each once."""
+        keep = part[self.ids]
+        loc = np.cumsum(keep) - 1
+        on = keep[self.src] & keep[self.dst]
+        return ObjectLinks(self.ids[keep], loc[self.src[on]], loc[self.dst[on]], self.turn[on], self.concave[on])
 
     def to_local(self, nodes: np.ndarray) -> np.ndarray:
         """Local ids (into ``ids``, which is sorted) of the ``nodes`` that are in the region."""
@@ -633,8 +663,8 @@ class ObjectLinks:
 
 
 def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: np.ndarray) -> ObjectLinks:
-    """The links inside ``obj`` (``[G]`` bool) and their concave creases, normals oriented towards
-    ``eye`` ``[3]`` where ``visible`` (``[G]`` bool, see ``concave_links``)."""
+    """The links inside ``obj`` (``[G]`` bool) and how they turn, normals oriented towards ``eye``
+    ``[3]`` where ``visible`` (``[G]`` bool, see ``link_turns``)."""
     cfg = graph.config
     ids = np.flatnonzero(obj)
     loc = np.full(graph.n_nodes, -1, np.int64)
@@ -643,11 +673,10 @@ def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: n
     keep = obj[nbrs] & (own < nbrs)
     src, dst = loc[own[keep]], loc[nbrs[keep]]
     if len(src):
-        concave = concave_links(graph.points[ids], graph.normals[ids], graph.flat[ids], src, dst, eye, visible[ids],
-                                cfg.crease, cfg.smooth_deg)
+        turn = link_turns(graph.points[ids], graph.normals[ids], graph.flat[ids], src, dst, eye, visible[ids], cfg.smooth_deg)
     else:
-        concave = np.zeros(0, dtype=bool)
-    return ObjectLinks(ids, src, dst, concave)
+        turn = np.zeros(0)
+    return ObjectLinks(ids, src, dst, turn, turn < -cfg.crease)
 
 
 def peer_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: ObjectLinks) -> np.ndarray | None:

@@ -1,0 +1,232 @@
+"""One cut for every prompt: the object as a labelling of the scene graph (``graph3d``).
+
+Every prompt pulls nodes to one of two labels at once:
+
+* to the object: the Gaussians under positive clicks (and under the chosen point of a box), each with its
+  *core*, the nodes it reaches over strong links (similar colour, away from a crease), split between
+  clicks by geodesic distance;
+* to the background: the Gaussians under negative clicks and the nodes a box leaves out.
+
+The support face the object rests on bounds the labelling, as the view's reach does: what lies below it
+takes no part (a later positive click may claim a part there). A pull from the support or the far
+boundary was tried and dropped: a click's core on a creased, shaded object (a white statue's drapery) is
+a few nodes, and a walk against a large background set shrinks the object to them. Each link conducts by how likely its two Gaussians are one object
+(``link_weights``): colour likeness, and a concave crease (two surfaces folding towards each other, as
+where objects touch) conducts little. The rest is labelled by a random walk (Grady 2006): a node's
+probability of reaching an object node before a background one, the harmonic function of the weighted
+graph Laplacian with the pulled nodes fixed; the object is what holds above one half and links to the
+positives.
+
+A correction runs a second walk inside that object between the clicks alone, positive and negative, as
+sets of equal size: the split falls where the object conducts least between them (a walk from a whole
+core against one negative pixel would only nibble around the pixel; a negative core would leak along one
+colour), so the part under a negative click goes, with whatever holds to it better than to the positives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..checks import check_shape
+
+
+@dataclass(frozen=True)
+class CutConfig:
+    """Constants of the cut.
+
+    Attributes:
+        color_sigma: colour difference (Euclidean RGB in [0, 1]) at which a link conducts exp(-1/2) as well
+            as between identical colours (0.1: a tenth of the colour range, the spread of one material's
+            splats under baked lighting).
+        crease_gain: a link's conductance falls by exp(-crease_gain x fold), fold being how much the
+            oriented normals turn towards each other along it (0 flat or convex, about 1 at a right-angle
+            concave fold; 3: such a fold conducts 5% of a smooth link).
+        core_weight: links conducting at least this share of a perfect one carry a click's core (0.5:
+            colour within about 1.2 sigma, no crease).
+        core_band: cores keep this many links away from a crease (``GraphConfig.crease``).
+        min_weight: no link conducts less than this share of a perfect one (1e-3: three colour
+            sigmas and a fold; a floor keeps the linear system well conditioned, and a thousandth of a
+            link still weighs less than any contact between objects).
+        tol: relative residual at which the linear solve stops (probabilities to about 1e-4).
+    """
+
+    color_sigma: float = 0.2
+    crease_gain: float = 3.0
+    core_weight: float = 0.5
+    core_band: int = 1
+    min_weight: float = 1e-3
+    tol: float = 1e-5
+
+
+def link_weights(colors: np.ndarray, fold: np.ndarray, src: np.ndarray, dst: np.ndarray, config: CutConfig) -> np.ndarray:
+    """``[E]`` float64 conductances in (0, 1] of links ``src``/``dst`` ``[E]`` between nodes of colours
+    ``colors`` ``[M, 3]``, ``fold`` ``[E]`` >= 0 their concave fold (see ``CutConfig``)."""
+    check_shape(colors, ["M", 3], "colors")
+    d2 = ((colors[src].astype(np.float64) - colors[dst]) ** 2).sum(1)
+    w = np.exp(-0.5 * d2 / config.color_sigma**2 - config.crease_gain * np.asarray(fold, dtype=np.float64))
+    return np.maximum(w, config.min_weight)
+
+
+def cores(n: int, src: np.ndarray, dst: np.ndarray, length: np.ndarray, strong: np.ndarray,
+          seeds: list[np.ndarray]) -> list[np.ndarray]:
+    """``[n]`` bool per seed set of ``seeds`` (local node ids): the nodes it reaches over the ``strong``
+    ``[E]`` links (of ``length`` ``[E]``) nearer to it than to any other set (a geodesic Voronoi split:
+    where a positive and a negative click reach one surface, each keeps its own side)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    owner = np.full(n, -1, np.int64)
+    starts = [np.unique(s) for s in seeds]
+    flat = np.concatenate(starts) if starts else np.zeros(0, np.int64)
+    if len(flat):
+        # Zero-length links would read as missing in a sparse matrix.
+        ln = np.maximum(np.asarray(length, dtype=np.float64)[strong], 1e-12)
+        adj = coo_matrix((ln, (src[strong], dst[strong])), shape=(n, n)).tocsr()
+        dist, _, source = dijkstra(adj, directed=False, indices=flat, min_only=True, return_predecessors=True)
+        of_seed = np.full(n, -1, np.int64)
+        of_seed[flat] = np.repeat(np.arange(len(starts)), [len(s) for s in starts])
+        reached = np.isfinite(dist)
+        owner[reached] = of_seed[source[reached]]
+    out = []
+    for k, s in enumerate(starts):
+        own = owner == k
+        own[s] = True
+        out.append(own)
+    return out
+
+
+def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg: np.ndarray, bg: np.ndarray,
+                tol: float = 1e-5) -> np.ndarray:
+    """``[n]`` float64: the probability that a random walk from each node, stepping along links
+    ``src``/``dst`` ``[E]`` in proportion to ``weight`` ``[E]``, reaches a ``fg`` node (``[n]`` bool, 1)
+    before a ``bg`` one (0). Nodes cut off from both get 0.
+
+    The harmonic function: L_uu x_u = -L_uf x_f over the free nodes u, solved by conjugate gradients
+    with a Jacobi preconditioner from the 0/1 guess of the nearest fixed label."""
+    from scipy.sparse import coo_matrix, diags
+    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse.linalg import cg
+
+    fixed = fg | bg
+    p = np.where(fg, 1.0, 0.0)
+    free = np.flatnonzero(~fixed)
+    if not len(free) or not fg.any():
+        return p
+    w = np.asarray(weight, dtype=np.float64)
+    a = coo_matrix((np.concatenate([w, w]), (np.concatenate([src, dst]), np.concatenate([dst, src]))), shape=(n, n)).tocsr()
+    # Free nodes with no path to a fixed one have no defined probability: they stay 0.
+    _, comp = connected_components(a, directed=False)
+    anchored = np.zeros(comp.max() + 1, dtype=bool)
+    anchored[comp[fixed]] = True
+    free = free[anchored[comp[free]]]
+    if not len(free):
+        return p
+    if not bg.any():  # nothing pulls the other way: whatever the object reaches is the object
+        p[free] = 1.0
+        return p
+    degree = np.asarray(a.sum(1)).ravel()
+    a_uu = a[free][:, free]
+    rhs = a[free] @ p  # sum of weights to object nodes (background ones carry 0)
+    lap = (diags(degree[free]) - a_uu).tocsr()
+    import pyamg
+
+    # Classical (Ruge-Stuben) AMG as the preconditioner: a handful of steps where Jacobi needs
+    # hundreds; its setup costs less than smoothed aggregation's on these graphs.
+    ml = pyamg.ruge_stuben_solver(lap)
+    x0 = np.clip(rhs / np.maximum(degree[free], 1e-300), 0.0, 1.0)
+    x, _ = cg(lap, rhs, x0=x0, rtol=tol, maxiter=200, M=ml.aspreconditioner(cycle="V"))
+    p[free] = np.clip(x, 0.0, 1.0)
+    return p
+
+
+def _reached(n: int, src: np.ndarray, dst: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """``[n]`` bool: the nodes linked (``src``/``dst``) to a ``start`` (``[n]`` bool) node."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    _, comp = connected_components(coo_matrix((np.ones(len(src), np.int8), (src, dst)), shape=(n, n)), directed=False)
+    return np.isin(comp, np.unique(comp[start]))
+
+
+def fold_of(turn: np.ndarray) -> np.ndarray:
+    """``[E]`` concave fold >= 0 from the normals' turn along each link (negative: towards each other)."""
+    return np.maximum(-np.asarray(turn, dtype=np.float64), 0.0)
+
+
+def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], negatives: list[np.ndarray],
+               excluded: np.ndarray | None = None, config: CutConfig | None = None) -> np.ndarray:
+    """``[G]`` bool: the object in a region (the seeds' connected region, its ``links``:
+    ``graph3d.ObjectLinks``), labelled by random walks (see the module docstring).
+
+    ``above`` ``[G]`` bool: the object's side of the region: above the support face, less a touching
+    peer (the rest takes no part, except what a later positive click reaches); ``positives`` /
+    ``negatives``: node-id arrays, one per click; ``excluded`` ``[G]`` bool: nodes a box leaves out."""
+    cfg = config or CutConfig()
+    g = graph.n_nodes
+    check_shape(above, [g], "above")
+    ids, src, dst = links.ids, links.src, links.dst
+    m = len(ids)
+    weight = link_weights(graph.colors[ids], fold_of(links.turn), src, dst, cfg)
+    loc = np.full(g, -1, np.int64)
+    loc[ids] = np.arange(m)
+    pos = [loc[s][loc[s] >= 0] for s in positives]
+    neg = [loc[s][loc[s] >= 0] for s in negatives]
+    up_side = above[ids]
+    # A core stops short of a crease: a band ``core_band`` links wide around the concave links (where
+    # two objects touch, a few links along the contact look smooth: their normals are noisy there).
+    band = np.zeros(m, dtype=bool)
+    if cfg.core_band > 0:
+        band[src[links.concave]] = band[dst[links.concave]] = True
+    for _ in range(cfg.core_band - 1):
+        ring = band[src] | band[dst]
+        band[src[ring]] = band[dst[ring]] = True
+    strong = (weight >= cfg.core_weight) & ~band[src] & ~band[dst]
+    length = np.linalg.norm(graph.points[ids[src]] - graph.points[ids[dst]], axis=1)
+    # Each positive click pulls its core: what its strong links reach, split with the other clicks'
+    # cores by geodesic distance; the first click's stays above the support (a later one may add a
+    # part below it: the user says so).
+    kept = cores(m, src, dst, length, strong & up_side[src] & up_side[dst], pos[:1])
+    if len(pos) > 1:
+        later = cores(m, src, dst, length, strong, pos)[1:]
+        kept = [kept[0] & ~np.any(later, axis=0)] + later
+    fg = np.any(kept, axis=0) if pos else np.zeros(m, dtype=bool)
+    hard_bg = np.zeros(m, dtype=bool)
+    for s in neg:
+        hard_bg[s] = True
+    if excluded is not None:
+        hard_bg |= excluded[ids]
+    fg &= ~hard_bg
+    # The support face bounds the walk (what lies below it, or beyond a peer split off, takes no part)
+    # unless a click took a part there.
+    walk = up_side | fg | hard_bg
+    on = walk[src] & walk[dst]
+    bg = hard_bg
+    p = random_walk(m, src[on], dst[on], weight[on], fg, bg, cfg.tol)
+    obj = _keep_reached(m, src, dst, walk & (p > 0.5), fg)
+    if neg:
+        # A correction within the object: the clicks alone, positive and negative, as equal small
+        # sets, so that the split falls where the object conducts least between them (not nearest the
+        # smaller set), and the part under a negative click goes with whatever holds to it.
+        click_fg, click_bg = np.zeros(m, dtype=bool), np.zeros(m, dtype=bool)
+        for s in pos:
+            click_fg[s] = True
+        for s in neg:
+            click_bg[s] = True
+        within = obj | click_bg
+        inner = within[src] & within[dst]
+        click_fg &= obj
+        p = random_walk(m, src[inner], dst[inner], weight[inner], click_fg, click_bg, cfg.tol)
+        obj = _keep_reached(m, src, dst, obj & (p > 0.5), click_fg)
+    out = np.zeros(g, dtype=bool)
+    out[ids[obj]] = True
+    return out
+
+
+def _keep_reached(n: int, src: np.ndarray, dst: np.ndarray, obj: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """``[n]`` bool: the nodes of ``obj`` linked to a ``start`` node through ``obj`` nodes."""
+    inner = obj[src] & obj[dst]
+    return obj & _reached(n, src[inner], dst[inner], start & obj) if (start & obj).any() else np.zeros(n, dtype=bool)
+
+__all__ = ["CutConfig", "cores", "cut_object", "fold_of", "link_weights", "random_walk"]

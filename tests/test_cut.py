@@ -1,0 +1,59 @@
+"""The one cut (``sago_core.segmenters.cut``): its pure pieces on small graphs, and corrections on a
+generated scene (a negative click removes a touching part, a positive one adds it back)."""
+
+import numpy as np
+import pytest
+
+from sago_core.segmenters.cut import CutConfig, cores, fold_of, link_weights, random_walk
+
+
+def _chain(n):
+    src = np.arange(n - 1)
+    return src, src + 1
+
+
+def test_random_walk_is_harmonic_on_a_chain_and_splits_at_the_weak_link():
+    src, dst = _chain(5)
+    fg = np.array([True, False, False, False, False])
+    bg = np.array([False, False, False, False, True])
+    p = random_walk(5, src, dst, np.ones(4), fg, bg)
+    assert np.allclose(p, [1.0, 0.75, 0.5, 0.25, 0.0], atol=1e-4)
+    # A weak link (a crease) between nodes 1 and 2: the probability drops across it, not evenly.
+    p = random_walk(5, src, dst, np.array([1.0, 0.01, 1.0, 1.0]), fg, bg)
+    assert p[1] > 0.95 and p[2] < 0.05
+
+
+def test_random_walk_without_background_takes_what_the_object_reaches_and_leaves_the_rest():
+    src, dst = np.array([0, 1, 3]), np.array([1, 2, 4])  # 0-1-2 and 3-4 apart
+    fg = np.array([True, False, False, False, False])
+    p = random_walk(5, src, dst, np.ones(3), fg, np.zeros(5, bool))
+    assert p.tolist() == [1.0, 1.0, 1.0, 0.0, 0.0]
+
+
+def test_cores_split_a_shared_surface_between_clicks_by_geodesic_distance():
+    src, dst = _chain(10)
+    length = np.ones(9)
+    strong = np.ones(9, bool)
+    strong[6] = False  # nodes 7..9 lie beyond a weak link
+    a, b = cores(10, src, dst, length, strong, [np.array([0]), np.array([5])])
+    assert np.flatnonzero(a).tolist() == [0, 1, 2] and np.flatnonzero(b).tolist() == [3, 4, 5, 6]
+    # A click alone takes all it reaches over strong links.
+    (only,) = cores(10, src, dst, length, strong, [np.array([0])])
+    assert np.flatnonzero(only).tolist() == list(range(7))
+
+
+def test_link_weights_fall_with_colour_difference_and_fold_and_keep_a_floor():
+    cfg = CutConfig()
+    colors = np.array([[0.5, 0.5, 0.5], [0.5, 0.5, 0.5], [0.5 + cfg.color_sigma, 0.5, 0.5], [1.0, 0.0, 0.0]])
+    src, dst = np.array([0, 0, 0, 0]), np.array([1, 2, 3, 1])
+    w = link_weights(colors, np.array([0.0, 0.0, 0.0, 1.0]), src, dst, cfg)
+    assert w[0] == pytest.approx(1.0)
+    assert w[1] == pytest.approx(np.exp(-0.5))  # one sigma of colour
+    assert w[2] == pytest.approx(cfg.min_weight)  # far colours: the floor
+    assert w[3] == pytest.approx(np.exp(-cfg.crease_gain))
+    assert fold_of(np.array([-1.0, 0.5])).tolist() == [1.0, 0.0]  # convex folds cost nothing
+
+
+def test_check_shape_reports_a_wrong_colour_array():
+    with pytest.raises(Exception, match="colors"):
+        link_weights(np.zeros((3, 4)), np.zeros(1), np.array([0]), np.array([1]), CutConfig())
