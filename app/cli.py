@@ -19,8 +19,8 @@ def register(sub) -> None:
     p.add_argument("--up", choices=sorted(UP_AXES), help="world up axis of SCENE (default: estimated from the ground plane, else -y)")
     p.add_argument("--max-splats", type=int, default=400_000, help="most Gaussians the browser draws, in all (default 400000; the least visible are left out of "
                    "its view only)")
-    p.add_argument("--software-splats", type=int, default=4000, help="most Gaussians drawn by a browser that renders WebGL in software "
-                   "(SwiftShader, llvmpipe), chosen for few fragments so that edits draw at once (default 4000; 0: as --max-splats)")
+    p.add_argument("--server-view", choices=("auto", "on", "off"), default="auto", help="the server renders each tab's view and streams it "
+                   "(auto: for browsers that render WebGL in software and scenes over --max-splats; a checkbox switches it per tab)")
     p.add_argument("--max-upload-mb", type=int, default=1024, help="largest scene file accepted from the browser")
     p.set_defaults(func=run)
 
@@ -60,7 +60,7 @@ def build_app(args: argparse.Namespace):
         host=args.host,
         port=args.port,
         max_splats=args.max_splats,
-        software_splats=getattr(args, "software_splats", 4000),
+        server_view=getattr(args, "server_view", "auto"),
         max_upload_mb=args.max_upload_mb,
         up=up,
         initial_view=view,

@@ -1,10 +1,19 @@
-"""Small images and colours for the live overlays (numpy only)."""
+"""The live overlays of a segmentation: small images and colours (numpy only, tested alone) and the
+mixin that draws them in a tab."""
 
 from __future__ import annotations
+
+import threading
+import time
+from typing import Any
 
 import numpy as np
 
 from sago_core.checks import check_shape
+from sago_core.plan.types import Step
+from sago_core.session import JobListener, SegmentJob, object_extent
+
+FADE_AFTER_S = 2.5  # after a run, the drone views shrink and pale, then hide
 
 ACCEPTED = (40, 200, 80)
 REJECTED = (220, 50, 50)
@@ -111,3 +120,177 @@ def distinct_masks(masks: np.ndarray, max_iou: float = 0.9) -> list[int]:
         if ok:
             keep.append(i)
     return keep or [0]
+
+
+class OverlayMixin:
+    """The live overlays of a tab's segmentation (part of ``SagoApp``): the panel's masks, the drone
+    views as frustums with their renders, the drones' paths, the shrinking candidate set, the progress
+    bars; they fade after a run. Every run names its nodes ``/sago/run<N>/...``, and a new prompt
+    removes the previous run's before it starts."""
+
+    def _listener(self, tab: Any) -> JobListener:
+        g, cid = tab.gui, tab.client.client_id
+
+        def current(job: SegmentJob) -> bool:
+            """A replaced job may still report its last view: only the tab's latest one draws."""
+            return self.session.client(cid).job is job
+
+        def on_masks(job: SegmentJob) -> None:
+            if current(job) and job.prompt_rgb is not None:
+                self._show_masks(tab, job)
+
+        def on_step(job: SegmentJob, step: Step) -> None:
+            if current(job):
+                self._draw_step(tab, job, step)
+
+        def on_done(job: SegmentJob) -> None:
+            if not current(job):
+                return
+            g["cancel"].disabled = True
+            self._remove_candidates(tab)
+            if job.status == "done":
+                accepted = sum(s.accepted for s in job.steps if s.drone != "prompt")
+                g["status"].content = (
+                    f"**{self.session.state.object(job.object_id).name}**: {len(job.result.selected):,} Gaussians, "
+                    f"{accepted} drone view(s) accepted of {len(job.steps) - 1}, {job.seconds:.2f} s."
+                )
+                tab.timings.append(("committed", time.perf_counter()))
+                self._select(tab, job.object_id)
+            elif job.status == "cancelled":
+                g["status"].content = "Cancelled."
+            else:
+                g["status"].content = f"Failed: {job.error}"
+                tab.client.add_notification("segmentation failed", job.error or "", color="red", auto_close_seconds=6.0)
+            if job.status != "cancelled":
+                self._fade_later(tab, tab.run)
+            if tab.hold is not None:  # a re-run's result is in: draw the scene as it is now
+                tab.hold = None
+                if tab.view is not None:
+                    tab.view.rerender()
+
+        return JobListener(on_masks=on_masks, on_step=on_step, on_done=on_done)
+
+    def _show_masks(self, tab: Any, job: SegmentJob) -> None:
+        """The prompt view's candidate masks, near-duplicates left out, the one in use framed and named."""
+        g = tab.gui
+        keep = distinct_masks(job.masks)
+        used = job.mask_index if job.mask_index is not None else 0
+        if used not in keep:
+            keep = sorted(set(keep) | {used})
+        tab.mask_choices = tuple(keep)
+        g["masks"].image = candidate_strip(job.prompt_rgb, job.masks[list(keep)], keep.index(used))
+        g["masks"].visible = True
+        g["pick"].options = tuple(str(i + 1) for i in range(len(keep)))
+        g["pick"].visible = len(keep) > 1
+        g["mask_used"].content = (
+            f"Using mask **{keep.index(used) + 1}** of {len(keep)} (framed in white)" + (f"; {len(job.masks) - len(keep)} near-duplicate(s) left out." if len(keep) < len(job.masks) else ".")
+        )
+        g["mask_used"].visible = True
+
+    def _remove_candidates(self, tab: Any) -> None:
+        if tab.candidates is not None:
+            tab.candidates.remove()
+        tab.candidates = None
+
+    def _clear_markers(self, tab: Any) -> None:
+        for handle in tab.markers:
+            handle.remove()
+        tab.markers.clear()
+
+    def _clear_overlays(self, tab: Any) -> None:
+        for handle in tab.overlays:
+            handle.remove()
+        tab.overlays.clear()
+        for handle in tab.path_nodes.values():
+            handle.remove()
+        tab.path_nodes.clear()
+        tab.paths.clear()
+        self._remove_candidates(tab)
+        tab.gui["cw"].value = tab.gui["ccw"].value = 0.0
+
+    def _clear_prompt_panel(self, tab: Any) -> None:
+        """Forgets the last prompt's masks and status (a new scene)."""
+        g = tab.gui
+        g["masks"].visible = g["pick"].visible = g["mask_used"].visible = False
+        g["status"].content, g["cancel"].disabled = "Click an object to cut it out.", True
+        tab.mask_choices = ()
+        self._clear_markers(tab)
+
+    def _show_views(self, tab: Any, show: bool) -> None:
+        for handle in tab.overlays + list(tab.path_nodes.values()):
+            handle.visible = show
+
+    def _fade_later(self, tab: Any, run: int) -> None:
+        """After a run, its drone views shrink and pale, then hide (the checkbox shows them again)."""
+
+        def fade() -> None:
+            time.sleep(FADE_AFTER_S)
+            for step in range(1, 5):
+                if tab.run != run or not tab.gui["views"].value or self._stopping.is_set():
+                    return
+                for handle in tab.overlays:
+                    handle.scale = float(handle.scale) * 0.8
+                    handle.color = tuple(int(c + (255 - c) * 0.35) for c in handle.color)
+                time.sleep(0.15)
+            if tab.run == run:
+                self._show_views(tab, False)
+                tab.gui["views"].value = False
+
+        threading.Thread(target=fade, name="sago-fade", daemon=True).start()
+
+    def _view_pose(self, tab: Any, position: np.ndarray) -> np.ndarray:
+        """Where a drone view at ``position`` is drawn: on its bearing from the object, close around it
+        (the drones really fly at the prompt camera's distance; drawn there they fill the screen)."""
+        d = np.asarray(position, np.float64) - tab.orbit_center
+        return tab.orbit_center + 2.2 * tab.orbit_radius * d / max(float(np.linalg.norm(d)), 1e-9)
+
+    def _draw_step(self, tab: Any, job: SegmentJob, step: Step) -> None:
+        scene, cam = tab.client.scene, step.camera
+        position, wxyz, fov = cam.to_viser()
+        if step.drone == "prompt":
+            cand = step.candidates if step.candidates is not None and len(step.candidates) else slice(None)
+            part = job.view.scene.subset(np.arange(job.view.scene.n)[cand])
+            tab.orbit_center = 0.5 * np.sum(np.percentile(part.means.astype(np.float64), [2.0, 98.0], axis=0), axis=0)
+            tab.orbit_radius = max(object_extent(part), 1e-3)
+            if step.mask is not None and step.thumbnail is not None:  # m_0 now; every candidate at the end
+                tab.gui["masks"].image = candidate_strip(step.thumbnail, step.mask[None], 0)
+                tab.gui["masks"].visible = True
+            tab.gui["views"].value = True  # a new run shows its views again
+            # The prompt view is the user's own (its masks are in the panel): drawn, it would only
+            # cover the object.
+            return self._draw_candidates(tab, job, step)
+        show_image = step.thumbnail is not None
+        show = bool(tab.gui["views"].value)
+        tab.overlays.append(
+            scene.add_camera_frustum(
+                f"/sago/run{tab.run}/views/{len(tab.overlays)}", fov=fov, aspect=cam.width / cam.height, scale=0.55 * tab.orbit_radius,
+                thickness=2.0, thickness_units="screen", color=accepted_color(step.accepted, step.drone),
+                image=step_thumbnail(step.thumbnail, step.mask, step.accepted) if show_image else None,
+                wxyz=wxyz, position=self._view_pose(tab, position), visible=show,
+            )
+        )
+        if step.accepted:
+            path = tab.paths.setdefault(step.drone, [self._view_pose(tab, job.camera.position)])
+            path.append(self._view_pose(tab, position))
+            old = tab.path_nodes.pop(step.drone, None)
+            if old is not None:
+                old.remove()
+            arc = orbit_arc(np.array(path), tab.orbit_center)
+            tab.path_nodes[step.drone] = scene.add_line_segments(
+                f"/sago/run{tab.run}/path_{step.drone}", np.stack([arc[:-1], arc[1:]], axis=1), DRONE_PATH[step.drone], thickness=3.0,
+                thickness_units="screen", visible=show,
+            )
+        if step.drone in ("cw", "ccw"):
+            tab.gui[step.drone].value = 100.0 * step.coverage
+        self._draw_candidates(tab, job, step)
+
+    def _draw_candidates(self, tab: Any, job: SegmentJob, step: Step) -> None:
+        if step.candidates is not None and len(step.candidates):
+            pts = job.view.scene.means[step.candidates]
+            if len(pts) > 20_000:  # enough to show the set's shape; keeps the websocket light
+                pts = pts[np.random.default_rng(0).choice(len(pts), 20_000, replace=False)]
+            self._remove_candidates(tab)
+            tab.candidates = tab.client.scene.add_point_cloud(
+                f"/sago/run{tab.run}/candidates", pts, (255, 200, 0), point_size=0.02 * tab.orbit_radius, point_shape="circle"
+            )
+        tab.gui["status"].content = f"Drone **{step.drone}** view {len(job.steps)}: {'accepted' if step.accepted else 'rejected'}, {step.n_candidates:,} candidates left."

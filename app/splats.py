@@ -154,17 +154,12 @@ def tinted(rgbs: np.ndarray, color: tuple[int, int, int], strength: float) -> np
     return ((1.0 - strength) * np.asarray(rgbs, np.float32) + strength * np.asarray(color, np.float32) / 255.0).astype(np.float32)
 
 
-def lite_score(scene: GaussianScene, max_footprint: float = np.inf) -> np.ndarray:
+def few_fragments_score(scene: GaussianScene) -> np.ndarray:
     """``[N]`` how much each Gaussian is worth drawing when every fragment costs (software WebGL):
     log(opacity x sqrt(footprint)), between :func:`importance` (coverage per Gaussian, which favours
-    large splats) and opacity (coverage per fragment); -inf for Gaussians whose footprint (geometric
-    mean of the two largest standard deviations) exceeds ``max_footprint``. On the seal capture the
-    0.4 % of Gaussians wider than 2 % of the scene hold half of the fragments an importance-chosen
-    subset draws: a few screen-sized, faint splats."""
+    large faint splats) and opacity (coverage per fragment)."""
     ls = np.sort(scene.log_scales, axis=1)
-    foot = 0.5 * (ls[:, 1] + ls[:, 2])
-    score = np.log(np.maximum(scene.opacities, 1e-12)) + foot
-    return np.where(foot > np.log(max_footprint), -np.inf, score)
+    return np.log(np.maximum(scene.opacities, 1e-12)) + 0.5 * (ls[:, 1] + ls[:, 2])
 
 
 SOFTWARE_RENDERERS = ("swiftshader", "llvmpipe", "softpipe", "software")  # as viser's own check

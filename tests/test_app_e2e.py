@@ -298,10 +298,11 @@ def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
     # The cancelled run still offers its prompt-view candidates: pick the second one.
     assert len(job.masks) >= 2
     slow.delay = 0.0
+    chosen = tab_state.mask_choices[1]  # the second mask offered (near-duplicates are left out)
     page.get_by_role("button", name="2", exact=True).click()
     again = finished_job(app, client, previous=job)
-    assert again.status == "done" and again.mask_index == 1, again.error
-    np.testing.assert_array_equal(again.masks[1], job.masks[1])
+    assert again.status == "done" and again.mask_index == chosen, again.error
+    np.testing.assert_array_equal(again.masks[chosen], job.masks[chosen])
 
 
 def test_two_tabs_click_at_once(app, tab, browser, demo):
@@ -342,6 +343,7 @@ def test_upload_bad_file_keeps_scene_good_file_replaces_it(app, tab, demo, tmp_p
     upload.set_input_files(str(good))
     wait_for(lambda: app.session.state.scene_version == version + 1, 60, "the upload to load")
     assert app.session.pool.n == len(range(0, demo.scene.n, 4))
-    # The count this tab is shown: every Gaussian, or its light view's share under software WebGL.
-    shown = lambda: app._shown["light" if app._tabs[client.client_id].lite else "full"]  # noqa: E731
-    wait_for(lambda: shown()[1] == app.session.pool.n and page.get_by_text(f"{shown()[0]:,} of {app.session.pool.n:,}", exact=False).count() > 0, 30, "the new count")
+    # The count this tab is shown: every Gaussian (the server-rendered view) or the splat view's share.
+    n = app.session.pool.n
+    text = lambda: f"all {n:,} Gaussians" if app._tabs[client.client_id].server_view else f"{app._shown['full'][0]:,} of {n:,}"  # noqa: E731
+    wait_for(lambda: app._shown["full"][1] == n and page.get_by_text(text(), exact=False).count() > 0, 30, "the new count")

@@ -25,6 +25,13 @@ def register(sub) -> None:
     _register_render(bench_sub)
     _register_segmenter(bench_sub)
     _register_segment(bench_sub)
+    _register_app(bench_sub)
+
+
+def _register_app(bench_sub) -> None:
+    from app.bench import register  # the browser benchmark lives with the app it drives
+
+    register(bench_sub)
 
 
 # -- bench render ------------------------------------------------------------------------------------------

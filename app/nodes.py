@@ -1,0 +1,334 @@
+"""The scene's nodes in each tab: the background chunks and the objects' splat nodes, and the selected
+object's transform gizmo.
+
+A tab in the splat view (a GPU browser, a scene within ``--max-splats``) draws the scene itself: the
+background split by a fixed spatial grid into client-scope nodes ``/scene/<chunk>`` (an edit re-sends
+only the chunks whose Gaussians changed; the buffers are built once and shared by every such tab) and one
+node per object ``/objects/<id>`` at its pose with its splats below. A tab in the server-rendered view
+(``render_view.py``) draws none of that: its only splats are the selected object's, below its gizmo,
+hidden except while it is dragged, so that the browser moves them with the gizmo without a round trip.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sago_core.scene.model import GaussianScene
+from sago_core.session import EditState, SceneObject, object_extent, pose_to_gizmo
+
+from .splats import few_fragments_score, importance, importance_threshold, splat_buffers, tinted
+
+TINT, TINT_STRENGTH = (255, 170, 0), 0.55  # SuperSplat-like amber over the selected object's own colours
+GIZMO_SHARE = 0.16  # the gizmo's arms: this share of the view's height...
+GIZMO_MIN_PX, GIZMO_OVER = 48.0, 1.6  # ... or 1.6 object radii on screen if smaller, at least 48 px
+HIDE_AFTER_S = 1.5
+DRAG_SPLATS = 4_000  # most Gaussians of a dragged object in a server-rendered tab: a software-WebGL page
+# drew 15,000 of the seal's at over 0.6 s a frame (the moved object showed 4.5 s after the release), 4,000
+# at 0.1-0.25 s; the server's frame shows the whole object once the move is committed
+
+
+@dataclass(eq=False)
+class Profile:
+    """What a kind of tab draws: the pool rows it shows (``mask``, extended to baked rows by
+    ``threshold`` on ``score``) and the most Gaussians of one object drawn whole."""
+
+    name: str
+    budget: int
+    score: Any  # GaussianScene -> [N] float
+    object_cap: int
+    mask: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    threshold: float = -np.inf
+
+    def reset(self, pool: GaussianScene) -> None:
+        values = self.score(pool)
+        self.mask = np.zeros(pool.n, bool)
+        if pool.n <= self.budget:
+            self.mask[:] = True
+        else:
+            self.mask[np.argpartition(-values, self.budget - 1)[: self.budget]] = True
+        self.mask &= np.isfinite(values)
+        self.threshold = importance_threshold(values, self.budget)
+
+    def rows(self, pool: GaussianScene, rows: np.ndarray) -> np.ndarray:
+        """The rows (of ``rows``) drawn: the pool's ``budget`` best by ``score`` (ties by row), and baked
+        rows added later if at or above the last one's score."""
+        if len(self.mask) < pool.n:  # baked rows were appended to the pool
+            values = self.score(pool.subset(np.arange(len(self.mask), pool.n)))
+            extra = (values >= self.threshold) & np.isfinite(values)
+            self.mask = np.concatenate([self.mask, extra])
+        return rows[self.mask[rows]]
+
+    def object_rows(self, pool: GaussianScene, rows: np.ndarray) -> np.ndarray:
+        """An object's rows drawn: all of them up to ``object_cap``, else its ``object_cap`` best."""
+        if len(rows) <= self.object_cap:
+            return rows
+        values = self.score(pool.subset(rows))
+        best = np.argpartition(-values, self.object_cap - 1)[: self.object_cap]
+        return np.sort(rows[best[np.isfinite(values[best])]])
+
+
+@dataclass(eq=False)
+class Buffers:
+    """An object's splat arguments, built once per (rows, pivot, profile) and shared by every tab."""
+
+    rows: np.ndarray
+    pivot: np.ndarray
+    n: int  # Gaussians drawn
+    centers: np.ndarray
+    covariances: np.ndarray
+    rgbs: np.ndarray
+    opacities: np.ndarray
+    k: float
+
+
+@dataclass(eq=False)
+class ObjectNode:
+    obj: SceneObject
+    buffers: Buffers
+    frame: Any
+    splats: Any
+    tinted: bool = False
+    server_view: bool = False
+
+
+class NodesMixin:
+    """Background chunks and object nodes (part of ``SagoApp``; the draw lock is held by callers)."""
+
+    def _init_nodes(self) -> None:
+        opts = self.options
+        self._full = Profile("full", opts.max_splats, importance, max(20_000, opts.max_splats // 4))
+        self._drag = Profile("drag", DRAG_SPLATS, few_fragments_score, DRAG_SPLATS)
+        self._chunk_rows: dict[int, np.ndarray] = {}  # chunk -> its background rows
+        self._chunk_bufs: dict[int, tuple[np.ndarray, Any]] = {}  # chunk -> (rows, SplatBuffers or None)
+        self._chunk_shown: dict[int, int] = {}
+        self._buffers: dict[tuple[int, str], Buffers] = {}
+
+    # -- background chunks -----------------------------------------------------------------------------
+    def _reset_chunks(self, pool: GaussianScene) -> None:
+        from .splats import ChunkGrid
+
+        self._chunk_rows.clear()
+        self._chunk_bufs.clear()
+        self._chunk_shown.clear()
+        self._buffers.clear()
+        self._grid = ChunkGrid.fit(pool.means)
+        self._full.reset(pool)
+
+    def _update_chunks(self, state: EditState, pool: GaussianScene) -> None:
+        """The chunks' shared buffers to the background of ``state`` (only changed chunks rebuilt)."""
+        bg = state.background
+        ids = self._grid.chunk_of(pool.means[bg])
+        order = np.argsort(ids, kind="stable")
+        bounds = np.searchsorted(ids[order], np.arange(self._grid.size + 1))
+        for c in range(self._grid.size):
+            rows = bg[order[bounds[c] : bounds[c + 1]]]
+            self._chunk_rows[c] = rows
+            old = self._chunk_bufs.get(c)
+            if old is not None and len(old[0]) == len(rows) and np.array_equal(old[0], rows):
+                continue
+            shown = self._full.rows(pool, rows)
+            self._chunk_shown[c] = len(shown)
+            self._chunk_bufs[c] = (rows, splat_buffers(pool.subset(shown)) if len(shown) else None)
+
+    def _sync_chunks(self, tab) -> None:
+        """A splat-view tab's chunk nodes to the shared buffers (re-sent only where they changed, replaced
+        under the same name so that the old one is drawn until the new one arrives); a server-rendered
+        tab has none."""
+        scene = tab.client.scene
+        if tab.server_view:
+            return self._clear_chunks(tab)
+        for c, (rows, b) in self._chunk_bufs.items():
+            old = tab.chunks.get(c)
+            if old is not None and old[0] is rows:
+                continue
+            if b is None:
+                handle = scene.add_frame(f"/scene/{c}", show_axes=False)
+            else:
+                handle = scene.add_gaussian_splats(f"/scene/{c}", b.centers, b.covariances, b.rgbs, b.opacities, scale=1.0 / b.k)
+            tab.chunks[c] = (rows, handle)
+
+    def _clear_chunks(self, tab) -> None:
+        for _, handle in tab.chunks.values():
+            handle.remove()
+        tab.chunks.clear()
+
+    # -- objects ---------------------------------------------------------------------------------------
+    def _object_buffers(self, obj: SceneObject, profile: Profile) -> Buffers:
+        key = (obj.id, profile.name)
+        b = self._buffers.get(key)
+        if b is not None and b.rows is obj.rows and b.pivot is obj.pivot:
+            return b
+        shown = profile.object_rows(self.session.pool, obj.rows)
+        s = splat_buffers(self.session.pool.subset(shown), origin=obj.pivot)
+        b = self._buffers[key] = Buffers(obj.rows, obj.pivot, len(shown), s.centers, s.covariances, s.rgbs, s.opacities, s.k)
+        return b
+
+    def _sync_tab(self, tab, state: EditState) -> None:
+        """The tab's object nodes to ``state``: new nodes for new or re-cut objects, a pose or a
+        visibility for the rest. The selected (visible) object's node is its transform gizmo with its
+        tinted splats below it: the browser moves them with the gizmo while dragging, with no round trip.
+        A server-rendered tab has a node for the selected object only, its splats shown while dragged."""
+        keep = {o.id for o in state.objects}
+        selected = self.session.client(tab.client.client_id).selected
+        server = tab.server_view
+        if server:
+            keep &= {selected}
+        for oid in [i for i in tab.nodes if i not in keep]:
+            self._remove_node(tab, tab.nodes.pop(oid))
+        scene = tab.client.scene
+        profile = self._drag if server else self._full
+        for obj in state.objects:
+            if obj.id not in keep:
+                continue
+            node = tab.nodes.get(obj.id)
+            b = self._object_buffers(obj, profile)
+            wxyz, position = pose_to_gizmo(obj.pose, obj.pivot)
+            want_gizmo = obj.id == selected and obj.visible
+            if server and not want_gizmo:
+                if node is not None:
+                    self._remove_node(tab, tab.nodes.pop(obj.id))
+                continue
+            if node is None or node.buffers is not b or node.tinted != want_gizmo or node.server_view != server:
+                if node is not None:
+                    self._remove_node(tab, node)
+                if want_gizmo:
+                    frame = self._add_gizmo(tab, obj, wxyz, position)
+                else:
+                    frame = scene.add_frame(f"/objects/{obj.id}", show_axes=False, wxyz=wxyz, position=position, visible=obj.visible)
+                node = tab.nodes[obj.id] = ObjectNode(obj, b, frame, None, want_gizmo, server)
+                if server:  # sent a moment later, hidden: the tinted frame first
+                    self._splats_later(tab, node)
+                else:
+                    self._add_splats(tab, node, True)
+            else:
+                if node.obj.pose is not obj.pose and tab.dragging != obj.id:
+                    node.frame.wxyz, node.frame.position = wxyz, position
+                    if node.splats is not None:
+                        node.splats.scale = obj.pose.scale / b.k
+                if node.obj.visible != obj.visible:
+                    node.frame.visible = obj.visible
+            node.obj = obj
+
+    def _add_splats(self, tab, node: ObjectNode, visible: bool) -> None:
+        """The object's splats below its node (tinted below the gizmo)."""
+        b, obj = node.buffers, node.obj
+        rgbs = tinted(b.rgbs, TINT, TINT_STRENGTH) if node.tinted else b.rgbs
+        node.splats = tab.client.scene.add_gaussian_splats(
+            f"/objects/{obj.id}/splats", b.centers, b.covariances, rgbs, b.opacities, scale=obj.pose.scale / b.k, visible=visible
+        )
+
+    def _splats_later(self, tab, node: ObjectNode, delay_s: float = 0.6) -> None:
+        """A server-rendered tab's selected object gets its (hidden) splats once the tinted frame is on
+        its way, ready for a drag."""
+
+        def add() -> None:
+            time.sleep(delay_s)
+            with self._draw_lock:
+                if tab.nodes.get(node.obj.id) is node and node.splats is None:
+                    self._add_splats(tab, node, tab.dragging == node.obj.id)
+
+        threading.Thread(target=add, name="sago-splats", daemon=True).start()
+
+    def _remove_node(self, tab, node: ObjectNode) -> None:
+        if tab.gizmo is node.frame:
+            tab.gizmo, tab.gizmo_for = None, None
+        node.frame.remove()
+
+    def _clear_nodes(self, tab) -> None:
+        for node in tab.nodes.values():
+            self._remove_node(tab, node)
+        tab.nodes.clear()
+
+    def _gizmo_scale(self, tab, obj: SceneObject) -> float:
+        """The gizmo's arm length in scene units: 1.6 object radii on the tab's screen, at least 48 px,
+        at most ``GIZMO_SHARE`` of the view's height (a fixed share of the view, never half of it)."""
+        extent = object_extent(self.session.pool.subset(obj.rows)) * obj.pose.scale if len(obj.rows) else 0.05
+        extent = max(extent, 1e-3)
+        cam = self._client_camera(tab.client) if tab.client.camera.image_height > 0 else None
+        if cam is None:
+            return 2.8 * extent
+        centre = obj.pose.apply(np.asarray(obj.pivot, np.float64)[None])[0]
+        z = float(cam.to_camera(centre[None])[0, 2])
+        if z <= 1e-6:
+            return 2.8 * extent
+        px_per_unit = cam.fy / z
+        arm_px = float(np.clip(GIZMO_OVER * extent * px_per_unit, GIZMO_MIN_PX, GIZMO_SHARE * cam.height))
+        return arm_px / px_per_unit
+
+    def _add_gizmo(self, tab, obj: SceneObject, wxyz: np.ndarray, position: np.ndarray) -> Any:
+        """The selected object's node: a transform gizmo at its centre (the pivot), sized on screen.
+        In the splat view viser draws splats after every other node, so the gizmo has depth test on (it
+        hides the splats behind it); over a server-rendered background it is drawn without depth test,
+        so that it shows over the object it moves."""
+        gizmo = tab.client.scene.add_transform_controls(
+            f"/objects/{obj.id}", scale=self._gizmo_scale(tab, obj), line_width=4.0, depth_test=not tab.server_view, wxyz=wxyz, position=position
+        )
+        oid = obj.id
+
+        @gizmo.on_update
+        def _(event) -> None:
+            if event.phase == "start":
+                self._drag_started(tab, oid)
+            for other in list(self._tabs.values()):  # live preview in the other splat tabs; committed on release
+                node = other.nodes.get(oid)
+                if other is not tab and node is not None and not other.server_view:
+                    node.frame.wxyz, node.frame.position = gizmo.wxyz, gizmo.position
+            if event.phase == "end":
+                tab.timings.append(("released", time.perf_counter()))
+                self._guarded(tab, lambda: self.session.move_pivot_to(oid, np.asarray(gizmo.wxyz), np.asarray(gizmo.position)))
+                if tab.dragging == oid:
+                    tab.drag_committed = True  # the next frame draws it at its new pose
+                    if tab.view is not None:
+                        tab.view.rerender()
+
+        tab.gizmo, tab.gizmo_for = gizmo, oid
+        return gizmo
+
+    def _drag_started(self, tab, oid: int) -> None:
+        """A server-rendered tab starts dragging: the object's splats show under the gizmo and the
+        background is rendered without it (until the move is committed and drawn)."""
+        if not tab.server_view:
+            return
+        tab.dragging, tab.drag_committed = oid, False
+        node = tab.nodes.get(oid)
+        if node is not None:
+            with self._draw_lock:
+                if node.splats is None:
+                    self._add_splats(tab, node, True)
+                node.splats.visible = True
+        if tab.view is not None:
+            tab.view.rerender()
+
+    def _frame_sent(self, tab, frame, full: bool) -> None:
+        """After a server-rendered frame: once a full-resolution frame that draws the dragged object at
+        its committed pose has been sent, its splats hide again, ``HIDE_AFTER_S`` later (a loaded
+        software-WebGL page took up to 0.8 s to decode and draw a frame; hidden earlier, the object
+        vanished for a frame)."""
+        if full and not tab.splats_warm:
+            # One invisible splat, so that the page sets up its splat sorter (a WASM module) now and
+            # not when the first object is selected.
+            tab.splats_warm = True
+            z = np.zeros((1, 3), np.float32)
+            tab.client.scene.add_gaussian_splats("/sago/warm", z, np.eye(3, dtype=np.float32)[None] * 1e-6, z, np.zeros((1, 1), np.float32))
+        oid = tab.dragging
+        token = frame.token
+        if oid is None or token is None or not token[2] or token[1] is not None or not full:
+            return
+        tab.drawn_token = token
+
+        def hide() -> None:
+            time.sleep(HIDE_AFTER_S)
+            with self._draw_lock:
+                if tab.dragging != oid or tab.drawn_token is not token:
+                    return
+                tab.dragging, tab.drag_committed = None, False
+                node = tab.nodes.get(oid)
+                if node is not None and node.splats is not None:
+                    node.splats.visible = False
+
+        threading.Thread(target=hide, name="sago-drag-hide", daemon=True).start()

@@ -1,0 +1,214 @@
+"""The server-rendered view: each tab's scene is rendered on the server at the tab's camera with the
+project's renderer and sent as the tab's background image with its depth, so that the scene's nodes
+(the gizmo, markers, drone views, the splats of an object being dragged) composite with it by depth.
+
+One thread per tab runs a small state machine like nerfstudio's viewer (``render_state_machine.py``):
+a camera update renders at a reduced resolution chosen from the measured render rate, so that a frame
+takes about ``MOVE_FRAME_S``; once the camera rests ``STATIC_S`` the full tab resolution follows; an edit
+re-renders the frame (at full resolution when that is fast, else reduced first). A render in progress
+is not interrupted (the numba kernels cannot be): the next one starts from the newest camera.
+
+Depth, as viser 1.1.1's background shader reads it (client ``App.tsx``, ``BackgroundImage``): camera-space
+z in scene units (``viewZToPerspectiveDepth(-depth, near, far)``: z along the view axis, not the
+distance along the ray), fixed point with 1e-5 steps up to 167.77 (``set_background_image`` clips
+there). The renderer's depth is that z (expected z, normalised by alpha); pixels the scene leaves
+(mostly) empty get the far limit, so that nodes there are drawn.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from sago_core.cameras import Camera
+
+log = logging.getLogger(__name__)
+
+STATIC_S = 0.2  # no camera update for this long: the camera rests, render at full resolution
+MOVE_FRAME_S = 0.08  # while moving, a frame should render in about this long
+MOVE_INTERVAL_S = 0.15  # ... and frames are sent at most this often: a software-WebGL page takes 0.1-0.2 s
+# to decode and draw each (SwiftShader, 1280x800, measured on 2 loaded cores), more would queue up
+MIN_MOVE_SCALE = 0.2  # ... but at no less than this share of the tab's resolution per side
+FULL_FIRST_S = 0.25  # an edit renders at full resolution at once when that is expected to take this long or less
+FAR_DEPTH = 167.0  # viser's largest depth (2^24 - 1) / 1e5, a bit under
+SOLID_ALPHA = 0.5  # pixels less opaque than this are given the far depth
+JPEG_MOVING, JPEG_STATIC = 60, 90
+DEPTH_MAX_SIDE = 640  # the depth image is sent at most this wide (the shader samples it bilinearly; the
+# packed bytes decode linearly, so a smaller depth image interpolates depth, not bytes)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One rendered background.
+
+    Attributes:
+        rgb: ``[H, W, 3]`` uint8, composited over white (the page's background).
+        depth: ``[H, W]`` float32 camera z in scene units, ``FAR_DEPTH`` where the scene is (mostly) empty.
+        token: whatever the render function wants back in ``on_sent`` (the edit state it drew).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    token: Any = None
+
+
+def background_frame(scene, camera: Camera, *, subset=None, owners: np.ndarray | None = None, tint_owner: int | None = None,
+                     tint: tuple[int, int, int] = (255, 170, 0), tint_strength: float = 0.55, token: Any = None) -> Frame:
+    """Renders ``scene`` (or its ``subset``) at ``camera`` as a background :class:`Frame`. Pixels whose
+    most-weighted Gaussian belongs to ``tint_owner`` (``owners`` ``[N]`` per Gaussian of ``scene``) are
+    blended toward ``tint`` by ``tint_strength``: the selection, tinted exactly where it is seen."""
+    from sago_core.render import render
+
+    want_index = tint_owner is not None and owners is not None
+    out = render(scene, camera, subset=subset, want_index=want_index, background=(1.0, 1.0, 1.0))
+    rgb = out.rgb
+    if want_index:
+        hit = (out.index >= 0) & (owners[np.maximum(out.index, 0)] == tint_owner)
+        if hit.any():
+            rgb = rgb.copy()
+            rgb[hit] = (1.0 - tint_strength) * rgb[hit] + tint_strength * np.asarray(tint, np.float32) / 255.0
+    depth = np.where(out.alpha >= SOLID_ALPHA, out.depth, FAR_DEPTH).astype(np.float32)
+    return Frame(np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8), np.minimum(depth, FAR_DEPTH), token)
+
+
+def scaled(camera: Camera, scale: float) -> Camera:
+    """``camera`` at ``scale`` of its resolution per side (same field of view)."""
+    if scale >= 1.0:
+        return camera
+    w, h = max(8, round(camera.width * scale)), max(8, round(camera.height * scale))
+    return camera.resized(w, h)
+
+
+def downsample(depth: np.ndarray, max_side: int) -> np.ndarray:
+    """``depth`` ``[H, W]`` reduced by an integer stride so that its longer side is at most ``max_side``
+    (the minimum over each block: an edge keeps the nearer surface)."""
+    h, w = depth.shape
+    k = int(np.ceil(max(h, w) / max_side))
+    if k <= 1:
+        return depth
+    hh, ww = h // k * k, w // k * k
+    return depth[:hh, :ww].reshape(hh // k, k, ww // k, k).min(axis=(1, 3))
+
+
+class ViewRenderer:
+    """A tab's render thread. ``move()`` on every camera update, ``rerender()`` when what is drawn
+    changed, ``stop()`` at the end.
+
+    Args:
+        client: the tab's viser client (its camera is read, its background set).
+        render_fn: ``(camera) -> Frame`` at the given camera (the newest scene state).
+        camera_fn: ``() -> Camera | None`` the tab's camera at its full resolution (None: not known yet).
+        on_sent: ``(frame, full_resolution) -> None`` after a frame was sent.
+    """
+
+    def __init__(self, client: Any, render_fn: Callable[[Camera], Frame], camera_fn: Callable[[], Camera | None],
+                 on_sent: Callable[[Frame, bool], None] | None = None):
+        self.client, self.render_fn, self.camera_fn, self.on_sent = client, render_fn, camera_fn, on_sent
+        self._wake, self._stop = threading.Event(), threading.Event()
+        self._lock = threading.Lock()
+        self._moved_at = -1e9
+        self.last_move = 0.0  # perf_counter of the last camera update, for tests
+        self._last_send = 0.0
+        self._edited = True  # the first frame is reduced when full resolution would be slow
+        self._dirty = True  # the frame on screen is not the newest (camera or scene)
+        self._sharp = False  # the frame on screen is at full resolution
+        self._px_per_s: float | None = None  # measured render rate
+        self.renders: list[tuple[float, float, int, int]] = []  # (perf_counter at send, seconds, width, height), for tests
+        self._thread = threading.Thread(target=self._loop, name=f"sago-view-{getattr(client, 'client_id', '?')}", daemon=True)
+        self._thread.start()
+
+    @property
+    def sharp(self) -> bool:
+        """The frame last sent is at full resolution and nothing changed since."""
+        with self._lock:
+            return self._sharp and not self._dirty
+
+    def move(self) -> None:
+        self.last_move = time.perf_counter()
+        with self._lock:
+            self._moved_at = time.monotonic()
+            self._dirty, self._sharp = True, False
+        self._wake.set()
+
+    def rerender(self) -> None:
+        with self._lock:
+            self._edited = self._dirty = True
+            self._sharp = False
+        self._wake.set()
+
+    def stop(self, clear: bool = True) -> None:
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(timeout=10)
+        if clear:
+            try:
+                self.client.scene.set_background_image(None)
+            except Exception:  # the tab may be gone
+                pass
+
+    def _scale_for(self, camera: Camera, seconds: float) -> float:
+        if self._px_per_s is None:
+            return 0.35  # nothing measured yet: a quick first frame
+        full = camera.width * camera.height
+        return float(np.clip(np.sqrt(self._px_per_s * seconds / full), MIN_MOVE_SCALE, 1.0))
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            with self._lock:
+                waiting = self._sharp and not self._dirty
+            self._wake.wait(None if waiting else 0.05)
+            self._wake.clear()
+            if self._stop.is_set():
+                return
+            with self._lock:
+                now = time.monotonic()
+                moving = now - self._moved_at < STATIC_S
+                if not (self._dirty or (not self._sharp and not moving)):
+                    continue
+                edited = self._edited
+            camera = self.camera_fn()
+            if camera is None:
+                continue
+            if moving:
+                wait = self._last_send + MOVE_INTERVAL_S - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+                    camera = self.camera_fn() or camera
+                scale = min(self._scale_for(camera, MOVE_FRAME_S), 1.0)
+            elif edited and not self._sharp:
+                scale = self._scale_for(camera, FULL_FIRST_S)
+                scale = 1.0 if scale >= 1.0 else min(scale, self._scale_for(camera, MOVE_FRAME_S))
+            else:
+                scale = 1.0
+            with self._lock:
+                self._dirty = self._edited = False
+            try:
+                self._render_and_send(camera, scale)
+            except Exception:  # keep serving later frames
+                log.exception("server-side render failed")
+                time.sleep(0.2)
+
+    def _render_and_send(self, camera: Camera, scale: float) -> None:
+        cam = scaled(camera, scale)
+        t0 = time.perf_counter()
+        frame = self.render_fn(cam)
+        seconds = time.perf_counter() - t0
+        rate = cam.width * cam.height / max(seconds, 1e-4)
+        self._px_per_s = rate if self._px_per_s is None else 0.5 * (self._px_per_s + rate)
+        full = scale >= 1.0
+        depth = downsample(frame.depth, DEPTH_MAX_SIDE if full else DEPTH_MAX_SIDE // 3)
+        self.client.scene.set_background_image(frame.rgb, format="jpeg", jpeg_quality=JPEG_STATIC if full else JPEG_MOVING, depth=depth)
+        with self._lock:
+            if full and not self._dirty:
+                self._sharp = True
+        self._last_send = time.perf_counter()
+        self.renders.append((self._last_send, seconds, cam.width, cam.height))
+        if len(self.renders) > 500:
+            del self.renders[:250]
+        if self.on_sent is not None:
+            self.on_sent(frame, full)

@@ -1,0 +1,104 @@
+"""The server-rendered view without a browser: the depth viser's background shader expects (camera z in
+scene units, the far limit where nothing is drawn), the selection's tint only where it is seen, and the
+render thread's progression (reduced while the camera moves, full resolution once it rests)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from app.render_view import FAR_DEPTH, Frame, ViewRenderer, background_frame, downsample, scaled
+from sago_core.cameras import look_at
+from sago_core.scene.model import GaussianScene
+
+
+def blob(centres, colour_sh=0.0) -> GaussianScene:
+    centres = np.asarray(centres, np.float32)
+    n = len(centres)
+    return GaussianScene(
+        means=centres,
+        quats=np.tile(np.float32([1, 0, 0, 0]), (n, 1)),
+        log_scales=np.full((n, 3), np.log(0.05), np.float32),
+        opacity_logits=np.full(n, 6.0, np.float32),
+        sh=np.full((n, 1, 3), colour_sh, np.float32),
+    )
+
+
+def test_depth_is_camera_z_and_far_where_empty():
+    # One opaque blob 3 units in front of the camera but off its axis: z is 3, the ray distance longer.
+    camera = look_at([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0], width=64, height=64, fov_y_deg=60)
+    scene = blob([[0.8, 0.0, 3.0]])
+    frame = background_frame(scene, camera)
+    uv, _ = camera.project(np.array([[0.8, 0.0, 3.0]]))
+    z = frame.depth[int(uv[0, 1]), int(uv[0, 0])]
+    assert abs(z - 3.0) < 0.05, z  # not the ray distance (3.1)
+    assert frame.depth[2, 2] == FAR_DEPTH  # empty: behind everything
+    assert frame.rgb.dtype == np.uint8 and frame.rgb[2, 2].tolist() == [255, 255, 255]  # the page's white
+
+
+def test_tint_only_on_the_owner_pixels():
+    camera = look_at([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0], width=64, height=64, fov_y_deg=60)
+    scene = blob([[-0.8, 0.0, 3.0], [0.8, 0.0, 3.0]])
+    owners = np.array([-1, 7])
+    plain = background_frame(scene, camera)
+    tinted = background_frame(scene, camera, owners=owners, tint_owner=7)
+    changed = np.abs(tinted.rgb.astype(int) - plain.rgb.astype(int)).max(-1) > 10
+    uv, _ = camera.project(scene.means.astype(np.float64))
+    assert changed[int(uv[1, 1]), int(uv[1, 0])] and not changed[int(uv[0, 1]), int(uv[0, 0])]
+    assert changed[:, 32:].sum() > 0 and changed[:, :32].sum() == 0
+
+
+def test_downsample_keeps_the_nearer_surface():
+    depth = np.full((8, 8), 5.0, np.float32)
+    depth[3, 3] = 1.0
+    small = downsample(depth, 4)
+    assert small.shape == (4, 4) and small[1, 1] == 1.0 and small[0, 0] == 5.0
+    cam = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=100, height=50, fov_y_deg=50)
+    half = scaled(cam, 0.5)
+    assert (half.width, half.height) == (50, 25) and abs(half.fov_y - cam.fov_y) < 1e-9
+
+
+class FakeScene:
+    def __init__(self):
+        self.sent = []
+
+    def set_background_image(self, image, format="auto", jpeg_quality=None, depth=None):
+        self.sent.append(None if image is None else image.shape[:2])
+
+
+class FakeClient:
+    client_id = 1
+
+    def __init__(self):
+        self.scene = FakeScene()
+
+
+def test_moves_render_reduced_then_full_resolution_at_rest():
+    camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=400, height=200, fov_y_deg=50)
+    client = FakeClient()
+
+    def render_fn(cam):
+        time.sleep(0.02 * cam.width * cam.height / (400 * 200))  # slower at full resolution
+        return Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32))
+
+    view = ViewRenderer(client, render_fn, lambda: camera)
+    try:
+        deadline = time.monotonic() + 10
+        while not view.sharp and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert view.sharp and client.scene.sent[-1] == (200, 400)
+        n = len(client.scene.sent)
+        view._px_per_s = 400 * 200 / 1.0  # full resolution "takes" 1 s: a move renders reduced
+        for _ in range(5):
+            view.move()
+            time.sleep(0.05)
+        deadline = time.monotonic() + 10
+        while not view.sharp and time.monotonic() < deadline:
+            time.sleep(0.02)
+        later = client.scene.sent[n:]
+        assert later[-1] == (200, 400), later  # full resolution once the camera rests
+        assert any(s[1] < 400 for s in later[:-1]), later  # reduced while it moved
+    finally:
+        view.stop()
+    assert client.scene.sent[-1] is None  # stopping clears the tab's background
