@@ -57,3 +57,52 @@ def test_link_weights_fall_with_colour_difference_and_fold_and_keep_a_floor():
 def test_check_shape_reports_a_wrong_colour_array():
     with pytest.raises(Exception, match="colors"):
         link_weights(np.zeros((3, 4)), np.zeros(1), np.array([0]), np.array([1]), CutConfig())
+
+
+def _cans_view():
+    from test_builtin import _touching_cans
+
+    from sago_core.cameras import look_at
+    from sago_core.render import render
+    from sago_core.segmenters.protocol import SegmenterView
+
+    scene, lab = _touching_cans(np.random.default_rng(2))
+    cam = look_at(np.array([0.05, -0.45, 0.22]), np.array([0.035, 0.0, 0.06]), np.array([0.0, 0.0, 1.0]), width=160, height=160)
+    r = render(scene, cam, want_index=True)
+    view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene, up=np.array([0.0, 0.0, 1.0]))
+    right, _ = cam.project(np.array([[0.07, -0.035, 0.06]]))
+    left, _ = cam.project(np.array([[0.0, -0.035, 0.06]]))
+    return scene, lab, view, right[0], left[0]
+
+
+def _iou(ids, gt):
+    return len(np.intersect1d(ids, gt)) / len(np.union1d(ids, gt))
+
+
+def test_a_second_positive_click_adds_the_touching_can_and_a_negative_one_takes_it_away():
+    from sago_core.segmenters.builtin import BuiltinSegmenter
+
+    scene, lab, view, right, left = _cans_view()
+    seg = BuiltinSegmenter()
+    seg.set_image(view)
+    both, _ = seg.predict(np.array([right, left]), np.array([1, 1]))
+    assert _iou(seg.region_of(both[0]), np.arange(scene.n)) > 0.95
+    # A first prompt on the right can and a negative one on the left: the left can goes, whole.
+    masks, _ = seg.predict(np.array([right, left]), np.array([1, 0]))
+    assert _iou(seg.region_of(masks[0]), np.flatnonzero(lab == 1)) > 0.9
+    # The same from the other side: the negative is the user's word, whatever was clicked first.
+    masks, _ = seg.predict(np.array([left, right]), np.array([1, 0]))
+    assert _iou(seg.region_of(masks[0]), np.flatnonzero(lab == 0)) > 0.9
+
+
+def test_a_negative_click_outside_the_object_changes_nothing():
+    from sago_core.segmenters.builtin import BuiltinSegmenter
+
+    scene, lab, view, right, _ = _cans_view()
+    seg = BuiltinSegmenter()
+    seg.set_image(view)
+    first, _ = seg.predict(right[None], np.array([1]))
+    before = seg.region_of(first[0])
+    corner = np.array([2.0, 2.0])  # empty background
+    again, _ = seg.predict(np.array([right, corner]), np.array([1, 0]))
+    assert _iou(seg.region_of(again[0]), before) > 0.95

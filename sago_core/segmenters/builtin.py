@@ -132,7 +132,7 @@ class BuiltinSegmenter:
         labs = np.ones(len(pts), np.int64) if labels is None else np.asarray(labels).reshape(-1)
         graph = scene_graph(v.scene, self.graph_cfg)
         allowed = self._allowed(graph)
-        negatives = [self._click_nodes(graph, pt, allowed) for pt in pts[labs == 0]]
+        negatives = [n for n in (self._click_nodes(graph, pt, allowed) for pt in pts[labs == 0]) if len(n)]
         clicks = [self._click_nodes(graph, pt, allowed) for pt in pts[labs == 1]]
         # The first positive click anchors the region and its support; later ones correct it.
         pos = self._ids_at(pts[labs == 1][:1])
@@ -252,26 +252,24 @@ class BuiltinSegmenter:
         cut of the seeds' connected region (``cut.cut_object``: the ``positives`` and ``negatives`` node
         sets, one per click, the support face below along ``up`` ``[3]``, the nodes a box leaves out
         ``excluded``; normals oriented by the nodes ``shown`` ``[G]`` bool in this view), on the object's
-        side of the support less, for a first prompt, a touching peer (``graph3d.peer_split`` /
-        ``crease_split``); then the region above the support, the region with its support, and a finer
-        colour region."""
+        side of the support less a touching peer (``graph3d.peer_split`` / ``crease_split``); then the
+        region above the support, the region with its support, and a finer colour region."""
         whole = graph3d.grow(graph, seeds, within)
         above, support = graph3d.support_cut(graph, whole, seeds, up)
         eye = self.view.camera.position
-        bound = above
-        if len(positives) <= 1 and not negatives:
-            # A first prompt: a touching peer (same colour across a crease, or another colour cut off
-            # along one) is left out; the walk stays above the support. A correction is the user's
-            # word instead, and may reach below it.
-            links = graph3d.object_links(graph, above, eye, shown)
-            peer = graph3d.peer_split(graph, above, seeds, links)
-            if peer is None:
-                peer = graph3d.crease_split(graph, above, seeds, links)
-            if peer is not None:
-                bound = peer
-                links = links.within(peer)  # the peer is cut off where it touches
-        else:
+        # A touching peer (same colour across a crease, or another colour cut off along one) is left
+        # out; the walk stays above the support. Later clicks correct that: the walk then spans the whole
+        # region, so that a positive click may take back a part below the support or a peer.
+        links = graph3d.object_links(graph, above, eye, shown)
+        peer = graph3d.peer_split(graph, above, seeds, links)
+        if peer is None:
+            peer = graph3d.crease_split(graph, above, seeds, links)
+        # A later positive click is the user's word against the peer split: the walk spans all above.
+        bound = above if peer is None or len(positives) > 1 else peer
+        if len(positives) > 1 or negatives:
             links = graph3d.object_links(graph, whole, eye, shown)
+        elif peer is not None:
+            links = links.within(peer)  # the peer is cut off where it touches
         obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg)
         out = [obj] if obj.any() else []
         out.append(above)
