@@ -4,7 +4,12 @@
     sago eval [--quick] [--ablations] [--prompts click,box] [--variants NAMES] [--kinds KINDS]
               [--out TABLE.md] [--json RESULTS.json]
     sago eval --real [--targets TARGETS.json] [--data DIR] [--only NAME,...] [--ablations]
-              [--prompts click,box] [--no-candidates] [--out TABLE.md] [--json RESULTS.json]
+              [--prompts click,box] [--prompt-views one|all] [--no-candidates] [--out TABLE.md] [--json RESULTS.json]
+    sago eval --real --noc [--targets TARGETS.json] [--data DIR] [--only NAME,...] [--out TABLE.md] [--json RESULTS.json]
+
+``--prompt-views all`` (the default) scores every target from its prompt view and from each of its six
+``prompts``; ``one`` from the prompt view only (quick runs). ``--noc`` runs the simulated-user interaction
+(NoC@90, the targets' README) instead of the one-prompt scores.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ def register(sub) -> None:
     p = sub.add_parser("eval", help="benchmark the 3D segmentation on generated scenes with ground truth, or on real captures (--real)")
     p.add_argument("--quick", action="store_true", help="only the 100k tabletop scene's targets (minutes)")
     p.add_argument("--ablations", action="store_true", help="also the ablation rows (no NBV, ring, splat, e, sigma, ...)")
-    p.add_argument("--prompts", default="click,box", help="prompt kinds to run: click, box or both (default)")
+    p.add_argument("--prompts", help="prompt kinds to run: click, box or both (default: click,box)")
     p.add_argument("--variants", help="comma-separated substrings: keep only the rows whose name contains one")
     p.add_argument("--kinds", help="comma-separated target kinds (occluded, touching, thin, ...): keep only those cases")
     r = p.add_argument_group("real captures (--real)")
@@ -31,17 +36,24 @@ def register(sub) -> None:
     r.add_argument("--data", metavar="DIR", help="folder the targets' scene paths are relative to (default: the shared data "
                    "folder, $SAGO_SHARED_DATA or shared/data beside the repository)")
     r.add_argument("--only", metavar="NAME,...", help="comma-separated target names to run")
-    r.add_argument("--no-candidates", action="store_true", help="skip the best-of-candidates re-runs (faster)")
+    r.add_argument("--no-candidates", action="store_true", help="skip the best-of-candidates re-runs of the prompt view (faster)")
+    r.add_argument("--prompt-views", choices=("one", "all"), help="score the prompt view only (one) or it and each "
+                   "target's six other prompt views (all, the default)")
+    r.add_argument("--noc", action="store_true", help="the interaction benchmark instead: a simulated user clicks in the "
+                   "prompt view until the six-view IoU reaches 0.90 (NoC@90, at most 5 clicks)")
+    r.add_argument("--composite", action="store_true", help="touching objects from the real captures instead: their "
+                   "references moved onto a pedestal or slab, side by side, stacked or leaning (sago_core.evaluation_composite)")
     p.add_argument("--out", help="also write the tables (markdown) here")
     p.add_argument("--json", help="also write every result as JSON here")
     p.set_defaults(func=run)
 
 
 def _prompts(args) -> tuple[str, ...]:
-    prompts = tuple(dict.fromkeys(p.strip() for p in args.prompts.split(",") if p.strip()))
+    text = args.prompts if args.prompts is not None else "click,box"
+    prompts = tuple(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
     bad = [p for p in prompts if p not in ("click", "box")]
     if bad or not prompts:
-        raise SagoError(f"--prompts: expected click and/or box, got {args.prompts!r}")
+        raise SagoError(f"--prompts: expected click and/or box, got {text!r}")
     return prompts
 
 
@@ -56,11 +68,9 @@ def run(args) -> int:
     from ..fileio import atomic_write_bytes
     from ..scene.synthetic import benchmark_targets
 
-    for flag in ("targets", "data", "only"):
+    for flag in ("targets", "data", "only", "prompt_views", "no_candidates", "noc"):
         if getattr(args, flag):
-            raise SagoError(f"--{flag}: only with --real")
-    if args.no_candidates:
-        raise SagoError("--no-candidates: only with --real")
+            raise SagoError(f"--{flag.replace('_', '-')}: only with --real")
     prompts = _prompts(args)
     cases = benchmark_targets()
     if args.quick:
@@ -90,16 +100,31 @@ def run(args) -> int:
 
 
 def run_real(args) -> int:
-    from ..evaluation_real import default_real_variants, default_targets_path, format_real_tables, load_targets, run_real_benchmark
+    from ..evaluation_real import (
+        default_real_variants,
+        default_targets_path,
+        format_real_tables,
+        load_targets,
+        run_real_benchmark,
+        view_label,
+    )
     from ..fileio import atomic_write_bytes
 
     if args.quick or args.kinds:
         raise SagoError(f"--{'quick' if args.quick else 'kinds'}: not with --real (use --only NAME,...)")
+    if getattr(args, "composite", False):
+        return _run_composite(args)
+    if args.noc:
+        for flag in ("ablations", "variants", "prompts", "prompt_views", "no_candidates"):
+            if getattr(args, flag):
+                raise SagoError(f"--{flag.replace('_', '-')}: not with --noc (it clicks with the default configuration)")
     prompts = _prompts(args)
     only = _names(args.only) if args.only else None
     if args.only is not None and not only:
         raise SagoError("--only: expected comma-separated target names")
     targets = load_targets(args.targets or default_targets_path(), args.data, only)
+    if args.noc:
+        return _run_noc(args, targets)
     variants = default_real_variants(args.ablations)
     if args.variants:
         keys = _names(args.variants)
@@ -108,13 +133,57 @@ def run_real(args) -> int:
     def progress(r) -> None:
         if r.error:
             msg = f"error: {r.error}"
-        else:
+        elif r.view < 0:
             msg = (f"view IoU {r.iou:.3f}  best {r.best_iou:.3f} (#{r.best_candidate} of {r.n_candidates})  "
                    f"{r.n_selected}/{r.n_reference}  {r.latency_ms:6.0f} ms")
-        print(f"{r.target:>18} {r.prompt:>5}  {r.variant:<32} {msg}", file=sys.stderr, flush=True)
+        else:
+            msg = f"view IoU {r.iou:.3f}  {r.n_selected}/{r.n_reference}  {r.latency_ms:6.0f} ms"
+        print(f"{r.target:>18} {r.prompt:>5} {view_label(r.view):>11}  {r.variant:<32} {msg}", file=sys.stderr, flush=True)
 
-    rows = run_real_benchmark(targets, variants, prompts, candidates=not args.no_candidates, progress=progress)
+    rows = run_real_benchmark(targets, variants, prompts, candidates=not args.no_candidates,
+                              prompt_views=args.prompt_views or "all", progress=progress)
     text = format_real_tables(rows)
+    print(text)
+    if args.out:
+        atomic_write_bytes(args.out, text.encode())
+    if args.json:
+        atomic_write_bytes(args.json, (json.dumps([asdict(r) for r in rows], indent=1) + "\n").encode())
+    return 0
+
+
+def _run_noc(args, targets) -> int:
+    from ..evaluation_real import format_noc_tables, run_noc_benchmark
+    from ..fileio import atomic_write_bytes
+
+    def progress(r) -> None:
+        if r.error and not r.ious:
+            msg = f"error: {r.error}"
+        else:
+            ious = " ".join(f"{x:.3f}" for x in r.ious)
+            msg = (f"NoC@{r.threshold * 100:g} {r.noc}  IoU after each click {ious}  segment {sum(r.latency_ms):6.0f} ms, "
+                   f"target {r.wall_ms / 1000:.1f} s" + (f"  error: {r.error}" if r.error else ""))
+        print(f"{r.target:>18}  {msg}", file=sys.stderr, flush=True)
+
+    results = run_noc_benchmark(targets, progress=progress)
+    text = format_noc_tables(results)
+    print(text)
+    if args.out:
+        atomic_write_bytes(args.out, text.encode())
+    if args.json:
+        atomic_write_bytes(args.json, (json.dumps([asdict(r) for r in results], indent=1) + "\n").encode())
+    return 0
+
+
+def _run_composite(args) -> int:
+    from ..evaluation_composite import format_composite_table, run_composite_benchmark
+    from ..fileio import atomic_write_bytes
+
+    def progress(r) -> None:
+        msg = f"error: {r.error}" if r.error else f"view IoU {r.iou:.3f}  {r.n_selected}/{r.n_reference}  {r.latency_ms:6.0f} ms"
+        print(f"{r.arrangement:>34} {r.target:>20} {r.prompt:>5}  {msg}", file=sys.stderr, flush=True)
+
+    rows = run_composite_benchmark(prompts=_prompts(args), targets_path=args.targets, data_dir=args.data, progress=progress)
+    text = format_composite_table(rows)
     print(text)
     if args.out:
         atomic_write_bytes(args.out, text.encode())
