@@ -1,33 +1,35 @@
 """The real-capture benchmark (``shared/bench/real``) as a regression test: each target's six-view mask
-IoU, click and box, stays a little under what ``sago eval --real`` measured when its method landed.
-Skips without the shared data."""
+IoU, click and box, from its prompt view and from all six of its other prompt views, and the clicks a
+simulated user needs (NoC@90), stay a little under what ``sago eval --real`` measured when the method
+landed (docs/eval.md has the figures). Skips without the shared data."""
 
 import numpy as np
 import pytest
 
 from _formats_factory import shared_data
 
-pytestmark = pytest.mark.slow  # fourteen segmentations of 60k-150k-Gaussian scenes
+pytestmark = pytest.mark.slow  # 98 segmentations of 60k-150k-Gaussian scenes, and a few NoC runs
 
-# Floors (click, box): today's figure less about 0.03 (docs/eval.md has the figures).
+# Floors (click, box) on the mean over the seven prompt views: today's figure less about 0.03.
 FLOORS = {
-    "seal": (0.90, 0.87),
+    "seal": (0.87, 0.87),
     "guitar": (0.81, 0.81),
-    "biker": (0.97, 0.95),
+    "biker": (0.97, 0.96),
     "angel_kneeling": (0.96, 0.96),
     "angel_candlestick": (0.96, 0.96),
     "massa": (0.96, 0.96),
     "narcissus": (0.96, 0.96),
 }
+WORST_VIEW = 0.78  # no prompt view of any target below this (today: 0.822, the guitar's box from prompts[0])
 
 
-def _targets():
+def _targets(only=None):
     from sago_core.evaluation_real import load_targets
 
     path = shared_data().parent / "bench" / "real" / "targets.json"
     if not path.is_file():
         pytest.skip(f"real-capture targets {path} not available")
-    return load_targets(path, shared_data())
+    return load_targets(path, shared_data(), only=only)
 
 
 @pytest.fixture(scope="module")
@@ -36,20 +38,41 @@ def results():
 
     rows = []
     for t in _targets():
-        rows += evaluate_real_target(t, candidates=False)
-    return {(r.target, r.prompt): r for r in rows}
+        rows += evaluate_real_target(t, candidates=False, prompt_views="all")
+    out: dict = {}
+    for r in rows:
+        out.setdefault((r.target, r.prompt), []).append(r)
+    return out
 
 
 @pytest.mark.parametrize("name", list(FLOORS))
-def test_real_target_view_iou_stays_above_its_floor(results, name):
+def test_real_target_view_iou_stays_above_its_floor_from_every_prompt_view(results, name):
     for k, kind in enumerate(("click", "box")):
-        r = results[(name, kind)]
-        assert r.error is None, r.error
-        assert r.iou >= FLOORS[name][k], f"{name} {kind}: view IoU {r.iou:.3f} < {FLOORS[name][k]}"
+        rows = results[(name, kind)]
+        assert len(rows) == 7 and all(r.error is None for r in rows), [r.error for r in rows]
+        ious = [r.iou for r in rows]
+        assert np.mean(ious) >= FLOORS[name][k], f"{name} {kind}: view IoU {np.mean(ious):.3f} < {FLOORS[name][k]} ({ious})"
+        assert min(ious) >= WORST_VIEW, f"{name} {kind}: a prompt view gives {min(ious):.3f} ({ious})"
 
 
 def test_real_dev_set_means_meet_the_targets(results):
     for kind in ("click", "box"):
-        ious = [r.iou for (name, k), r in results.items() if k == kind]
-        assert len(ious) == len(FLOORS)
-        assert np.mean(ious) >= 0.93 and min(ious) >= 0.80, (kind, ious)
+        means = [np.mean([r.iou for r in rows]) for (name, k), rows in results.items() if k == kind]
+        assert len(means) == len(FLOORS)
+        assert np.mean(means) >= 0.93 and min(means) >= 0.80, (kind, means)
+
+
+# NoC@90 today: seal 2, guitar 3, massa 1 (the dev set's mean 1.43, at most 3).
+NOC = {"seal": 2, "guitar": 3, "massa": 1}
+
+
+@pytest.mark.parametrize("name", list(NOC))
+def test_a_simulated_user_reaches_090_within_todays_clicks(name):
+    from sago_core.evaluation_real import run_noc
+
+    (target,) = _targets([name])
+    r = run_noc(target, max_clicks=NOC[name])
+    assert r.error is None, r.error
+    assert r.noc <= NOC[name], (r.noc, r.ious, r.clicks)
+    # Corrections never undo the first click's work by much.
+    assert min(r.ious) >= r.ious[0] - 0.05, r.ious

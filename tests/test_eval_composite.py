@@ -178,3 +178,25 @@ def test_one_composite_scored_end_to_end(comps, ec):
     assert r.n_reference == len(comp.reference(2)) and r.latency_ms > 0
     text = ec.format_composite_table(rows)
     assert "seal on a bust" in text and "| click |" in text
+
+
+# Floors a little under `sago eval --real --composite` today (docs/eval.md): where a box or a click is
+# right now, it must stay so. (arrangement, 1-based target, prompt): floor.
+COMPOSITE_FLOORS = {
+    ("two angels", 1, "box"): 0.94,
+    ("two angels", 2, "box"): 0.95,
+    ("three seals", 2, "click"): 0.90,
+    ("bust on an angel's candlestick", 2, "click"): 0.96,
+    ("seal on the kneeling angel", 1, "click"): 0.88,
+}
+
+
+@pytest.mark.slow
+def test_composite_targets_stay_above_their_floors(ec, lib):
+    from sago_core.plan import SegmentConfig
+
+    built = {c.name: c for c in ec.build_composites(lib=lib)}  # the benchmark's own arrangements
+    for (name, k, kind), floor in COMPOSITE_FLOORS.items():
+        (r,) = ec.evaluate_composite(built[name], prompts=(kind,), targets=[k], config=SegmentConfig(planner="none"))
+        assert r.error is None, r.error
+        assert r.iou >= floor, f"{name} {r.target} {kind}: {r.iou:.3f} < {floor}"
