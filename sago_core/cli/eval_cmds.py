@@ -108,7 +108,6 @@ def run_real(args) -> int:
         run_real_benchmark,
         view_label,
     )
-    from ..fileio import atomic_write_bytes
 
     if args.quick or args.kinds:
         raise SagoError(f"--{'quick' if args.quick else 'kinds'}: not with --real (use --only NAME,...)")
@@ -143,6 +142,13 @@ def run_real(args) -> int:
     rows = run_real_benchmark(targets, variants, prompts, candidates=not args.no_candidates,
                               prompt_views=args.prompt_views or "all", progress=progress)
     text = format_real_tables(rows)
+    return _emit(args, text, rows)
+
+
+def _emit(args, text: str, rows) -> int:
+    """Prints the tables and writes them (``--out``) and every row as JSON (``--json``), each atomically."""
+    from ..fileio import atomic_write_bytes
+
     print(text)
     if args.out:
         atomic_write_bytes(args.out, text.encode())
@@ -153,7 +159,6 @@ def run_real(args) -> int:
 
 def _run_noc(args, targets) -> int:
     from ..evaluation_real import format_noc_tables, run_noc_benchmark
-    from ..fileio import atomic_write_bytes
 
     def progress(r) -> None:
         if r.error and not r.ious:
@@ -166,17 +171,11 @@ def _run_noc(args, targets) -> int:
 
     results = run_noc_benchmark(targets, progress=progress)
     text = format_noc_tables(results)
-    print(text)
-    if args.out:
-        atomic_write_bytes(args.out, text.encode())
-    if args.json:
-        atomic_write_bytes(args.json, (json.dumps([asdict(r) for r in results], indent=1) + "\n").encode())
-    return 0
+    return _emit(args, text, results)
 
 
 def _run_composite(args) -> int:
     from ..evaluation_composite import format_composite_table, run_composite_benchmark
-    from ..fileio import atomic_write_bytes
 
     def progress(r) -> None:
         msg = f"error: {r.error}" if r.error else f"view IoU {r.iou:.3f}  {r.n_selected}/{r.n_reference}  {r.latency_ms:6.0f} ms"
@@ -184,9 +183,4 @@ def _run_composite(args) -> int:
 
     rows = run_composite_benchmark(prompts=_prompts(args), targets_path=args.targets, data_dir=args.data, progress=progress)
     text = format_composite_table(rows)
-    print(text)
-    if args.out:
-        atomic_write_bytes(args.out, text.encode())
-    if args.json:
-        atomic_write_bytes(args.json, (json.dumps([asdict(r) for r in rows], indent=1) + "\n").encode())
-    return 0
+    return _emit(args, text, rows)
