@@ -16,8 +16,8 @@ def test_random_walk_is_harmonic_on_a_chain_and_splits_at_the_weak_link():
     src, dst = _chain(5)
     fg = np.array([True, False, False, False, False])
     bg = np.array([False, False, False, False, True])
-    p = random_walk(5, src, dst, np.ones(4), fg, bg)
-    assert np.allclose(p, [1.0, 0.75, 0.5, 0.25, 0.0], atol=1e-4)
+    p = random_walk(5, src, dst, np.ones(4), fg, bg, tol=1e-10)
+    assert np.allclose(p, [1.0, 0.75, 0.5, 0.25, 0.0], atol=1e-6)
     # A weak link (a crease) between nodes 1 and 2: the probability drops across it, not evenly.
     p = random_walk(5, src, dst, np.array([1.0, 0.01, 1.0, 1.0]), fg, bg)
     assert p[1] > 0.95 and p[2] < 0.05

@@ -49,7 +49,8 @@ class CutConfig:
         min_weight: no link conducts less than this share of a perfect one (1e-3: three colour
             sigmas and a fold; a floor keeps the linear system well conditioned, and a thousandth of a
             link still weighs less than any contact between objects).
-        tol: relative residual at which the linear solve stops (probabilities to about 1e-4).
+        tol: relative residual at which the linear solve stops (1e-3: the probabilities are only compared
+            with one half).
     """
 
     color_sigma: float = 0.2
@@ -57,7 +58,7 @@ class CutConfig:
     core_weight: float = 0.5
     core_band: int = 1
     min_weight: float = 1e-3
-    tol: float = 1e-5
+    tol: float = 1e-3
 
 
 def link_weights(colors: np.ndarray, fold: np.ndarray, src: np.ndarray, dst: np.ndarray, config: CutConfig) -> np.ndarray:
@@ -98,7 +99,7 @@ def cores(n: int, src: np.ndarray, dst: np.ndarray, length: np.ndarray, strong: 
 
 
 def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg: np.ndarray, bg: np.ndarray,
-                tol: float = 1e-5) -> np.ndarray:
+                tol: float = 1e-3) -> np.ndarray:
     """``[n]`` float64: the probability that a random walk from each node, stepping along links
     ``src``/``dst`` ``[E]`` in proportion to ``weight`` ``[E]``, reaches a ``fg`` node (``[n]`` bool, 1)
     before a ``bg`` one (0). Nodes cut off from both get 0.
@@ -192,11 +193,12 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
         later = cores(m, src, dst, length, strong, pos)[1:]
         kept = [kept[0] & ~np.any(later, axis=0)] + later
     fg = np.any(kept, axis=0) if pos else np.zeros(m, dtype=bool)
+    # The first walk: the positives against what a box leaves out. Negative clicks act in the second.
     hard_bg = np.zeros(m, dtype=bool)
-    for s in neg:
-        hard_bg[s] = True
     if excluded is not None:
         hard_bg |= excluded[ids]
+    for s in neg:
+        fg[s] = False
     fg &= ~hard_bg
     # The support face bounds the walk (what lies below it, or beyond a peer split off, takes no part)
     # unless a click took a part there.
