@@ -1,5 +1,5 @@
-"""Where a tab starts looking from: the scene framed in the part of the window the panel leaves free
-(numpy only, so tests can call it)."""
+"""Where a tab starts looking from: the scene's bulk framed in the part of the window the panel leaves
+free, from its front (the side with the finest visible surface) a little above."""
 
 from __future__ import annotations
 
@@ -11,6 +11,11 @@ from sago_core.scene.model import GaussianScene
 
 # viser's control panel with control_width="large": 25 em plus its margins, on the right.
 PANEL_PX = 400
+# The front search: probe views around the bulk, their size, and the most Gaussians they render
+# (a uniform sample keeps the views comparable; 12 probes of 300k take about 2 s here).
+PROBES = 12
+PROBE_PX = 256
+PROBE_MAX = 300_000
 
 
 def content_bounds(scene: GaussianScene, lo: float = 0.5, hi: float = 99.5) -> tuple[np.ndarray, np.ndarray]:
@@ -24,28 +29,47 @@ def content_bounds(scene: GaussianScene, lo: float = 0.5, hi: float = 99.5) -> t
     return np.percentile(means, lo, axis=0), np.percentile(means, hi, axis=0)
 
 
-def view_direction(scene: GaussianScene, up: np.ndarray) -> np.ndarray:
-    """``[3]`` unit direction from the scene toward a good first camera: horizontally, the side that shows
-    the scene broadest (the minor axis of the horizontal spread of its solid bulk), on the side of the
-    file's origin (captures are usually recorded around it); 30 degrees above the horizon."""
+def view_direction(scene: GaussianScene, up: np.ndarray, *, seed: int = 0) -> np.ndarray:
+    """``[3]`` unit direction from the scene toward a good first camera: horizontally, the side whose
+    visible surface is made of the most and finest splats, 30 degrees above the horizon.
+
+    Why that side: a capture is recorded mostly from its subject's front, and a surface that many
+    cameras saw is fitted with many small splats, one seen by few with fewer, larger ones; this holds
+    whatever axes the file uses. The bulk (``content_bounds``) is rendered from ``PROBES`` azimuths at
+    ``PROBE_PX`` px (a random ``PROBE_MAX`` of its Gaussians in larger scenes); each view scores the
+    distinct Gaussians in its index map per covered pixel, and the scores, stretched to 0-1, weight the
+    probes' horizontal directions. Checked by eye on the captures of ../shared/data (docs/app.md)."""
+    from sago_core.cameras import look_at
+    from sago_core.render import render
+
     up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
-    lo, hi = content_bounds(scene, 10.0, 90.0)
-    means = scene.means.astype(np.float64)
-    inside = np.all((means >= lo) & (means <= hi), axis=1)
-    pts = means[inside] if inside.sum() >= 16 else means
-    centre = pts.mean(0)
+    low, high = content_bounds(scene)
+    inside = np.flatnonzero(np.all((scene.means >= low) & (scene.means <= high), axis=1))
+    if len(inside) < 16:
+        inside = np.arange(scene.n)
+    if len(inside) > PROBE_MAX:
+        inside = np.sort(np.random.default_rng(seed).choice(inside, PROBE_MAX, replace=False))
     a = np.cross(up, [1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.cross(up, [0.0, 1.0, 0.0])
     a /= np.linalg.norm(a)
     b = np.cross(up, a)
-    flat = np.stack([(pts - centre) @ a, (pts - centre) @ b], axis=1)
-    evals, evecs = np.linalg.eigh(np.cov(flat.T) if len(flat) > 2 else np.eye(2))
-    minor = evecs[:, 0] if evals[1] > 1.15 * evals[0] else np.array([1.0, 0.0])
-    horizontal = minor[0] * a + minor[1] * b
-    to_origin = -centre - (-centre @ up) * up
-    if np.linalg.norm(to_origin) > 1e-6 and horizontal @ to_origin < 0:
-        horizontal = -horizontal
-    d = math.cos(math.radians(30)) * horizontal + math.sin(math.radians(30)) * up
-    return d / np.linalg.norm(d)
+    angles = 2 * np.pi * np.arange(PROBES) / PROBES
+    sides = np.cos(angles)[:, None] * a + np.sin(angles)[:, None] * b
+    scores = np.zeros(PROBES)
+    for k, side in enumerate(sides):
+        eye, target = frame_view(low, high, _raised(side, up), up, width=PROBE_PX, height=PROBE_PX, fov_y=math.radians(50.0), panel_px=0)
+        out = render(scene, look_at(eye, target, up, width=PROBE_PX, height=PROBE_PX, fov_y_deg=50.0), subset=inside, want_index=True)
+        seen = out.index[(out.alpha > 0.5) & (out.index >= 0)]
+        scores[k] = len(np.unique(seen)) / max(len(seen), 1)
+    weights = (scores - scores.min()) / (np.ptp(scores) + 1e-12)
+    horizontal = weights @ sides
+    if np.linalg.norm(horizontal) < 1e-6:  # no side stands out: the best probe
+        horizontal = sides[int(np.argmax(scores))]
+    return _raised(horizontal / np.linalg.norm(horizontal), up)
+
+
+def _raised(horizontal: np.ndarray, up: np.ndarray, degrees: float = 30.0) -> np.ndarray:
+    """``[3]`` unit direction ``degrees`` above the unit ``horizontal`` one."""
+    return math.cos(math.radians(degrees)) * horizontal + math.sin(math.radians(degrees)) * up
 
 
 def frame_view(
