@@ -41,11 +41,12 @@ def build_app(args: argparse.Namespace):
         # From the first target's prompt camera, the whole table framed left of the panel.
         view = (target.prompt_camera.position, demo.scene.means[demo.labels == target.object_id].mean(0))
     else:
+        from sago_core.memory import check_memory
         from sago_core.scene.io import load_scene
-
         from sago_core.scene.up import estimate_up
 
         scene = load_scene(args.scene)
+        check_memory(scene.n, str(args.scene))  # before the session prepares its graph
         if up is None:
             up = estimate_up(scene)
         view = fit_view(scene, up)

@@ -26,10 +26,17 @@ def register(sub) -> None:
     _register_segmenter(bench_sub)
     _register_segment(bench_sub)
     _register_app(bench_sub)
+    _register_scale(bench_sub)
 
 
 def _register_app(bench_sub) -> None:
     from app.bench import register  # the browser benchmark lives with the app it drives
+
+    register(bench_sub)
+
+
+def _register_scale(bench_sub) -> None:
+    from app.bench_scale import register  # it drives the app too (its load and memory)
 
     register(bench_sub)
 

@@ -71,6 +71,7 @@ def _text_box(models: str, scene, camera, phrase: str) -> tuple[float, float, fl
 
 def run(args) -> int:
     from ..cameras import Camera
+    from ..memory import check_memory
     from ..plan import SegmentConfig, segment
     from ..prompts import Prompt
     from ..scene.io import load_scene, save_scene
@@ -89,6 +90,7 @@ def run(args) -> int:
     clicks = [parse_numbers(c, 2, "--click") for c in args.click or []]
     negs = [parse_numbers(c, 2, "--negative") for c in args.negative]
     scene = load_scene(args.scene)
+    check_memory(scene.n, str(args.scene))  # before the scene graph, the part that needs the most
     box = parse_numbers(args.box, 4, "--box") if args.box else None
     if args.text:
         box = _text_box(args.models, scene, camera, args.text)
