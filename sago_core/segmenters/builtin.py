@@ -210,11 +210,14 @@ class BuiltinSegmenter:
         return allowed
 
     def _click_nodes(self, graph, uv: np.ndarray, allowed: np.ndarray) -> np.ndarray:
-        """Node ids one click ``uv`` ``[2]`` points at: the nodes under it and the ``seed_neighbours``
-        nearest their centre (the splat under a pixel may be a faint one that is no node)."""
+        """Node ids one click ``uv`` ``[2]`` points at (see ``_nodes_at``)."""
         ids = self._ids_at(np.asarray(uv, dtype=np.float64)[None])
-        if not len(ids):
-            return np.zeros(0, np.int64)
+        return self._nodes_at(graph, ids, allowed) if len(ids) else np.zeros(0, np.int64)
+
+    def _nodes_at(self, graph, ids: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+        """The ``allowed`` node ids of the Gaussians ``ids`` (non-empty) under a prompt and of the
+        ``seed_neighbours`` nodes nearest their centre (the splat under a pixel may be a faint one that
+        is no node)."""
         near = graph.nearest(np.median(self.view.scene.means[ids], axis=0), self.cfg.seed_neighbours)
         nodes = np.union1d(graph.to_local(ids), near)
         return nodes[allowed[nodes]]
@@ -230,16 +233,14 @@ class BuiltinSegmenter:
             return ~((z > 0) & (uv[:, 0] >= x0) & (uv[:, 0] <= x1) & (uv[:, 1] >= y0) & (uv[:, 1] <= y1))
 
     def _seeds(self, graph, ids: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """Node ids to grow from: the nodes under the prompt and the ``seed_neighbours`` nodes nearest
-        their centre (the splat under a pixel may be a faint one that is no node); and ``[G]`` bool the
-        ``allowed`` nodes the region may reach: within ``domain_factor`` x the view's half-diagonal at the
-        seeds' depth (big scenes stay cheap)."""
+        """Node ids to grow from (``_nodes_at`` of the Gaussians ``ids``), and ``[G]`` bool the ``allowed``
+        nodes the region may reach: within ``domain_factor`` x the view's half-diagonal at the seeds'
+        depth (big scenes stay cheap)."""
         v, cfg = self.view, self.cfg
         if not len(ids):
             return np.zeros(0, np.int64), None
         centre = np.median(v.scene.means[ids], axis=0)
-        seeds = np.union1d(graph.to_local(ids), graph.nearest(centre, cfg.seed_neighbours))
-        seeds = seeds[allowed[seeds]]
+        seeds = self._nodes_at(graph, ids, allowed)
         cam = v.camera
         z = max(float(cam.to_camera(centre[None])[0, 2]), 1e-6)
         r = cfg.domain_factor * 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * z

@@ -10,8 +10,9 @@ Every prompt pulls nodes to one of two labels at once:
 The support face the object rests on bounds the labelling, as the view's reach does: what lies below it
 takes no part (a later positive click may claim a part there). A pull from the support or the far
 boundary was tried and dropped: a click's core on a creased, shaded object (a white statue's drapery) is
-a few nodes, and a walk against a large background set shrinks the object to them. Each link conducts by how likely its two Gaussians are one object
-(``link_weights``): colour likeness, and a concave crease (two surfaces folding towards each other, as
+a few nodes, and a walk against a large background set shrinks the object to them.
+
+Each link conducts by how likely its two Gaussians are one object (``link_weights``): colour likeness, and a concave crease (two surfaces folding towards each other, as
 where objects touch) conducts little. The rest is labelled by a random walk (Grady 2006): a node's
 probability of reaching an object node before a background one, the harmonic function of the weighted
 graph Laplacian with the pulled nodes fixed; the object is what holds above one half and links to the
@@ -38,8 +39,8 @@ class CutConfig:
 
     Attributes:
         color_sigma: colour difference (Euclidean RGB in [0, 1]) at which a link conducts exp(-1/2) as well
-            as between identical colours (0.1: a tenth of the colour range, the spread of one material's
-            splats under baked lighting).
+            as between identical colours (0.2: the spread of one material's splats under baked lighting
+            and shading; at 0.1 the white statues' cores broke up and their walks lost 30-80% of them).
         crease_gain: a link's conductance falls by exp(-crease_gain x fold), fold being how much the
             oriented normals turn towards each other along it (0 flat or convex, about 1 at a right-angle
             concave fold; 3: such a fold conducts 5% of a smooth link).
@@ -105,7 +106,9 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     before a ``bg`` one (0). Nodes cut off from both get 0.
 
     The harmonic function: L_uu x_u = -L_uf x_f over the free nodes u, solved by conjugate gradients
-    with a Jacobi preconditioner from the 0/1 guess of the nearest fixed label."""
+    with a classical (Ruge-Stuben) AMG preconditioner: a handful of steps where Jacobi needs hundreds,
+    and a cheaper setup than smoothed aggregation's on these graphs."""
+    import pyamg
     from scipy.sparse import coo_matrix, diags
     from scipy.sparse.csgraph import connected_components
     from scipy.sparse.linalg import cg
@@ -131,10 +134,6 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     a_uu = a[free][:, free]
     rhs = a[free] @ p  # sum of weights to object nodes (background ones carry 0)
     lap = (diags(degree[free]) - a_uu).tocsr()
-    import pyamg
-
-    # Classical (Ruge-Stuben) AMG as the preconditioner: a handful of steps where Jacobi needs
-    # hundreds; its setup costs less than smoothed aggregation's on these graphs.
     ml = pyamg.ruge_stuben_solver(lap)
     x0 = np.clip(rhs / np.maximum(degree[free], 1e-300), 0.0, 1.0)
     x, _ = cg(lap, rhs, x0=x0, rtol=tol, maxiter=200, M=ml.aspreconditioner(cycle="V"))
@@ -194,19 +193,18 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
         kept = [kept[0] & ~np.any(later, axis=0)] + later
     fg = np.any(kept, axis=0) if pos else np.zeros(m, dtype=bool)
     # The first walk: the positives against what a box leaves out. Negative clicks act in the second.
-    hard_bg = np.zeros(m, dtype=bool)
-    if excluded is not None:
-        hard_bg |= excluded[ids]
+    bg = excluded[ids] if excluded is not None else np.zeros(m, dtype=bool)
     for s in neg:
         fg[s] = False
-    fg &= ~hard_bg
+    fg &= ~bg
     # The support face bounds the walk (what lies below it, or beyond a peer split off, takes no part)
     # unless a click took a part there.
-    walk = up_side | fg | hard_bg
-    on = walk[src] & walk[dst]
-    bg = hard_bg
-    p = random_walk(m, src[on], dst[on], weight[on], fg, bg, cfg.tol)
-    obj = _keep_reached(m, src, dst, walk & (p > 0.5), fg)
+    walk = up_side | fg | bg
+    if bg.any():
+        on = walk[src] & walk[dst]
+        walk &= random_walk(m, src[on], dst[on], weight[on], fg, bg, cfg.tol) > 0.5
+    # Without a background the walk is 1 wherever the object reaches: no solve, only the reach.
+    obj = _keep_reached(m, src, dst, walk, fg)
     if neg:
         # A correction within the object: the clicks alone, positive and negative, as equal small
         # sets, so that the split falls where the object conducts least between them (not nearest the
@@ -230,5 +228,6 @@ def _keep_reached(n: int, src: np.ndarray, dst: np.ndarray, obj: np.ndarray, sta
     """``[n]`` bool: the nodes of ``obj`` linked to a ``start`` node through ``obj`` nodes."""
     inner = obj[src] & obj[dst]
     return obj & _reached(n, src[inner], dst[inner], start & obj) if (start & obj).any() else np.zeros(n, dtype=bool)
+
 
 __all__ = ["CutConfig", "cores", "cut_object", "fold_of", "link_weights", "random_walk"]
