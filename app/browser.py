@@ -221,6 +221,24 @@ def marker_pixels(img: np.ndarray, marker) -> int:
     return int((color_distance(near, color) < 60).sum())
 
 
+def check_depth_compositing(app, client, page, surface: np.ndarray, what: str) -> tuple[int, int]:
+    """Puts the two ``depth_markers`` on ``surface`` ``[N, 3]`` and checks that the server-rendered
+    background composites them by depth: the one in front shows (> 30 px of its colour), the one behind
+    the surface does not (< 5 px). Returns both pixel counts; the markers are removed."""
+    markers = depth_markers(app, client, surface)
+    try:
+        until_pixels(page, lambda im: marker_pixels(im, markers[0]) > 30, 30, "the marker in front")
+        time.sleep(0.5)
+        img = shot(page)
+        front, behind = marker_pixels(img, markers[0]), marker_pixels(img, markers[1])
+        print(f"DEPTH {what}: marker in front {front} px of its colour, marker behind the surface {behind} px")
+        assert front > 30 and behind < 5
+    finally:
+        for m in markers:
+            m[0].remove()
+    return front, behind
+
+
 # -- frames as the page draws them --------------------------------------------------------------------
 # A screenshot makes the page draw several software-rendered frames (seconds at 40k splats), so it
 # says little about when something was drawn. Instead the page's WebGL context is hooked: after every

@@ -25,7 +25,7 @@ import pytest
 pytest.importorskip("playwright.sync_api")
 
 from _app_browser import (  # noqa: E402
-    CHROMIUM, GIZMO, PANEL_X, check_background, close_notifications, depth_markers, marker_pixels, to_page, color_distance, dilate, drag, erode, frame_log, frame_ms, hook_frames,
+    CHROMIUM, GIZMO, PANEL_X, check_background, check_depth_compositing, close_notifications, color_distance, dilate, drag, erode, frame_log, frame_ms, hook_frames,
     nan_warnings, open_tab, project, region_value, scene_area, server_time, shot, silhouette, to_epoch,
     until_frame, until_pixels, wait_for, watch_pixels,
 )
@@ -123,17 +123,7 @@ def test_server_view_shows_the_scene_and_composites_nodes_by_depth(app, tab, dem
 
     # Two markers on rays through the table: one halfway to it (drawn over the background), one a bit
     # behind its surface (hidden by the background's depth).
-    markers = depth_markers(app, client, demo.scene.means[demo.labels == 0])
-    try:
-        _, img = until_pixels(page, lambda im: marker_pixels(im, markers[0]) > 30, 30, "the marker in front")
-        time.sleep(0.5)
-        img = shot(page)
-        front, behind = marker_pixels(img, markers[0]), marker_pixels(img, markers[1])
-        print(f"DEPTH marker in front: {front} px of its colour, marker behind the table: {behind} px")
-        assert front > 30 and behind < 5
-    finally:
-        for m in markers:
-            m[0].remove()
+    check_depth_compositing(app, client, page, demo.scene.means[demo.labels == 0], "the demo's table")
 
 
 def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo):

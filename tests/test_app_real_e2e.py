@@ -24,7 +24,7 @@ import pytest
 pytest.importorskip("playwright.sync_api")
 
 from _app_browser import (  # noqa: E402
-    CHROMIUM, PANEL_X, check_background, color_distance, depth_markers, drag, marker_pixels, drawn_splats, erode, frame_ms, hook_frames, nan_warnings, open_tab, project,
+    CHROMIUM, PANEL_X, check_background, check_depth_compositing, color_distance, drag, drawn_splats, erode, frame_ms, hook_frames, nan_warnings, open_tab, project,
     region_value, scene_area, server_time, shot, silhouette, to_epoch, until_frame, until_pixels, wait_for, watch_pixels,
 )
 from _formats_factory import shared_data  # noqa: E402
@@ -103,17 +103,7 @@ def test_click_in_the_default_view_cuts_the_reference_object(browser, name, requ
         before = shot(page)
         assert before[:, :PANEL_X].std() > 5, "the scene is not drawn"
         check_background(app, client, before)
-        markers = depth_markers(app, client, scene.means[reference])  # on the object itself
-        try:
-            wait_for(lambda: marker_pixels(shot(page), markers[0]) > 30, 30, "the marker in front", interval=0.5)
-            time.sleep(0.5)
-            img = shot(page)
-            front, behind = marker_pixels(img, markers[0]), marker_pixels(img, markers[1])
-            print(f"DEPTH {name}: marker in front {front} px of its colour, marker behind the surface {behind} px")
-            assert front > 30 and behind < 5
-        finally:
-            for m in markers:
-                m[0].remove()
+        check_depth_compositing(app, client, page, scene.means[reference], name)  # markers on the object itself
         time.sleep(1.0)
         before = shot(page)
         x, y = click_on(app, client, scene, reference)

@@ -54,6 +54,36 @@ def test_link_weights_fall_with_colour_difference_and_fold_and_keep_a_floor():
     assert fold_of(np.array([-1.0, 0.5])).tolist() == [1.0, 0.0]  # convex folds cost nothing
 
 
+def _two_parts_joined_by_a_crease():
+    """A graph of two rows of ten nodes of one colour, linked along each row and across at one concave
+    link (9-10): ``(graph, links)`` as ``cut_object`` takes them."""
+    from types import SimpleNamespace
+
+    from sago_core.segmenters.graph3d import ObjectLinks
+
+    n = 20
+    src, dst = _chain(n)
+    turn = np.zeros(n - 1)
+    turn[9] = -1.4  # a right-angle concave fold between the two parts
+    graph = SimpleNamespace(n_nodes=n, colors=np.full((n, 3), 0.5, np.float32),
+                            points=np.column_stack([np.arange(n), np.zeros(n), np.zeros(n)]).astype(np.float32))
+    return graph, ObjectLinks(np.arange(n), src, dst, turn, turn < -0.5)
+
+
+def test_a_negative_click_takes_the_part_under_it_up_to_the_crease():
+    from sago_core.segmenters.cut import cut_object
+
+    graph, links = _two_parts_joined_by_a_crease()
+    every = np.ones(graph.n_nodes, bool)
+    first = cut_object(graph, links, every, [np.array([0])], [])
+    assert first.all()  # nothing pulls the other way: the whole of what the click reaches
+    fixed = cut_object(graph, links, every, [np.array([0])], [np.array([19])])
+    assert np.flatnonzero(fixed).tolist() == list(range(10))
+    # A second positive click on the far part brings it back.
+    both = cut_object(graph, links, every, [np.array([0]), np.array([15])], [])
+    assert both.all()
+
+
 def test_check_shape_reports_a_wrong_colour_array():
     with pytest.raises(Exception, match="colors"):
         link_weights(np.zeros((3, 4)), np.zeros(1), np.array([0]), np.array([1]), CutConfig())
@@ -79,7 +109,7 @@ def _iou(ids, gt):
     return len(np.intersect1d(ids, gt)) / len(np.union1d(ids, gt))
 
 
-def test_a_second_positive_click_adds_the_touching_can_and_a_negative_one_takes_it_away():
+def test_a_second_positive_click_adds_the_touching_can_and_with_a_negative_on_it_the_clicked_can_stays_alone():
     from sago_core.segmenters.builtin import BuiltinSegmenter
 
     scene, lab, view, right, left = _cans_view()

@@ -236,14 +236,20 @@ def test_real_ablation_rows():
 # -- one real capture ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.slow
-def test_one_real_target_end_to_end():
+def _real_seal():
+    """The seal target of the shared real benchmark; skips when the shared data is absent."""
     path = shared_data().parent / "bench" / "real" / "targets.json"
     if not path.is_file():
         pytest.skip(f"real targets {path} not available")
     (target,) = load_targets(path, shared_data(), only=["seal"])
     if not target.source.is_file():
         pytest.skip(f"real scene {target.source} not available")
+    return target
+
+
+@pytest.mark.slow
+def test_one_real_target_end_to_end():
+    target = _real_seal()
     rows = evaluate_real_target(target, prompts=("click",), candidates=False)
     (r,) = rows
     assert r.error is None, r.error
@@ -454,12 +460,7 @@ def test_cli_noc_and_prompt_views_flags(demo_targets, prompt_targets, capsys):
 def test_noc_on_one_real_target_two_clicks():
     from sago_core.scene.io import load_scene
 
-    path = shared_data().parent / "bench" / "real" / "targets.json"
-    if not path.is_file():
-        pytest.skip(f"real targets {path} not available")
-    (target,) = load_targets(path, shared_data(), only=["seal"])
-    if not target.source.is_file():
-        pytest.skip(f"real scene {target.source} not available")
+    target = _real_seal()
     assert len(target.prompts) == 6 and all(p.camera.width == 512 for p in target.prompts)
     steps = []
     r = run_noc(target, max_clicks=2, on_step=steps.append)
