@@ -29,6 +29,7 @@ import numpy as np
 
 CAPTURES = ("biker.compressed.ply", "guitar.compressed.ply", "luma-seal.splat", "statues/angel-kneeling.sog",
             "statues/angel-with-candlestick.sog", "statues/massa.sog", "statues/narcissus.sog")  # fmt: skip
+PROMPTED = "statues/massa.sog"  # the same object clicked at every size, so that the sizes compare
 # The issue's targets.
 PREPARE_S_PER_M, PEAK_GB_PER_M = 3.0, 1.5
 CLICK_S = {3_000_000: 1.0, 6_000_000: 1.5}
@@ -77,7 +78,7 @@ def _one_size(n: int, args, tmp: Path) -> dict:
     del captures
     path = tmp / "scale.ply"
     save_scene(scene, path)
-    camera, click, box = _prompt_view(scene, copies)
+    camera, click, box = _prompt_view(scene, copies, len(CAPTURES))
     camera.save(tmp / "camera.json")
     t = time.perf_counter()
     prepare_scene(scene)
@@ -103,9 +104,10 @@ def _one_size(n: int, args, tmp: Path) -> dict:
     return row
 
 
-def _prompt_view(scene, copies: np.ndarray):
+def _prompt_view(scene, copies: np.ndarray, n_captures: int):
     """``(camera, click (u, v), box (x0, y0, x1, y1))``: a 1280x800 view 45 degrees up framed on the copy
-    nearest the grid's middle with its neighbours around, a pixel near the middle of its projection
+    of ``PROMPTED`` nearest the grid's middle (copy k is of capture k mod ``n_captures``), with its
+    neighbours around, a pixel near the middle of its projection
     that the renderer shows as one of its Gaussians, and the box of its projection (2-98 %)."""
     from sago_core.cameras import Camera, look_at
     from sago_core.errors import SagoError
@@ -114,7 +116,9 @@ def _prompt_view(scene, copies: np.ndarray):
     from .view import content_bounds, frame_view
 
     centres = np.stack([scene.means[copies == k].mean(0) for k in range(copies.max() + 1)])
-    middle = int(np.argmin(np.linalg.norm(centres[:, :2] - np.median(centres[:, :2], axis=0), axis=1)))
+    off = np.linalg.norm(centres[:, :2] - np.median(centres[:, :2], axis=0), axis=1)
+    off[np.arange(len(centres)) % n_captures != CAPTURES.index(PROMPTED)] = np.inf
+    middle = int(np.argmin(off))
     mine = np.flatnonzero(copies == middle)
     part = scene.subset(mine)
     low, high = content_bounds(part)

@@ -7,9 +7,10 @@ from pathlib import Path
 
 from .errors import SagoError
 
-# Peak resident memory of a `sago segment` run (load, scene graph, one click) per Gaussian, measured by
-# `sago bench scale` on arranged real captures (docs/app.md); the app holds about as much.
-PEAK_BYTES_PER_GAUSSIAN = 1400
+# Peak resident memory per Gaussian of the app (scene, graph, renders, one click) and of `sago segment`,
+# measured by `sago bench scale` on arranged real captures: 0.8-0.9 and 0.9-1.3 GB per million
+# with the base below (docs/app.md); rounded up to the app's.
+PEAK_BYTES_PER_GAUSSIAN = 1000
 _BASE_BYTES = 400 * 2**20  # the interpreter, numpy, numba and the app's libraries
 
 
@@ -39,6 +40,6 @@ def check_memory(n_gaussians: int, source: str, *, available: int | None = None)
     if free is not None and need > free:
         raise SagoError(
             f"{source}: {n_gaussians:,} Gaussians need about {need / 2**30:.1f} GB to segment "
-            f"({PEAK_BYTES_PER_GAUSSIAN / 2**20 * 1e6:.2f} GB per million), only {free / 2**30:.1f} GB is available; "
+            f"({PEAK_BYTES_PER_GAUSSIAN * 1e6 / 2**30:.2f} GB per million), only {free / 2**30:.1f} GB is available; "
             "use a smaller scene or crop it first"
         )
