@@ -121,10 +121,6 @@ def test_graph_links_neighbours_and_grows_within_colour_and_allowed_nodes():
     assert dark[lab == 0].all() and not dark[lab == 1].any()
     assert not graph3d.grow(g, np.array([0]), lab == 1).any()  # a seed that is not allowed grows nothing
     assert (graph3d.grow(g, np.array([0, 1799]), lab == 1) == (lab == 1)).all()
-    # A whole square is well cut from the other; a stripe of it (a texture patch) is not.
-    stripe = (lab == 0) & (np.floor(scene.means[:, 0] * 8) % 2 == 0)
-    everything = np.ones(g.n_nodes, bool)
-    assert graph3d.cut_ratio(g, lab == 0, everything) < 0.1 < graph3d.cut_ratio(g, stripe, everything)
 
 
 def test_faint_gaussians_go_with_the_node_beside_them():
@@ -134,30 +130,6 @@ def test_faint_gaussians_go_with_the_node_beside_them():
     assert g.n_nodes == scene.n - 5 and set(g.faint.tolist()) == {0, 1, 2, 3, 4}
     assert set(range(5)) <= set(g.scene_ids(lab[g.nodes] == 0).tolist())
     assert not set(range(5)) & set(g.scene_ids(lab[g.nodes] == 1).tolist())
-
-
-def test_peer_split_cuts_a_touching_box_of_another_colour_but_not_a_stripe():
-    # An L of two faces (a box's side meeting another's top) coloured apart: a fold along the seam.
-    flat, _ = _squares()
-    top = flat.means[:900].astype(np.float64)
-    side = top[:, [2, 1, 0]] + [1.0, 0, 0]
-    pts = np.concatenate([top, side])
-    nrm = np.concatenate([np.tile([0.0, 0, 1], (900, 1)), np.tile([1.0, 0, 0], (900, 1))])
-    cols = np.concatenate([np.full((900, 3), 0.2), np.full((900, 3), 0.8)])
-    g = graph3d.build_graph(_splats(pts, nrm, cols, 0.03))
-    every = np.ones(g.n_nodes, bool)
-    eye = np.array([0.3, 0.5, 1.0])  # above the floor, in front of the wall: the corner is concave
-    links = graph3d.object_links(g, every, eye, every)
-    peer = graph3d.peer_split(g, every, np.array([0]), links)
-    assert peer is not None and peer[:900].mean() > 0.95 and peer[900:].mean() < 0.05
-    # Seen from the other side the same fold is a convex edge: stripes over a box's edge, not two objects.
-    outside = graph3d.object_links(g, every, np.array([2.0, 0.5, -1.0]), every)
-    assert graph3d.peer_split(g, every, np.array([0]), outside) is None
-    # The same two colours on one flat surface are stripes of one object.
-    flat, _ = _squares()
-    g = graph3d.build_graph(flat)
-    every = np.ones(g.n_nodes, bool)
-    assert graph3d.peer_split(g, every, np.array([0]), graph3d.object_links(g, every, eye, every)) is None
 
 
 def _statue_on_pedestal(tilt_deg=0.0):
@@ -291,6 +263,79 @@ def test_crease_split_cuts_one_of_two_touching_cans_and_leaves_one_can_whole():
     assert split is not None and _iou(np.flatnonzero(split), np.flatnonzero(lab == 1)) > 0.9
     one = lab == 1
     assert graph3d.crease_split(g, one, seeds, graph3d.object_links(g, one, eye, every)) is None
+
+
+def _split(g, region, seeds, colours):
+    """``split_off_peers`` over ``region`` (``[G]`` bool) of graph ``g`` with node ``colours``, weighted as
+    the segmenter weighs it (``seam_weights``): ``[G]`` bool."""
+    from sago_core.segmenters.cut import CutConfig
+    from sago_core.segmenters.split import seam_weights, split_off_peers
+
+    links = graph3d.object_links(g, region, np.zeros(3), np.ones(g.n_nodes, bool))
+    w = seam_weights(colours[links.ids], links.src, links.dst, links.smooth, CutConfig().color_sigma)
+    keep = split_off_peers(len(links.ids), links.src, links.dst, w, links.to_local(seeds))
+    out = np.zeros(g.n_nodes, bool)
+    out[links.ids[keep]] = True
+    return out
+
+
+def _balls(n=3000, r=0.05, gap=0.006):
+    """Two balls of one colour side by side ``gap`` apart (``r`` radius, ``n`` flat splats each, Fibonacci
+    spiral; 0.006 is two splat spacings, within a link's reach: a point contact as the graph sees it):
+    ``(scene, labels [N] 0/1)``."""
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    a = np.pi * (1 + 5**0.5) * k
+    unit = np.column_stack([np.sqrt(1 - z * z) * np.cos(a), np.sqrt(1 - z * z) * np.sin(a), z])
+    pts = np.concatenate([unit * r, unit * r + [2 * r + gap, 0, 0]])
+    step = r * np.sqrt(4 * np.pi / n)
+    return _splats(pts, np.concatenate([unit, unit]), np.full((2 * n, 3), 0.6), step), np.repeat([0, 1], n)
+
+
+def test_split_parts_two_touching_balls_and_keeps_a_banded_can_whole():
+    scene, lab = _balls()
+    g = graph3d.build_graph(scene)
+    seeds = g.nearest(np.array([0.15, 0.0, 0.0]), 8)  # on the right ball
+    every = np.ones(g.n_nodes, bool)
+    assert _iou(np.flatnonzero(_split(g, every, seeds, g.colors)), np.flatnonzero(lab == 1)) > 0.95
+    assert _split(g, lab == 1, seeds, g.colors).sum() == (lab == 1).sum()  # one ball stays whole
+    # A dark band round a can's middle is paint on one smooth surface, not a contact.
+    scene, lab = _touching_cans(np.random.default_rng(2))
+    g = graph3d.build_graph(scene)
+    one = lab == 1
+    banded = g.colors.copy()
+    banded[one & (g.points[:, 2] > 0.04) & (g.points[:, 2] < 0.07)] = [0.05, 0.05, 0.05]
+    assert _split(g, one, g.nearest(np.array([0.105, 0.0, 0.06]), 8), banded).sum() == one.sum()
+
+
+def test_split_parts_two_colours_across_a_fold_but_not_on_one_flat_surface():
+    # An L of two faces (a box's side meeting another's top) coloured apart: the links at the seam are
+    # not smooth, so the colour edge there counts.
+    flat, lab = _squares()
+    top = flat.means[:900].astype(np.float64)
+    side = top[:, [2, 1, 0]] + [1.0, 0, 0]
+    nrm = np.concatenate([np.tile([0.0, 0, 1], (900, 1)), np.tile([1.0, 0, 0], (900, 1))])
+    cols = np.concatenate([np.full((900, 3), 0.2), np.full((900, 3), 0.8)])
+    g = graph3d.build_graph(_splats(np.concatenate([top, side]), nrm, cols, 0.03))
+    every = np.ones(g.n_nodes, bool)
+    kept = _split(g, every, np.array([0]), g.colors)
+    assert kept[:900].mean() > 0.95 and kept[900:].mean() < 0.05
+    # The same two colours side by side on one flat surface are paint: one object.
+    g = graph3d.build_graph(flat)
+    assert _split(g, np.ones(g.n_nodes, bool), np.array([0]), g.colors).all()
+
+
+def test_isoperimetric_number_is_the_cut_over_degree_and_the_smaller_sides_root():
+    from sago_core.segmenters.split import isoperimetric_number, sweep_cut
+
+    # Two triangles joined by one weak link.
+    src, dst = np.array([0, 1, 2, 3, 4, 2]), np.array([1, 2, 0, 4, 5, 3])
+    w = np.array([1, 1, 1, 1, 1, 0.01])
+    side = np.arange(6) < 3
+    assert isoperimetric_number(side, src, dst, w) == pytest.approx(0.01 / (2 * 5.01 / 6 * np.sqrt(3)))
+    h, found = sweep_cut(np.array([3.0, 2.5, 2.0, -1.0, -2.0, -3.0]), src, dst, w, 2)
+    assert (found == side).all() and h == pytest.approx(isoperimetric_number(side, src, dst, w))
+    assert sweep_cut(np.array([3.0, 2.5, 2.0, -1.0, -2.0, -3.0]), src, dst, w, 4)[0] == np.inf  # sides too small
 
 
 @pytest.mark.parametrize("prompt", ["click", "box"])

@@ -67,7 +67,7 @@ def _two_parts_joined_by_a_crease():
     turn[9] = -1.4  # a right-angle concave fold between the two parts
     graph = SimpleNamespace(n_nodes=n, colors=np.full((n, 3), 0.5, np.float32),
                             points=np.column_stack([np.arange(n), np.zeros(n), np.zeros(n)]).astype(np.float32))
-    return graph, ObjectLinks(np.arange(n), src, dst, turn, turn < -0.5)
+    return graph, ObjectLinks(np.arange(n), src, dst, turn, turn < -0.5, np.zeros(len(src), dtype=bool))
 
 
 def test_a_negative_click_takes_the_part_under_it_up_to_the_crease():

@@ -25,6 +25,7 @@ from ..scene.up import estimate_up
 from . import graph3d
 from .cut import CutConfig, cut_object
 from .graph3d import GraphConfig, scene_graph
+from .split import SplitConfig, seam_weights, split_off_peers
 from .protocol import SegmenterView
 
 
@@ -43,6 +44,8 @@ class BuiltinConfig:
         max_seed_sets: most grid points of a box that start a region of their own.
         box_fit: a grid point's object whose bounding box fits the box this well (IoU) ends the search.
         finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate.
+        side_vote: the nodes nearest the click that say which side of a split is the click's (256: a
+            patch 16 splats across, wider than a detail the click may land on).
         mask_alpha: alpha above which the region's render counts as mask.
     """
 
@@ -53,6 +56,7 @@ class BuiltinConfig:
     max_seed_sets: int = 8
     box_fit: float = 0.8
     finer_tol: float = 0.12
+    side_vote: int = 256
     mask_alpha: float = 0.5
 
 
@@ -72,10 +76,11 @@ class BuiltinSegmenter:
     answers_from_memory = True  # drone views: the remembered region where it is visible
 
     def __init__(self, config: BuiltinConfig | None = None, graph_config: GraphConfig | None = None,
-                 cut_config: CutConfig | None = None, *, backend="auto"):
+                 cut_config: CutConfig | None = None, split_config: SplitConfig | None = None, *, backend="auto"):
         self.cfg = config or BuiltinConfig()
         self.graph_cfg = graph_config or GraphConfig()
         self.cut_cfg = cut_config or CutConfig()
+        self.split_cfg = split_config or SplitConfig()
         self.backend = backend
         self.view: SegmenterView | None = None
         self.memory: BuiltinMemory | None = None
@@ -253,24 +258,36 @@ class BuiltinSegmenter:
         cut of the seeds' connected region (``cut.cut_object``: the ``positives`` and ``negatives`` node
         sets, one per click, the support face below along ``up`` ``[3]``, the nodes a box leaves out
         ``excluded``; normals oriented by the nodes ``shown`` ``[G]`` bool in this view), on the object's
-        side of the support less a touching peer (``graph3d.peer_split`` / ``crease_split``); then the
+        side of the support less the touching objects its least cuts part off (``split.py``) and a peer
+        across a concave crease (``graph3d.crease_split``); then the
         region above the support, the region with its support, and a finer colour region."""
         whole = graph3d.grow(graph, seeds, within)
         above, support = graph3d.support_cut(graph, whole, seeds, up)
         eye = self.view.camera.position
-        # A touching peer (same colour across a crease, or another colour cut off along one) is left
-        # out; the walk stays above the support. Later clicks correct that: the walk then spans the whole
-        # region, so that a positive click may take back a part below the support or a peer.
+        # Touching objects are left out, the walk stays above the support: at the region's least cut for
+        # its size, or (of one colour, touching along a line: two cans side by side) at a concave crease.
+        # Later clicks correct that: the walk then spans the whole region, so that a positive click may
+        # take back a part below the support or a peer.
         links = graph3d.object_links(graph, above, eye, shown)
-        peer = graph3d.peer_split(graph, above, seeds, links)
-        if peer is None:
-            peer = graph3d.crease_split(graph, above, seeds, links)
-        # A later positive click is the user's word against the peer split: the walk spans all above.
+        weight = seam_weights(graph.colors[links.ids], links.src, links.dst, links.smooth, self.cut_cfg.color_sigma)
+        # The click's side is the one its neighbourhood lies on (a click's own splats may sit on a
+        # detail that a cut leaves on the other side).
+        near = links.to_local(np.union1d(seeds, graph.nearest(graph.points[seeds].mean(0), self.cfg.side_vote)))
+        own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg)
+        peer = None
+        if not own.all():
+            peer = np.zeros(graph.n_nodes, dtype=bool)
+            peer[links.ids[own]] = True
+            links = links.within(peer)
+        creased = graph3d.crease_split(graph, above if peer is None else peer, seeds, links)
+        if creased is not None:
+            peer = creased
+        # A later positive click is the user's word against the split: the walk spans all above.
         bound = above if peer is None or len(positives) > 1 else peer
         if len(positives) > 1 or negatives:
             links = graph3d.object_links(graph, whole, eye, shown)
-        elif peer is not None:
-            links = links.within(peer)  # the peer is cut off where it touches
+        elif creased is not None:
+            links = links.within(creased)  # the peer is cut off where it touches
         obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg)
         out = [obj] if obj.any() else []
         out.append(above)

@@ -12,10 +12,8 @@ so a link never bridges a gap wider than the splats around it are spaced. Over i
   only outlines it), most of them flat splats facing up;
 * ``link_turns``: how the splats' normals fold along each link (concave where two surfaces meet, as
   where two objects touch): a term of the cut (``cut.py``);
-* ``peer_split``: a colour region of the object cut from the rest along a concave crease: a touching
-  object of another colour;
 * ``crease_split``: the seeds' side of a concave crease (LCCP-style local convexity): a touching object of
-  the same colour.
+  the same colour along a line (touching objects in general: ``split.py``).
 
 The splats' own geometry carries the cues: a flat splat's shortest axis is its surface normal.
 """
@@ -55,16 +53,10 @@ class GraphConfig:
         up_cone_deg: a flat splat faces up when its normal is within this angle of up.
         flat_ratio: a splat is flat (its shortest axis is a normal) when that scale is below this share of
             the middle one.
-        peer_cut: a colour region is cut off from the rest when fewer links leave it than this share of
-            its inner links.
-        peer_max_share: a colour region holding more than this share of the object is the object less
-            texture noise, not a touching peer.
-        peer_min_contact: and when at least this many links cross to the rest (a contact a few links long
-            is a gap in the sampling, not a seam between two objects).
-        crease_share: a colour region is a touching peer only when at least this share of the links
-            across its border are at a concave crease (two objects touching; two colours of one surface,
-            or stripes over a convex edge, do not qualify).
-        color_tols: colour differences (Euclidean RGB in [0, 1]) a link may bridge for ``peer_split``.
+        peer_cut: a side of a crease split is cut off from the rest when fewer links leave it than this
+            share of its inner links.
+        peer_max_share: a side holding more than this share of the object is the object less crease
+            noise, not a touching peer.
         crease: a link is concave when its oriented normals turn towards each other by more than this
             (``(n_a - n_b) . unit(p_a - p_b) < -crease``; 0.5 is about a 30 degree fold).
         smooth_deg: normals within this angle, on a link within this angle of both tangent planes, lie on
@@ -90,9 +82,6 @@ class GraphConfig:
     flat_ratio: float = 0.5
     peer_cut: float = 0.06
     peer_max_share: float = 0.85
-    peer_min_contact: int = 16
-    crease_share: float = 0.5
-    color_tols: tuple[float, ...] = (0.06, 0.09, 0.12, 0.16, 0.2, 0.25, 0.3, 0.4)
     crease: float = 0.5
     smooth_deg: float = 30.0
     part_ratio: float = 0.3
@@ -234,6 +223,19 @@ def splat_normals(quats: np.ndarray, log_scales: np.ndarray, flat_ratio: float) 
     return normals, ls[:, 0] < ls[:, 1] + math.log(flat_ratio)
 
 
+def smooth_links(points: np.ndarray, normals: np.ndarray, flat: np.ndarray, src: np.ndarray, dst: np.ndarray,
+                 smooth_deg: float = 30.0) -> np.ndarray:
+    """``[E]`` bool: the links ``src``/``dst`` that lie on one smooth surface: both splats flat (``flat``
+    ``[G]``), their normals (``normals`` ``[G, 3]``) within ``smooth_deg`` of each other and the link
+    within ``smooth_deg`` of both tangent planes (``points`` ``[G, 3]``)."""
+    d = points[src] - points[dst]
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    na, nb = normals[src], normals[dst]
+    cos_s, sin_s = math.cos(math.radians(smooth_deg)), math.sin(math.radians(smooth_deg))
+    return (flat[src] & flat[dst] & (np.abs((na * nb).sum(1)) > cos_s) & (np.abs((na * d).sum(1)) < sin_s)
+            & (np.abs((nb * d).sum(1)) < sin_s))
+
+
 def link_turns(
     points: np.ndarray,
     normals: np.ndarray,
@@ -261,10 +263,8 @@ def link_turns(
     g = len(points)
     d = points[src] - points[dst]
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    na, nb = normals[src], normals[dst]
     both = flat[src] & flat[dst]
-    cos_s, sin_s = math.cos(math.radians(smooth_deg)), math.sin(math.radians(smooth_deg))
-    smooth = both & (np.abs((na * nb).sum(1)) > cos_s) & (np.abs((na * d).sum(1)) < sin_s) & (np.abs((nb * d).sum(1)) < sin_s)
+    smooth = smooth_links(points, normals, flat, src, dst, smooth_deg)
     adj = coo_matrix((np.ones(int(smooth.sum()), np.int8), (src[smooth], dst[smooth])), shape=(g, g))
     _, comp = connected_components(adj, directed=False)
     count = np.bincount(comp, minlength=comp.max() + 1).astype(np.float64)
@@ -350,18 +350,6 @@ def _links_of(graph: SceneGraph, ids: np.ndarray) -> tuple[np.ndarray, np.ndarra
     """Every link of the nodes ``ids`` ``[M]``: its two ends ``(own [L], neighbour [L])``."""
     starts, counts = graph.indptr[ids], graph.indptr[ids + 1] - graph.indptr[ids]
     return np.repeat(ids, counts), graph.indices[np.repeat(starts, counts) + _ranges(counts)]
-
-
-def cut_ratio(graph: SceneGraph, region: np.ndarray, within: np.ndarray) -> float:
-    """Links from ``region`` to the rest of ``within`` (both ``[G]`` bool) per link inside ``region``:
-    small for a whole object touching another, large for a patch cut out of a surface."""
-    ids = np.flatnonzero(region)
-    if not len(ids):
-        return math.inf
-    _, nbrs = _links_of(graph, ids)
-    inner = int(region[nbrs].sum())
-    leave = int((within[nbrs] & ~region[nbrs]).sum())
-    return leave / max(inner, 1)
 
 
 def _ranges(counts: np.ndarray) -> np.ndarray:
@@ -640,20 +628,23 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
 class ObjectLinks:
     """The links inside an object region, each once, with how their normals turn (see
     ``object_links``): ``ids`` ``[M]`` its node ids, ``src``/``dst`` ``[E]`` local ends (into ``ids``),
-    ``turn`` ``[E]`` float (negative at a concave crease), ``concave`` ``[E]`` bool (beyond ``crease``)."""
+    ``turn`` ``[E]`` float (negative at a concave crease), ``concave`` ``[E]`` bool (beyond ``crease``),
+    ``smooth`` ``[E]`` bool (on one smooth surface: ``smooth_links``)."""
 
     ids: np.ndarray
     src: np.ndarray
     dst: np.ndarray
     turn: np.ndarray
     concave: np.ndarray
+    smooth: np.ndarray
 
     def within(self, part: np.ndarray) -> "ObjectLinks":
         """The links among the nodes of ``part`` (``[G]`` bool, inside the region), each once."""
         keep = part[self.ids]
         loc = np.cumsum(keep) - 1
         on = keep[self.src] & keep[self.dst]
-        return ObjectLinks(self.ids[keep], loc[self.src[on]], loc[self.dst[on]], self.turn[on], self.concave[on])
+        return ObjectLinks(self.ids[keep], loc[self.src[on]], loc[self.dst[on]], self.turn[on], self.concave[on],
+                           self.smooth[on])
 
     def to_local(self, nodes: np.ndarray) -> np.ndarray:
         """Local ids (into ``ids``, which is sorted) of the ``nodes`` that are in the region."""
@@ -673,32 +664,12 @@ def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: n
     keep = obj[nbrs] & (own < nbrs)
     src, dst = loc[own[keep]], loc[nbrs[keep]]
     if len(src):
-        turn = link_turns(graph.points[ids], graph.normals[ids], graph.flat[ids], src, dst, eye, visible[ids], cfg.smooth_deg)
+        pts, nrm, flat = graph.points[ids], graph.normals[ids], graph.flat[ids]
+        turn = link_turns(pts, nrm, flat, src, dst, eye, visible[ids], cfg.smooth_deg)
+        smooth = smooth_links(pts, nrm, flat, src, dst, cfg.smooth_deg)
     else:
-        turn = np.zeros(0)
-    return ObjectLinks(ids, src, dst, turn, turn < -cfg.crease)
-
-
-def peer_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: ObjectLinks) -> np.ndarray | None:
-    """``[G]`` bool: the smallest colour region around ``seeds`` inside ``obj`` (``[G]`` bool, its
-    ``links``) that is cut off from the rest of it (``peer_cut``) along a concave crease (at least
-    ``crease_share`` of the links across are concave: two objects touching, not two colours of one
-    surface, nor stripes over a convex edge), and is not most of it (``peer_max_share``): the object when
-    what it touches has another colour; None when there is none."""
-    cfg = graph.config
-    n_obj = int(obj.sum())
-    for tol in cfg.color_tols:
-        reg = grow(graph, seeds, obj, tol)
-        n = int(reg.sum())
-        if n > cfg.peer_max_share * n_obj:
-            return None
-        if n < 16 or cut_ratio(graph, reg, obj) > cfg.peer_cut:
-            continue
-        inside = reg[links.ids]
-        across = inside[links.src] != inside[links.dst]
-        if across.sum() >= cfg.peer_min_contact and links.concave[across].mean() >= cfg.crease_share:
-            return reg
-    return None
+        turn, smooth = np.zeros(0), np.zeros(0, dtype=bool)
+    return ObjectLinks(ids, src, dst, turn, turn < -cfg.crease, smooth)
 
 
 def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: ObjectLinks) -> np.ndarray | None:

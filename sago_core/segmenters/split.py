@@ -1,0 +1,178 @@
+"""Where a region parts: touching objects found as the region's cut of least conductance for its size.
+
+Two objects that touch are linked over their contact only; one object holds together over its whole
+body. The region's graph (``seam_weights``: a link conducts 1 on a smooth surface, and by its colour
+likeness across a seam, where the surface breaks as where two objects meet: paint on one smooth surface
+and an object's own corners, a frame's, are no contact) is split where the weight of the links cut, relative to the size of the smaller side, is least: an
+isoperimetric number of the sampled surface,
+
+    h(S) = w(cut S) / (mean weighted degree x sqrt(min(|S|, |rest|)))
+
+(nodes sample a surface, so a side of n nodes has a linear size ~ sqrt(n) link spacings and a cut around
+a contact of perimeter L crosses ~ L / spacing links: h is about the contact's perimeter over the smaller
+side's size, whatever the scene's scale or sampling density). The cut is searched as Cheeger's sweep over
+the graph's low eigenvectors of the normalized Laplacian (Shi-Malik's normalized cut; solved on an
+aggregated graph, prolonged and smoothed, then swept again over a random walk between the sides' far
+halves: the sweep's cut is only as sharp as the vector). Below ``max_h`` the region is two objects and the
+click's side is kept; that side is searched again (three objects in a row).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SplitConfig:
+    """Constants of the split.
+
+    Attributes:
+        max_h: a cut with a smaller isoperimetric number parts two objects (0.03: the dev captures' objects
+            set touching measured 0.0000-0.016 where they parted, whole objects' least cuts 0.06-0.37, the
+            guitar's neck and the seal's ball included; the threshold is their geometric middle).
+        min_share: the smaller side holds at least this share of the region (0.05: a twentieth; smaller
+            pieces are splat noise or an object's own small parts).
+        coarse_nodes: the eigenvectors are solved on the graph aggregated to about this many nodes
+            (a dense-enough sketch of shapes of tens of thousands of splats, solved in milliseconds).
+        max_splits: most splits in a row (objects touching in a row).
+    """
+
+    max_h: float = 0.03
+    min_share: float = 0.05
+    coarse_nodes: int = 1500
+    max_splits: int = 4
+
+
+def seam_weights(colors: np.ndarray, src: np.ndarray, dst: np.ndarray, smooth: np.ndarray, color_sigma: float) -> np.ndarray:
+    """``[E]`` conductances of links ``src``/``dst`` between nodes of ``colors`` ``[M, 3]``: 1 where the link
+    is ``smooth`` (``[E]`` bool, on one smooth surface), else its colour likeness
+    ``exp(-|dRGB|^2 / (2 color_sigma^2))`` (as ``cut.link_weights``, without the fold)."""
+    d2 = ((colors[src].astype(np.float64) - colors[dst]) ** 2).sum(1)
+    return np.where(smooth, 1.0, np.exp(-0.5 * d2 / color_sigma**2))
+
+
+def isoperimetric_number(side: np.ndarray, src: np.ndarray, dst: np.ndarray, weight: np.ndarray) -> float:
+    """``h`` of the cut between ``side`` (``[n]`` bool) and the rest over links ``src``/``dst``/``weight``
+    ``[E]`` (see the module docstring); inf when a side is empty."""
+    small = min(int(side.sum()), int((~side).sum()))
+    if small == 0:
+        return float("inf")
+    mean_degree = 2.0 * float(weight.sum()) / len(side)
+    return float(weight[side[src] != side[dst]].sum()) / (mean_degree * np.sqrt(small))
+
+
+def _adjacency(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray):
+    from scipy.sparse import coo_matrix
+
+    return coo_matrix((np.concatenate([weight, weight]), (np.concatenate([src, dst]), np.concatenate([dst, src]))),
+                      shape=(n, n)).tocsr()
+
+
+def low_eigenvectors(a, k: int, coarse_nodes: int) -> np.ndarray:
+    """``[n, k]`` approximations of the ``k`` lowest eigenvectors of the random-walk Laplacian of the
+    weighted adjacency ``a`` (``[n, n]`` sparse): solved on the graph aggregated (pyamg's standard
+    aggregation, repeated) to about ``coarse_nodes``, prolonged and smoothed by random-walk steps."""
+    from pyamg.aggregation import standard_aggregation
+    from pyamg.strength import symmetric_strength_of_connection
+    from scipy.sparse import diags
+    from scipy.sparse.linalg import eigsh
+
+    n = a.shape[0]
+    degree = np.asarray(a.sum(1)).ravel()
+    prolong, ac = None, a
+    while ac.shape[0] > coarse_nodes:
+        dc = np.asarray(ac.sum(1)).ravel()
+        agg = standard_aggregation(symmetric_strength_of_connection((diags(dc) - ac).tocsr(), theta=0.0))[0].tocsr()
+        if agg.shape[1] >= 0.8 * ac.shape[0]:
+            break
+        prolong = agg if prolong is None else prolong @ agg
+        ac = (agg.T @ ac @ agg).tocsr()
+        ac.setdiag(0)
+        ac.eliminate_zeros()
+    dc = np.maximum(np.asarray(ac.sum(1)).ravel(), 1e-12)
+    isq = diags(1.0 / np.sqrt(dc))
+    normalized = (isq @ (diags(dc) - ac) @ isq).tocsc()
+    k = min(k, ac.shape[0] - 2)
+    if k < 1:
+        return np.zeros((n, 0))
+    # A fixed start vector: ARPACK's default is random, and the cut must not vary from run to run.
+    start = np.random.default_rng(0).standard_normal(ac.shape[0])
+    vals, vecs = eigsh(normalized, k=k, sigma=-1e-3, which="LM", v0=start)
+    vecs = isq @ vecs[:, np.argsort(vals)]
+    x = vecs if prolong is None else prolong @ vecs
+    step = diags(1.0 / np.maximum(degree, 1e-12)) @ a
+    for _ in range(20):  # smooth the aggregates' steps away (lazy random-walk steps keep low frequencies)
+        x = 0.5 * x + 0.5 * (step @ x)
+    return x
+
+
+def sweep_cut(values: np.ndarray, src: np.ndarray, dst: np.ndarray, weight: np.ndarray,
+              min_side: float) -> tuple[float, np.ndarray]:
+    """Cheeger's sweep: ``(h, side)`` for the prefix of the nodes ordered by ``values`` (``[n]``, highest
+    first) with the least isoperimetric number, each side at least ``min_side`` nodes."""
+    n = len(values)
+    rank = np.empty(n, np.int64)
+    rank[np.argsort(-values, kind="stable")] = np.arange(n)
+    lo, hi = np.minimum(rank[src], rank[dst]), np.maximum(rank[src], rank[dst])
+    # A link is cut by the prefixes of sizes lo+1 .. hi.
+    diff = np.bincount(lo + 1, weight, n + 1) - np.bincount(hi + 1, weight, n + 1)
+    cut = np.cumsum(diff)[1:n]
+    size = np.arange(1, n)
+    small = np.minimum(size, n - size)
+    h = cut / (2.0 * weight.sum() / n * np.sqrt(small))
+    h[small < max(min_side, 1)] = np.inf
+    j = int(np.argmin(h)) if len(h) else 0
+    return (float(h[j]) if len(h) else float("inf")), rank <= j
+
+
+def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, config: SplitConfig) -> tuple[float, np.ndarray]:
+    """``(h, side)``: the region's cut of least isoperimetric number found (see the module docstring),
+    each side at least ``min_share`` of the ``n`` nodes."""
+    from .cut import random_walk
+
+    min_side = config.min_share * n
+    sweeps = [(*sweep_cut(x, src, dst, weight, min_side), x)
+              for x in low_eigenvectors(_adjacency(n, src, dst, weight), 4, config.coarse_nodes).T]
+    if not sweeps:
+        return float("inf"), np.ones(n, dtype=bool)
+    h, side, x = min(sweeps, key=lambda t: t[0])
+    if not np.isfinite(h):
+        return h, side
+    # The smoothed vector only sketches the cut: a walk between the sides' far halves (Grady's
+    # isoperimetric partitioning) is swept again, and settles on the weakest boundary between them.
+    if x[side].mean() < x[~side].mean():
+        x = -x
+    fg, bg = side & (x > np.median(x[side])), ~side & (x < np.median(x[~side]))
+    walked = sweep_cut(random_walk(n, src, dst, weight, fg, bg), src, dst, weight, min_side)
+    return min((h, side), walked, key=lambda t: t[0])
+
+
+def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, seeds: np.ndarray,
+                    config: SplitConfig | None = None) -> np.ndarray:
+    """``[n]`` bool: the seeds' object in a region of ``n`` nodes (links ``src``/``dst``/``weight``
+    ``[E]``, ``seeds`` local node ids): the region less the touching objects its least cuts part off."""
+    cfg = config or SplitConfig()
+    keep = np.ones(n, dtype=bool)
+    seeds = np.unique(seeds)
+    for _ in range(cfg.max_splits):
+        ids = np.flatnonzero(keep)
+        if len(ids) < 64:
+            break
+        loc = np.full(n, -1, np.int64)
+        loc[ids] = np.arange(len(ids))
+        on = keep[src] & keep[dst]
+        s, d, w = loc[src[on]], loc[dst[on]], weight[on]
+        h, side = least_cut(len(ids), s, d, w, cfg)
+        if h >= cfg.max_h:
+            break
+        in_side = side[loc[seeds[keep[seeds]]]]
+        if not len(in_side):
+            break
+        part = side if in_side.mean() >= 0.5 else ~side
+        keep[ids[~part]] = False
+    return keep
+
+
+__all__ = ["SplitConfig", "isoperimetric_number", "least_cut", "low_eigenvectors", "seam_weights", "split_off_peers", "sweep_cut"]
