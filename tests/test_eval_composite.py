@@ -187,7 +187,12 @@ COMPOSITE_FLOORS = {
     ("two angels", 2, "box"): 0.95,
     ("three seals", 2, "click"): 0.90,
     ("bust on an angel's candlestick", 2, "click"): 0.96,
-    ("seal on the kneeling angel", 1, "click"): 0.88,
+    ("seal on the kneeling angel", 1, "click"): 0.96,
+    # One click on one of two touching objects (split.py): 0.53, 0.65, 0.48, 0.54 before the split.
+    ("two angels", 2, "click"): 0.96,
+    ("two kneeling angels", 1, "click"): 0.96,
+    ("seal on a bust", 2, "click"): 0.96,
+    ("two narcissi", 1, "click"): 0.90,
 }
 
 
