@@ -100,14 +100,15 @@ def cores(n: int, src: np.ndarray, dst: np.ndarray, length: np.ndarray, strong: 
 
 
 def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg: np.ndarray, bg: np.ndarray,
-                tol: float = 1e-3) -> np.ndarray:
+                tol: float = 1e-3, guess: np.ndarray | None = None) -> np.ndarray:
     """``[n]`` float64: the probability that a random walk from each node, stepping along links
     ``src``/``dst`` ``[E]`` in proportion to ``weight`` ``[E]``, reaches a ``fg`` node (``[n]`` bool, 1)
     before a ``bg`` one (0). Nodes cut off from both get 0.
 
     The harmonic function: L_uu x_u = -L_uf x_f over the free nodes u, solved by conjugate gradients
     with a classical (Ruge-Stuben) AMG preconditioner: a handful of steps where Jacobi needs hundreds,
-    and a cheaper setup than smoothed aggregation's on these graphs."""
+    and a cheaper setup than smoothed aggregation's on these graphs. ``guess`` ``[n]``: a first guess of
+    the probabilities (else each free node's share of weight to object nodes)."""
     import pyamg
     from scipy.sparse import coo_matrix, diags
     from scipy.sparse.csgraph import connected_components
@@ -135,7 +136,7 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     rhs = a[free] @ p  # sum of weights to object nodes (background ones carry 0)
     lap = (diags(degree[free]) - a_uu).tocsr()
     ml = pyamg.ruge_stuben_solver(lap)
-    x0 = np.clip(rhs / np.maximum(degree[free], 1e-300), 0.0, 1.0)
+    x0 = np.clip(rhs / np.maximum(degree[free], 1e-300) if guess is None else guess[free], 0.0, 1.0)
     x, _ = cg(lap, rhs, x0=x0, rtol=tol, maxiter=200, M=ml.aspreconditioner(cycle="V"))
     p[free] = np.clip(x, 0.0, 1.0)
     return p
