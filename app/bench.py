@@ -37,6 +37,8 @@ def register(bench_sub) -> None:
     p.add_argument("--chromium", default=None, help="Chromium's path (default: chromium on PATH or /usr/bin/chromium)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of lines")
     p.add_argument("--debug", action="store_true", help="print the watched frames' values")
+    p.add_argument("--trace", action="store_true", help="print each step's timeline to stderr: the server's renders (start, "
+                   "render, encode and send), the page's images (received, decoded) and its frames")
     p.set_defaults(func=run)
 
 
@@ -85,8 +87,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         with tempfile.TemporaryDirectory(prefix="sago-bench-app-") as tmp, sync_playwright() as p:
             ctx = b.launch(p, Path(tmp))
+            ctx.add_init_script(b.IMAGE_HOOK)
             try:
-                _measure(app, ctx, results)
+                _measure(app, ctx, results, trace=args.trace)
             finally:
                 ctx.close()
     finally:
@@ -154,14 +157,46 @@ def background_frame_without_tint(app, tab) -> np.ndarray:
     return background_frame(app.session.view().scene, app._client_camera(tab.client)).rgb
 
 
-def _tab_frame(app, tab):
-    """The full-resolution render the tab was last sent (rendered again here, same state and camera)."""
+def _tab_frame(app, tab, before: float | None = None):
+    """The last full-resolution frame the tab was sent (before perf_counter ``before``), as the page
+    shows it: the frame itself, so that the watch is set before the page can draw it (rendering it
+    again here took 0.6 s at 1M Gaussians, and the page's frame could go unseen meanwhile)."""
     from .browser import to_page
 
-    return to_page(app._render_tab(tab, app._client_camera(tab.client)).rgb)
+    sent = [f for t, full, f in tab.view.sent if full and (before is None or t < before)]
+    frame = sent[-1] if sent else app._render_tab(tab, app._client_camera(tab.client))
+    return to_page(frame.rgb)
 
 
-def _measure(app, ctx, results: dict) -> None:
+def _timeline(page, tab, since: float, what: str, seconds: float = 8.0) -> None:
+    """Prints what happened in the ``seconds`` after ``since`` (epoch): the server's renders and events,
+    the page's images and frames, in seconds after ``since``."""
+    from . import browser as b
+
+    end = since + seconds
+    rows = []
+    for t0, rs, ss, w, h in (tab.view.trace if tab.view is not None else []):
+        t = b.to_epoch(t0)
+        if since - 1.0 < t < end:
+            rows.append((t - since, f"server render {w}x{h} {rs:.3f} s, encoded and queued in {ss:.3f} s -> sent {t + rs + ss - since:.2f}"))
+    for e, t in tab.timings:
+        if since - 1.0 < b.to_epoch(t) < end:
+            rows.append((b.to_epoch(t) - since, f"server {e}"))
+    for t, e, n in b.image_log(page, since - 1.0):
+        if t < end:
+            rows.append((t - since, f"page image {e} ({n / 1e3:.0f} kB)"))
+    frames = [(t, v) for t, v in b.frame_log(page, since - 1.0) if t < end]
+    prev = None
+    for t, v in frames:
+        gap = "" if prev is None else f" (+{t - prev:.2f})"
+        rows.append((t - since, f"page frame{gap}" + ("" if v is None else f" value {v:.1f}")))
+        prev = t
+    print(f"--- {what}", file=sys.stderr)
+    for t, line in sorted(rows):
+        print(f"  {t:+7.2f}  {line}", file=sys.stderr)
+
+
+def _measure(app, ctx, results: dict, trace: bool = False) -> None:
     from . import browser as b
 
     page = ctx.new_page()
@@ -172,10 +207,11 @@ def _measure(app, ctx, results: dict) -> None:
     tab = b.wait_for(lambda: app._tabs.get(client.client_id), 60, "the tab's state")
     results["server_view"] = tab.server_view
     if tab.server_view:
-        b.wait_for(lambda: tab.view is not None and tab.view.sharp, 120, "the first full-resolution frame")
-        b.watch_pixels(page, np.ones((800, 1280), bool), (255, 255, 255))  # not needed below; resets the log
+        b.wait_for(lambda: tab.view is not None and tab.view.sharp, 120, "the first full-resolution frame", interval=0.02)
         _sharp_watch(page, _tab_frame(app, tab), b)
         results["load_s"] = _sharp_time(page, t_load, b)
+        if trace:
+            _timeline(page, tab, t_load, "load", 12.0)
         first = tab.view.renders[0][0]
         full = next(t for t, _, w, _ in tab.view.renders if w == tab.view.renders[-1][2])
         results["load_server"] = f"first frame sent {b.to_epoch(first) - t_load:.2f} s after the page load began, first full-resolution one {b.to_epoch(full) - t_load:.2f} s"
@@ -194,9 +230,11 @@ def _measure(app, ctx, results: dict) -> None:
     page.mouse.up()
     if tab.server_view:
         time.sleep(0.1)
-        b.wait_for(lambda: tab.view.sharp, 60, "the full-resolution frame after the move")
+        b.wait_for(lambda: tab.view.sharp, 60, "the full-resolution frame after the move", interval=0.02)
         _sharp_watch(page, _tab_frame(app, tab), b)
         results["move_s"] = _sharp_time(page, t_move, b)
+        if trace:
+            _timeline(page, tab, t_move, "move", 4.0)
         sent = [t for t, _, w, _ in tab.view.renders if w == tab.view.renders[-1][2]]
         results["move_server"] = (f"last camera update {b.to_epoch(tab.view.last_move) - t_move:.2f} s after the release, "
                                   f"full-resolution frame sent at {b.to_epoch(sent[-1]) - t_move:.2f} s")
@@ -243,11 +281,17 @@ def _measure(app, ctx, results: dict) -> None:
         time.sleep(0.05)
         b.wait_for(lambda: tab.view.sharp, 60, "the tinted frame")
         tinted = _tab_frame(app, tab)
-        plain = b.to_page(background_frame_without_tint(app, tab))
+        clicked = b.server_time(tab, "click")
+        if any(full and t < clicked for t, full, _ in tab.view.sent):
+            plain = _tab_frame(app, tab, before=clicked)  # the same camera, before the click
+        else:
+            plain = b.to_page(background_frame_without_tint(app, tab))
         changed = np.abs(tinted.astype(int) - plain.astype(int)).max(-1) > 30
         changed &= b.scene_area((800, 1280))
         b.watch_pixels(page, changed, tinted)
         results["click_s"] = _sharp_time(page, t_click, b)
+        if trace:
+            _timeline(page, tab, t_click, "click", 10.0)
     else:
         results["click_s"] = round(b.until_frame(page, lambda val: val < base - 25, t_click, 60, "the tinted object"), 2)
     selected = b.to_epoch(b.server_time(tab, "selected", b.server_time(tab, "committed")))
@@ -276,6 +320,9 @@ def _measure(app, ctx, results: dict) -> None:
         b.watch_pixels(page, new_in, TINT)
         try:
             results["release_s"] = round(b.until_frame(page, lambda val: val < ref - 25, t_release, 30, "the moved object"), 2)
+            if trace:
+                time.sleep(1.0)
+                _timeline(page, tab, t_release, "release", 4.0)
         except AssertionError as e:
             results["release_s"] = f"not seen ({e})"
     results["renders"] = _render_stats(tab)

@@ -291,6 +291,25 @@ _FRAME_HOOK = """() => {
 }"""
 
 
+# The background images as the page gets them: viser turns each image of a BackgroundImageMessage into a
+# blob URL when the message is handled (logged "recv" with its size) and revokes it once three.js has
+# decoded it into a texture ("decoded"); install with ``context.add_init_script(IMAGE_HOOK)``.
+IMAGE_HOOK = """(() => { const log = window.__sagoImages = []; const sizes = new Map();
+  const create = URL.createObjectURL.bind(URL), revoke = URL.revokeObjectURL.bind(URL);
+  URL.createObjectURL = (blob) => { const u = create(blob);
+    if (blob && String(blob.type).startsWith('image/')) { sizes.set(u, blob.size); log.push([performance.timeOrigin + performance.now(), 'recv', blob.size]); }
+    return u; };
+  URL.revokeObjectURL = (u) => { if (sizes.has(u)) { log.push([performance.timeOrigin + performance.now(), 'decoded', sizes.get(u)]); sizes.delete(u); }
+    return revoke(u); };
+  if (log.length > 4000) log.splice(0, 2000); })()"""
+
+
+def image_log(page, since: float = 0.0) -> list[tuple[float, str, int]]:
+    """``[(epoch seconds, "recv" | "decoded", bytes)]`` of the background images after ``since``
+    (needs :data:`IMAGE_HOOK`)."""
+    return [(t / 1000.0, e, n) for t, e, n in page.evaluate("() => window.__sagoImages || []") if t / 1000.0 > since]
+
+
 def hook_frames(page) -> None:
     """Installs the frame hook (see ``_FRAME_HOOK``) once the page has its WebGL canvas."""
     wait_for(lambda: page.evaluate(_FRAME_HOOK), 30, "the WebGL canvas")

@@ -146,6 +146,11 @@ class OverlayMixin:
         def on_done(job: SegmentJob) -> None:
             if not current(job):
                 return
+            tab.job_done_seen = True
+            if tab.rerender_skipped:  # what the redraw left to this job (re-rendered below or by the selection)
+                tab.rerender_skipped = False
+                if tab.view is not None and job.status != "done":
+                    tab.view.rerender()
             g["cancel"].disabled = True
             self._remove_candidates(tab)
             if job.status == "done":

@@ -88,6 +88,7 @@ class PromptMixin:
         """Clears the tab's overlays and starts a job; the panel says it runs before the job can end."""
         self._clear_overlays(tab)
         tab.run += 1
+        tab.job_done_seen = False
         g = tab.gui
         g["cancel"].disabled, g["status"].content = False, "Segmenting: rendering the prompt view..."
         try:

@@ -29,17 +29,61 @@ from sago_core.cameras import Camera
 
 log = logging.getLogger(__name__)
 
-STATIC_S = 0.2  # no camera update for this long: the camera rests, render at full resolution
+STATIC_S = 0.1  # no camera update for this long: the camera rests, render at full resolution (viser's
+# camera messages come every 1-2 frames while the camera moves; camera-controls' damping ends in ~0.1 s)
 MOVE_FRAME_S = 0.08  # while moving, a frame should render in about this long
 MOVE_INTERVAL_S = 0.15  # ... and frames are sent at most this often: a software-WebGL page takes 0.1-0.2 s
 # to decode and draw each (SwiftShader, 1280x800, measured on 2 loaded cores), more would queue up
 MIN_MOVE_SCALE = 0.2  # ... but at no less than this share of the tab's resolution per side
-FULL_FIRST_S = 0.25  # an edit renders at full resolution at once when that is expected to take this long or less
+FULL_FIRST_S = 0.3  # an edit (or the first frame) renders at full resolution at once when that is expected
+# to take this long or less, or when a reduced frame would not take less than 2/3 of it
 FAR_DEPTH = 167.0  # viser's largest depth (2^24 - 1) / 1e5, a bit under
 SOLID_ALPHA = 0.5  # pixels less opaque than this are given the far depth
 JPEG_MOVING, JPEG_STATIC = 60, 90
 DEPTH_MAX_SIDE = 640  # the depth image is sent at most this wide (the shader samples it bilinearly; the
 # packed bytes decode linearly, so a smaller depth image interpolates depth, not bytes)
+FIXED_S_PER_GAUSSIAN, S_PER_PIXEL = 1.5e-7, 7e-8  # the render cost's prior (numba, 2 cores): a render takes
+# a fixed part per Gaussian (projection, binning) plus a part per pixel; measured renders replace it
+
+
+class RenderCost:
+    """A render's expected seconds, ``fixed + per_pixel * pixels``, fitted (least squares) to the last
+    renders of the scene; shared by every tab (they render the same scene). Until renders of two sizes
+    are known it uses the prior for ``gaussians`` (1M Gaussians: 0.15 s fixed, 1280x800 0.07 s more),
+    scaled to the renders measured so far. At 1M the fixed part is most of a render, so a reduced frame
+    saves little and the full one is rendered at once."""
+
+    def __init__(self, gaussians: int = 0):
+        self.reset(gaussians)
+
+    def reset(self, gaussians: int) -> None:
+        self._prior = (FIXED_S_PER_GAUSSIAN * gaussians, S_PER_PIXEL)
+        self._samples: list[tuple[float, float]] = []  # (pixels, seconds)
+
+    def add(self, pixels: int, seconds: float) -> None:
+        self._samples = self._samples[-11:] + [(float(pixels), float(seconds))]
+
+    def model(self) -> tuple[float, float]:
+        """``(fixed seconds, seconds per pixel)``."""
+        a0, b0 = self._prior
+        if not self._samples:
+            return a0, b0
+        px = np.array([p for p, _ in self._samples])
+        sec = np.array([t for _, t in self._samples])
+        if px.max() >= 1.5 * px.min():
+            A = np.stack([np.ones_like(px), px], 1)
+            (a, b), *_ = np.linalg.lstsq(A, sec, rcond=None)
+            if a >= 0 and b > 0:
+                return float(a), float(b)
+            if b <= 0:
+                return float(np.median(sec)), 1e-12
+            return 0.0, float(np.median(sec / px))
+        k = float(np.median(sec / (a0 + b0 * px)))  # one size measured: the prior's shape, its scale
+        return a0 * k, b0 * k
+
+    def seconds(self, pixels: float) -> float:
+        a, b = self.model()
+        return a + b * pixels
 
 
 @dataclass(frozen=True)
@@ -104,11 +148,13 @@ class ViewRenderer:
         render_fn: ``(camera) -> Frame`` at the given camera (the newest scene state).
         camera_fn: ``() -> Camera | None`` the tab's camera at its full resolution (None: not known yet).
         on_sent: ``(frame, full_resolution) -> None`` after a frame was sent.
+        cost: the scene's :class:`RenderCost`, shared by the tabs (default: this tab's own).
     """
 
     def __init__(self, client: Any, render_fn: Callable[[Camera], Frame], camera_fn: Callable[[], Camera | None],
-                 on_sent: Callable[[Frame, bool], None] | None = None):
+                 on_sent: Callable[[Frame, bool], None] | None = None, cost: RenderCost | None = None):
         self.client, self.render_fn, self.camera_fn, self.on_sent = client, render_fn, camera_fn, on_sent
+        self.cost = cost if cost is not None else RenderCost()
         self._wake, self._stop = threading.Event(), threading.Event()
         self._lock = threading.Lock()
         self._moved_at = -1e9
@@ -117,8 +163,11 @@ class ViewRenderer:
         self._edited = True  # the first frame is reduced when full resolution would be slow
         self._dirty = True  # the frame on screen is not the newest (camera or scene)
         self._sharp = False  # the frame on screen is at full resolution
-        self._px_per_s: float | None = None  # measured render rate
+        self._edit = 0  # bumped by rerender(): the cached full frame is of edit ``_full[2]``
+        self._full: tuple[Camera, Frame, int] | None = None  # the last full-resolution frame, its camera and edit
         self.renders: list[tuple[float, float, int, int]] = []  # (perf_counter at send, seconds, width, height), for tests
+        self.trace: list[tuple[float, float, float, int, int]] = []  # (perf_counter at render start, render s, send s, w, h)
+        self.sent: list[tuple[float, bool, Frame]] = []  # the last frames sent: (perf_counter, full resolution, frame)
         self._thread = threading.Thread(target=self._loop, name=f"sago-view-{getattr(client, 'client_id', '?')}", daemon=True)
         self._thread.start()
 
@@ -139,6 +188,7 @@ class ViewRenderer:
         with self._lock:
             self._edited = self._dirty = True
             self._sharp = False
+            self._edit += 1
         self._wake.set()
 
     def stop(self, clear: bool = True) -> None:
@@ -152,16 +202,38 @@ class ViewRenderer:
                 pass
 
     def _scale_for(self, camera: Camera, seconds: float) -> float:
-        if self._px_per_s is None:
-            return 0.35  # nothing measured yet: a quick first frame
+        """The largest scale whose render is expected to take ``seconds``, or, where the fixed part of a
+        render is most of that, one that costs at most 30 % more than the fixed part."""
+        fixed, per_px = self.cost.model()
+        budget = max(seconds, 1.3 * fixed) - fixed
         full = camera.width * camera.height
-        return float(np.clip(np.sqrt(self._px_per_s * seconds / full), MIN_MOVE_SCALE, 1.0))
+        return float(np.clip(np.sqrt(max(budget, 0.0) / max(per_px * full, 1e-12)), MIN_MOVE_SCALE, 1.0))
+
+    def _first_scale(self, camera: Camera) -> float:
+        """An edit's (or the first) frame: full resolution when that is quick, or when a reduced frame
+        would save little; else reduced, the full one following."""
+        full_px = camera.width * camera.height
+        t_full = self.cost.seconds(full_px)
+        low = self._scale_for(camera, MOVE_FRAME_S)
+        if t_full <= FULL_FIRST_S or low >= 1.0 or self.cost.seconds(full_px * low * low) > 2.0 / 3.0 * t_full:
+            return 1.0
+        return low
+
+    def _cached(self, camera: Camera) -> Frame | None:
+        """The last full-resolution frame if it was rendered at ``camera`` with no edit since."""
+        full = self._full
+        if full is None or full[2] != self._edit:
+            return None
+        cam = full[0]
+        if (cam.width, cam.height) != (camera.width, camera.height) or abs(cam.fy - camera.fy) > 1e-6 * camera.fy:
+            return None
+        return full[1] if np.allclose(cam.world_to_camera, camera.world_to_camera, atol=1e-7) else None
 
     def _loop(self) -> None:
         while not self._stop.is_set():
             with self._lock:
                 waiting = self._sharp and not self._dirty
-            self._wake.wait(None if waiting else 0.05)
+            self._wake.wait(None if waiting else 0.02)
             self._wake.clear()
             if self._stop.is_set():
                 return
@@ -174,41 +246,55 @@ class ViewRenderer:
             camera = self.camera_fn()
             if camera is None:
                 continue
-            if moving:
+            if moving and self._cached(camera) is None:
                 wait = self._last_send + MOVE_INTERVAL_S - time.perf_counter()
                 if wait > 0:
                     time.sleep(wait)
                     camera = self.camera_fn() or camera
                 scale = min(self._scale_for(camera, MOVE_FRAME_S), 1.0)
-            elif edited and not self._sharp:
-                scale = self._scale_for(camera, FULL_FIRST_S)
-                scale = 1.0 if scale >= 1.0 else min(scale, self._scale_for(camera, MOVE_FRAME_S))
+            elif edited and not self._sharp and self._cached(camera) is None:
+                scale = self._first_scale(camera)
             else:
                 scale = 1.0
             with self._lock:
                 self._dirty = self._edited = False
+                edit = self._edit
             try:
-                self._render_and_send(camera, scale)
+                self._render_and_send(camera, scale, edit)
             except Exception:  # keep serving later frames
                 log.exception("server-side render failed")
                 time.sleep(0.2)
 
-    def _render_and_send(self, camera: Camera, scale: float) -> None:
-        cam = scaled(camera, scale)
-        t0 = time.perf_counter()
-        frame = self.render_fn(cam)
-        seconds = time.perf_counter() - t0
-        rate = cam.width * cam.height / max(seconds, 1e-4)
-        self._px_per_s = rate if self._px_per_s is None else 0.5 * (self._px_per_s + rate)
+    def _render_and_send(self, camera: Camera, scale: float, edit: int) -> None:
         full = scale >= 1.0
+        t0 = time.perf_counter()
+        frame = self._cached(camera) if full else None
+        if frame is None:
+            cam = scaled(camera, scale)
+            frame = self.render_fn(cam)
+            seconds = time.perf_counter() - t0
+            self.cost.add(cam.width * cam.height, seconds)
+            if full:
+                self._full = (camera, frame, edit)
+        else:  # the camera is back where the last full frame was drawn (an echo of the camera, a spurious
+            # update): that frame again, not sent at all if it is the one on screen
+            cam, seconds = camera, 0.0
+            if self.sent and self.sent[-1][1] and self.sent[-1][2] is frame:
+                with self._lock:
+                    if not self._dirty:
+                        self._sharp = True
+                return
         depth = downsample(frame.depth, DEPTH_MAX_SIDE if full else DEPTH_MAX_SIDE // 3)
+        t1 = time.perf_counter()
         self.client.scene.set_background_image(frame.rgb, format="jpeg", jpeg_quality=JPEG_STATIC if full else JPEG_MOVING, depth=depth)
         with self._lock:
             if full and not self._dirty:
                 self._sharp = True
         self._last_send = time.perf_counter()
         self.renders.append((self._last_send, seconds, cam.width, cam.height))
+        self.trace.append((t0, seconds, self._last_send - t1, cam.width, cam.height))
+        self.sent = self.sent[-3:] + [(self._last_send, full, frame)]
         if len(self.renders) > 500:
-            del self.renders[:250]
+            del self.renders[:250], self.trace[:250]
         if self.on_sent is not None:
             self.on_sent(frame, full)

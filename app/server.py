@@ -37,9 +37,12 @@ from .nodes import TINT, TINT_STRENGTH, NodesMixin
 from .overlays import FADE_AFTER_S, OverlayMixin
 from .panel import STATIC, PanelMixin
 from .prompts import PromptMixin
-from .render_view import Frame, ViewRenderer, background_frame
+from .render_view import Frame, RenderCost, ViewRenderer, background_frame
 from .splats import is_software_renderer
 from .view import content_bounds, frame_view, view_direction
+
+ECHO_WAIT_S = 1.0  # after framing a new tab's camera, wait this long at most for the page's own camera
+ECHO_MIN_S = 0.03  # ... an update sooner than this was on its way before the framing
 
 __all__ = ["AppOptions", "SagoApp", "fit_view", "serve_forever", "FADE_AFTER_S", "TINT"]
 log = logging.getLogger(__name__)
@@ -105,6 +108,10 @@ class _Tab:
     hold: SceneView | None = None  # server view: the scene drawn while a re-run replaces a result
     hold_selected: int | None = None
     splats_warm: bool = False  # the page has drawn a splat node (its sorter is set up)
+    rerender_skipped: bool = False  # a redraw left the re-render to the tab's finishing segmentation
+    job_done_seen: bool = False  # the tab's latest segmentation has run its on_done
+    camera_ready_at: float = 0.0  # server view: no frame before this (monotonic): the framed camera is not back yet
+    framed_at: float = 0.0
 
 
 class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
@@ -125,6 +132,8 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
         self._init_nodes()
         self._shown: dict[str, tuple[int, int]] = {"full": (0, 0)}
         self._tabs: dict[int, _Tab] = {}
+        self._bounds: tuple[int, tuple[np.ndarray, np.ndarray]] | None = None
+        self._render_cost = RenderCost(session.pool.n)  # the server-rendered views' render times, all tabs
         self._help = (STATIC / "help.md").read_text()
         self._redraw()
         # Session listeners may run under the session lock: only flag here, draw in our own thread.
@@ -174,6 +183,7 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
                     self._clear_nodes(tab)
                     self._clear_chunks(tab)
                 self._reset_chunks(pool)
+                self._render_cost.reset(pool.n)
             if prev is None or prev.background is not state.background:
                 self._update_chunks(state, pool)
             keep = {o.id for o in state.objects}
@@ -183,7 +193,10 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
                 if tab.server_view != self._wants_server_view(tab):
                     self._set_view_mode(tab, not tab.server_view)
                 if tab.view is not None:
-                    tab.view.rerender()
+                    if self._selects_soon(tab):
+                        tab.rerender_skipped = True  # the tab's own result: on_done selects it and re-renders once
+                    else:
+                        tab.view.rerender()
                 self._sync_chunks(tab)
                 self._sync_tab(tab, state)
             self._drawn = state
@@ -191,6 +204,13 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
             self._shown["full"] = (sum(self._chunk_shown.values()) + sum(self._object_buffers(o, self._full).n for o in state.objects), total)
             for tab in list(self._tabs.values()):
                 self._refresh_panel(tab)
+
+    def _selects_soon(self, tab: _Tab) -> bool:
+        """The tab's own segmentation has its result and is committing it (its ``on_done``, which
+        selects the new object and re-renders, has not run yet): a frame rendered now would show the
+        object untinted and be replaced at once, at the price of a whole render and a page decode."""
+        job = self.session.client(tab.client.client_id).job
+        return job is not None and job.result is not None and not job.done.is_set() and not tab.job_done_seen
 
     # -- the server-rendered view ----------------------------------------------------------------------
     def _wants_server_view(self, tab: _Tab) -> bool:
@@ -226,9 +246,12 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
     def _new_view(self, tab: _Tab) -> ViewRenderer:
         def camera() -> Camera | None:
             c = tab.client.camera
-            return self._client_camera(tab.client) if c.image_width > 0 and c.image_height > 0 else None
+            if c.image_width <= 0 or c.image_height <= 0 or time.monotonic() < tab.camera_ready_at:
+                return None
+            return self._client_camera(tab.client)
 
-        return ViewRenderer(tab.client, lambda cam: self._render_tab(tab, cam), camera, lambda f, full: self._frame_sent(tab, f, full))
+        return ViewRenderer(tab.client, lambda cam: self._render_tab(tab, cam), camera, lambda f, full: self._frame_sent(tab, f, full),
+                            cost=self._render_cost)
 
     def _render_tab(self, tab: _Tab, camera: Camera) -> Frame:
         """The tab's background at ``camera``: the scene as drawn (or as held during a re-run), without
@@ -261,6 +284,9 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
 
     # -- tabs ------------------------------------------------------------------------------------------
     def _connect(self, client: Any) -> None:
+        """A new tab: its camera framed and its server-rendered view started first (the page draws the
+        scene while the panel is still being built: that takes 0.5-1 s of the server's time), then the
+        panel and the nodes."""
         tab = _Tab(client)
         opts = self.options
         if opts.up is not None:
@@ -269,22 +295,33 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
         if opts.initial_view is not None:
             client.camera.position = tuple(float(x) for x in opts.initial_view[0])
             client.camera.look_at = tuple(float(x) for x in opts.initial_view[1])
-        self._build_panel(tab)
         tab.server_view = self._wants_server_view(tab)
+        framing = opts.frame and opts.initial_view is not None
+        if framing:
+            tab.camera_ready_at = time.monotonic() + 10.0  # nothing rendered before the framed camera is back
         if tab.server_view:
             tab.view = self._new_view(tab)
-        client.camera.on_update(lambda _: tab.view.move() if tab.view is not None else None)
+        client.camera.on_update(lambda _: self._camera_update(tab))
+        if framing:
+            self._frame(tab, np.asarray(opts.initial_view[0]) - np.asarray(opts.initial_view[1]))
+        self._build_panel(tab)
         with self._draw_lock:
             self._tabs[client.client_id] = tab
+            if tab.server_view != self._wants_server_view(tab):  # the options or the scene changed meanwhile
+                self._set_view_mode(tab, not tab.server_view)
             self._sync_chunks(tab)
             self._sync_tab(tab, self.session.state)
             self._refresh_panel(tab)
         if tab.gui["renderer"].value and not tab.renderer:  # reported before its handler was attached
             self._set_renderer(tab, str(tab.gui["renderer"].value))
-        if opts.frame and opts.initial_view is not None:
-            self._frame(tab, np.asarray(opts.initial_view[0]) - np.asarray(opts.initial_view[1]))
-        if tab.gui["renderer"].value and not tab.renderer:
-            self._set_renderer(tab, str(tab.gui["renderer"].value))
+
+    def _camera_update(self, tab: _Tab) -> None:
+        """The tab's camera moved. After the server framed it, the first update that comes back is
+        the camera the page really took (the page computes its own orientation): renders start there."""
+        if tab.camera_ready_at > 0.0 and tab.framed_at > 0.0 and time.monotonic() - tab.framed_at > ECHO_MIN_S:
+            tab.camera_ready_at = 0.0
+        if tab.view is not None:
+            tab.view.move()
 
     def _frame(self, tab: _Tab, direction: np.ndarray, wait_s: float = 5.0) -> None:
         """Points the tab's camera along ``-direction`` at the scene, framed left of the panel, once the
@@ -295,15 +332,26 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
             time.sleep(0.02)
         width, height = int(client.camera.image_width), int(client.camera.image_height)
         if width <= 0 or height <= 0:
+            tab.camera_ready_at = 0.0
             return
         up = np.array([0.0, 0.0, 1.0]) if self.options.up is None else np.asarray(self.options.up, dtype=np.float64)
-        low, high = content_bounds(self.session.view().scene)
+        low, high = self._content_bounds()
         eye, target = frame_view(low, high, direction, up, width=width, height=height, fov_y=float(client.camera.fov))
+        tab.framed_at = time.monotonic()
+        if tab.camera_ready_at > 0.0:
+            tab.camera_ready_at = tab.framed_at + ECHO_WAIT_S
         with client.atomic():
             client.camera.position = tuple(float(x) for x in eye)
             client.camera.look_at = tuple(float(x) for x in target)
         if tab.view is not None:
             tab.view.move()
+
+    def _content_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The scene's bulk (``view.content_bounds``), once per scene (0.1-0.2 s at 1M Gaussians)."""
+        version = self.session.state.scene_version
+        if self._bounds is None or self._bounds[0] != version:
+            self._bounds = (version, content_bounds(self.session.view().scene))
+        return self._bounds[1]
 
     def _disconnect(self, client: Any) -> None:
         with self._draw_lock:

@@ -82,15 +82,18 @@ def test_moves_render_reduced_then_full_resolution_at_rest():
         time.sleep(0.02 * cam.width * cam.height / (400 * 200))  # slower at full resolution
         return Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32))
 
-    view = ViewRenderer(client, render_fn, lambda: camera)
+    cams = [camera]
+    view = ViewRenderer(client, render_fn, lambda: cams[-1])
     try:
         deadline = time.monotonic() + 10
         while not view.sharp and time.monotonic() < deadline:
             time.sleep(0.02)
         assert view.sharp and client.scene.sent[-1] == (200, 400)
         n = len(client.scene.sent)
-        view._px_per_s = 400 * 200 / 1.0  # full resolution "takes" 1 s: a move renders reduced
-        for _ in range(5):
+        view.cost.reset(0)
+        view.cost.add(400 * 200, 1.0)  # full resolution "takes" 1 s, all of it per pixel: a move renders reduced
+        for k in range(5):
+            cams.append(look_at([0.01 * (k + 1), 0, 0], [0, 0, 1], [0, -1, 0], width=400, height=200, fov_y_deg=50))
             view.move()
             time.sleep(0.05)
         deadline = time.monotonic() + 10
@@ -102,3 +105,54 @@ def test_moves_render_reduced_then_full_resolution_at_rest():
     finally:
         view.stop()
     assert client.scene.sent[-1] is None  # stopping clears the tab's background
+
+
+def test_render_cost_fits_a_fixed_part_and_picks_full_resolution_when_reduced_saves_little():
+    from app.render_view import RenderCost
+
+    cost = RenderCost(1_000_000)
+    a, b = cost.model()
+    assert 0.1 < a < 0.2 and b > 0  # the prior at 1M: mostly fixed
+    for px, s in [(1280 * 800, 0.6), (448 * 280, 0.45), (256 * 160, 0.42), (1280 * 800, 0.62)]:
+        cost.add(px, s)
+    a, b = cost.model()
+    assert 0.35 < a < 0.5 and 0.1 < b * 1280 * 800 < 0.25
+    camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=1280, height=800, fov_y_deg=50)
+    client = FakeClient()
+    view = ViewRenderer(client, lambda cam: Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32)),
+                        lambda: None, cost=cost)
+    try:
+        assert view._first_scale(camera) == 1.0  # a reduced frame would take 0.4 s of the full one's 0.6
+        cost.reset(0)
+        cost.add(1280 * 800, 1.0)
+        cost.add(320 * 200, 1.0 / 16)  # all per pixel: reduced first
+        assert view._first_scale(camera) < 0.5
+    finally:
+        view.stop()
+
+
+def test_a_camera_back_at_the_last_full_frame_is_not_rendered_again():
+    camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=200, height=100, fov_y_deg=50)
+    client = FakeClient()
+    calls = []
+
+    def render_fn(cam):
+        calls.append((cam.width, cam.height))
+        return Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32))
+
+    view = ViewRenderer(client, render_fn, lambda: camera)
+    try:
+        deadline = time.monotonic() + 10
+        while not view.sharp and time.monotonic() < deadline:
+            time.sleep(0.02)
+        n_calls, n_sent = len(calls), len(client.scene.sent)
+        view.move()  # the same camera (an echo)
+        time.sleep(0.4)
+        assert view.sharp and len(calls) == n_calls and len(client.scene.sent) == n_sent
+        view.rerender()  # an edit: rendered again
+        deadline = time.monotonic() + 10
+        while len(calls) == n_calls and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert len(calls) == n_calls + 1
+    finally:
+        view.stop()
