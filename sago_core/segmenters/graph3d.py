@@ -245,6 +245,7 @@ def link_turns(
     eye: np.ndarray,
     visible: np.ndarray,
     smooth_deg: float = 30.0,
+    smooth: np.ndarray | None = None,
 ) -> np.ndarray:
     """``[E]`` float: how much the oriented normals of links ``src``/``dst`` ``[E]`` between flat splats
     (``points``, ``normals`` ``[G, 3]``, ``flat`` ``[G]``) turn towards each other along the link
@@ -264,7 +265,8 @@ def link_turns(
     d = points[src] - points[dst]
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
     both = flat[src] & flat[dst]
-    smooth = smooth_links(points, normals, flat, src, dst, smooth_deg)
+    if smooth is None:  # ``[E]`` bool, ``smooth_links`` when the caller has it already
+        smooth = smooth_links(points, normals, flat, src, dst, smooth_deg)
     adj = coo_matrix((np.ones(int(smooth.sum()), np.int8), (src[smooth], dst[smooth])), shape=(g, g))
     _, comp = connected_components(adj, directed=False)
     count = np.bincount(comp, minlength=comp.max() + 1).astype(np.float64)
@@ -665,8 +667,8 @@ def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: n
     src, dst = loc[own[keep]], loc[nbrs[keep]]
     if len(src):
         pts, nrm, flat = graph.points[ids], graph.normals[ids], graph.flat[ids]
-        turn = link_turns(pts, nrm, flat, src, dst, eye, visible[ids], cfg.smooth_deg)
         smooth = smooth_links(pts, nrm, flat, src, dst, cfg.smooth_deg)
+        turn = link_turns(pts, nrm, flat, src, dst, eye, visible[ids], cfg.smooth_deg, smooth)
     else:
         turn, smooth = np.zeros(0), np.zeros(0, dtype=bool)
     return ObjectLinks(ids, src, dst, turn, turn < -cfg.crease, smooth)
