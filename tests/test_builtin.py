@@ -357,6 +357,33 @@ def test_segmenter_separates_touching_cans_of_one_colour(prompt):
     assert any(_iou(seg.region_of(m), np.arange(scene.n)) > 0.9 for m in masks[1:])
 
 
+@pytest.mark.slow
+def test_a_click_on_one_of_twin_boxes_leaves_the_twin_and_the_ball_on_it():
+    """Issue 13's generated regression: two boxes of nearly one colour side by side, 4% of their width
+    apart, a ball on the target. Before the split the click took the ball with the box (view IoU 0.870);
+    the engine of 2026-12-16 took the twin (3D IoU 0.42)."""
+    from sago_core.evaluation import heldout_scores
+    from sago_core.plan import SegmentConfig, segment
+    from sago_core.prompts import Prompt
+    from sago_core.scene import synthetic as S
+
+    h = 0.07
+    objs = (S._box("target", (h, h, h), (0.0, 0.0, 0), (0.2, 0.35, 0.75)),
+            S._box("twin", (h, h, h), (2.08 * h, 0.0, 0), (0.22, 0.37, 0.72)),
+            S._ball("ball", 0.04, (0.0, 0.0, 2 * h), (0.85, 0.2, 0.25)))
+    spec = S.SceneSpec(objs, (S.TargetSpec("target", "touching-twin", -90, 25),), 60_000, table_half=(0.5, 0.4))
+    synth = S.make_scene(spec, seed=0)
+    target = synth.targets[0]
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), SegmentConfig(up=(0.0, 0.0, 1.0)))
+    gt = [S.ground_truth_mask(synth, target.object_id, c) for c in target.heldout_cameras]
+    assert heldout_scores(synth.scene, res.selected, gt, target.heldout_cameras)[0] > 0.89  # 0.914
+    chosen = np.zeros(synth.scene.n, bool)
+    chosen[res.selected] = True
+    ids = {name: k for k, name in synth.objects.items()}
+    for name in ("twin", "ball"):
+        assert chosen[synth.object_indices(ids[name])].mean() < 0.05, f"the {name} came with the target"
+
+
 @pytest.mark.parametrize("bowl", [0.0, 0.04])
 def test_support_cut_finds_grassy_ground_under_a_bush(bowl):
     """Outdoor captures: a bush of leaves (splats facing every way) standing on grass (small upright
