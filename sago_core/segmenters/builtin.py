@@ -4,8 +4,8 @@ It answers SAM2-shaped prompts on a rendered view with the 3D cues the render ca
 Gaussian per pixel says which Gaussians the prompt touches (the seeds). From them it grows over the
 scene's graph (``graph3d``: links only between neighbours closer than their splats' spacing), within
 the view's reach, and reads the object off that region: the part above the support it rests on (a
-pedestal's top, a slab, a table, the ground), less a touching object of another colour, or of the same
-colour across a concave crease. The masks are the rendered silhouettes of, best first: the object, the
+pedestal's top, a slab, a table, the ground), less the touching objects that its least cuts for their
+size part off (``split.py``), or one of the same colour touching along a concave crease. The masks are the rendered silhouettes of, best first: the object, the
 object with its support (or before a peer was cut off), and a finer colour region of it; a box picks
 among the objects under its grid the one whose silhouette's bounding box fits it best.
 
