@@ -168,6 +168,56 @@ def _tab_frame(app, tab, before: float | None = None):
     return to_page(frame.rgb)
 
 
+class CpuSampler:
+    """Every 0.1 s, the CPU seconds used so far by this process (the app's server) and by every other
+    process (the browser, and whatever else runs on the machine), from ``/proc``: who had the cores."""
+
+    def __init__(self):
+        import os
+        import threading
+
+        self.samples: list[tuple[float, float, float]] = []  # (epoch, this process, all others)
+        self._tick = os.sysconf("SC_CLK_TCK")
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> tuple[float, float]:
+        with open("/proc/self/stat") as f:
+            own = sum(int(x) for x in f.read().rsplit(")", 1)[1].split()[11:13]) / self._tick
+        with open("/proc/stat") as f:
+            cpu = [int(x) for x in f.readline().split()[1:]]
+        busy = (sum(cpu) - cpu[3] - cpu[4]) / self._tick  # all but idle and iowait
+        return own, busy - own
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.1):
+            try:
+                own, other = self._read()
+            except OSError:
+                return
+            self.samples.append((time.time(), own, other))
+            if len(self.samples) > 20_000:
+                del self.samples[:10_000]
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def bins(self, since: float, until: float, width: float = 0.5) -> list[tuple[float, float, float]]:
+        """``[(start s after since, server cores, others' cores)]`` averaged over ``width`` s bins."""
+        out = []
+        s = [x for x in self.samples if since - 1.0 <= x[0] <= until]
+        for t in np.arange(since - 1.0, until, width):
+            inside = [x for x in s if t <= x[0] < t + width]
+            if len(inside) >= 2:
+                dt = inside[-1][0] - inside[0][0]
+                out.append((t - since, (inside[-1][1] - inside[0][1]) / dt, (inside[-1][2] - inside[0][2]) / dt))
+        return out
+
+
+CPU = None  # the sampler while ``--trace`` runs
+
+
 def _timeline(page, tab, since: float, what: str, seconds: float = 8.0) -> None:
     """Prints what happened in the ``seconds`` after ``since`` (epoch): the server's renders and events,
     the page's images and frames, in seconds after ``since``."""
@@ -191,12 +241,27 @@ def _timeline(page, tab, since: float, what: str, seconds: float = 8.0) -> None:
         gap = "" if prev is None else f" (+{t - prev:.2f})"
         rows.append((t - since, f"page frame{gap}" + ("" if v is None else f" value {v:.1f}")))
         prev = t
+    if CPU is not None:
+        for t, own, other in CPU.bins(since, min(end, time.time())):
+            rows.append((t, f"cpu: server {own:.1f} cores, browser and the rest {other:.1f} cores (0.5 s from here)"))
     print(f"--- {what}", file=sys.stderr)
     for t, line in sorted(rows):
         print(f"  {t:+7.2f}  {line}", file=sys.stderr)
 
 
 def _measure(app, ctx, results: dict, trace: bool = False) -> None:
+    global CPU
+    if trace:
+        CPU = CpuSampler()
+    try:
+        _measure_steps(app, ctx, results, trace)
+    finally:
+        if CPU is not None:
+            CPU.stop()
+            CPU = None
+
+
+def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
     from . import browser as b
 
     page = ctx.new_page()

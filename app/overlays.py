@@ -146,11 +146,8 @@ class OverlayMixin:
         def on_done(job: SegmentJob) -> None:
             if not current(job):
                 return
-            tab.job_done_seen = True
-            if tab.rerender_skipped:  # what the redraw left to this job (re-rendered below or by the selection)
-                tab.rerender_skipped = False
-                if tab.view is not None and job.status != "done":
-                    tab.view.rerender()
+            rerender = tab.hold is not None  # a re-run's result is in: draw the scene as it is now (once, selected)
+            tab.hold = None
             g["cancel"].disabled = True
             self._remove_candidates(tab)
             if job.status == "done":
@@ -168,10 +165,11 @@ class OverlayMixin:
                 tab.client.add_notification("segmentation failed", job.error or "", color="red", auto_close_seconds=6.0)
             if job.status != "cancelled":
                 self._fade_later(tab, tab.run)
-            if tab.hold is not None:  # a re-run's result is in: draw the scene as it is now
-                tab.hold = None
-                if tab.view is not None:
-                    tab.view.rerender()
+            tab.job_done_seen = True
+            if tab.rerender_skipped:  # a redraw left its re-render to this job (a frame drawn already is not drawn again)
+                tab.rerender_skipped, rerender = False, True
+            if rerender and tab.view is not None:
+                tab.view.rerender()
 
         return JobListener(on_masks=on_masks, on_step=on_step, on_done=on_done)
 

@@ -35,8 +35,10 @@ MOVE_FRAME_S = 0.08  # while moving, a frame should render in about this long
 MOVE_INTERVAL_S = 0.15  # ... and frames are sent at most this often: a software-WebGL page takes 0.1-0.2 s
 # to decode and draw each (SwiftShader, 1280x800, measured on 2 loaded cores), more would queue up
 MIN_MOVE_SCALE = 0.2  # ... but at no less than this share of the tab's resolution per side
-FULL_FIRST_S = 0.3  # an edit (or the first frame) renders at full resolution at once when that is expected
-# to take this long or less, or when a reduced frame would not take less than 2/3 of it
+FULL_FIRST_S = 0.6  # an edit (or the first frame) renders at full resolution at once when that is expected
+# to take this long or less, or when a reduced frame would not take less than 2/3 of it: a software-WebGL
+# page needs 0.3-0.8 s to receive, decode and draw each frame (2 loaded cores), so a reduced frame first
+# delays the full one unless the full render is slower than that
 FAR_DEPTH = 167.0  # viser's largest depth (2^24 - 1) / 1e5, a bit under
 SOLID_ALPHA = 0.5  # pixels less opaque than this are given the far depth
 JPEG_MOVING, JPEG_STATIC = 60, 90
@@ -139,6 +141,16 @@ def downsample(depth: np.ndarray, max_side: int) -> np.ndarray:
     return depth[:hh, :ww].reshape(hh // k, k, ww // k, k).min(axis=(1, 3))
 
 
+def same_key(a: Any, b: Any) -> bool:
+    """Keys are equal: tuples element by element, numbers and strings by value, anything else (edit
+    states) by identity."""
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(same_key(x, y) for x, y in zip(a, b))
+    if a is None or b is None or isinstance(a, (bool, int, float, str)):
+        return type(a) is type(b) and a == b
+    return a is b
+
+
 class ViewRenderer:
     """A tab's render thread. ``move()`` on every camera update, ``rerender()`` when what is drawn
     changed, ``stop()`` at the end.
@@ -149,12 +161,17 @@ class ViewRenderer:
         camera_fn: ``() -> Camera | None`` the tab's camera at its full resolution (None: not known yet).
         on_sent: ``(frame, full_resolution) -> None`` after a frame was sent.
         cost: the scene's :class:`RenderCost`, shared by the tabs (default: this tab's own).
+        key_fn: ``() -> hashable``: what a frame would draw now (the edit state, the selection...); a
+            re-render whose key and camera are those of the last full frame is not rendered again
+            (default: every ``rerender()`` renders).
     """
 
     def __init__(self, client: Any, render_fn: Callable[[Camera], Frame], camera_fn: Callable[[], Camera | None],
-                 on_sent: Callable[[Frame, bool], None] | None = None, cost: RenderCost | None = None):
+                 on_sent: Callable[[Frame, bool], None] | None = None, cost: RenderCost | None = None,
+                 key_fn: Callable[[], Any] | None = None):
         self.client, self.render_fn, self.camera_fn, self.on_sent = client, render_fn, camera_fn, on_sent
         self.cost = cost if cost is not None else RenderCost()
+        self.key_fn = key_fn
         self._wake, self._stop = threading.Event(), threading.Event()
         self._lock = threading.Lock()
         self._moved_at = -1e9
@@ -163,8 +180,8 @@ class ViewRenderer:
         self._edited = True  # the first frame is reduced when full resolution would be slow
         self._dirty = True  # the frame on screen is not the newest (camera or scene)
         self._sharp = False  # the frame on screen is at full resolution
-        self._edit = 0  # bumped by rerender(): the cached full frame is of edit ``_full[2]``
-        self._full: tuple[Camera, Frame, int] | None = None  # the last full-resolution frame, its camera and edit
+        self._edit = 0  # bumped by rerender(): without key_fn, the cached full frame is of edit ``_full[2]``
+        self._full: tuple[Camera, Frame, Any] | None = None  # the last full-resolution frame, its camera and key
         self.renders: list[tuple[float, float, int, int]] = []  # (perf_counter at send, seconds, width, height), for tests
         self.trace: list[tuple[float, float, float, int, int]] = []  # (perf_counter at render start, render s, send s, w, h)
         self.sent: list[tuple[float, bool, Frame]] = []  # the last frames sent: (perf_counter, full resolution, frame)
@@ -219,10 +236,19 @@ class ViewRenderer:
             return 1.0
         return low
 
+    def _key(self, edit: int) -> Any:
+        if self.key_fn is None:
+            return edit
+        try:
+            return self.key_fn()
+        except Exception:  # never reuse a frame on doubt
+            return object()
+
     def _cached(self, camera: Camera) -> Frame | None:
-        """The last full-resolution frame if it was rendered at ``camera`` with no edit since."""
+        """The last full-resolution frame if it was rendered at ``camera`` and draws what a frame would
+        draw now."""
         full = self._full
-        if full is None or full[2] != self._edit:
+        if full is None or not same_key(full[2], self._key(self._edit)):
             return None
         cam = full[0]
         if (cam.width, cam.height) != (camera.width, camera.height) or abs(cam.fy - camera.fy) > 1e-6 * camera.fy:
@@ -271,11 +297,12 @@ class ViewRenderer:
         frame = self._cached(camera) if full else None
         if frame is None:
             cam = scaled(camera, scale)
+            key = self._key(edit)
             frame = self.render_fn(cam)
             seconds = time.perf_counter() - t0
             self.cost.add(cam.width * cam.height, seconds)
             if full:
-                self._full = (camera, frame, edit)
+                self._full = (camera, frame, key)
         else:  # the camera is back where the last full frame was drawn (an echo of the camera, a spurious
             # update): that frame again, not sent at all if it is the one on screen
             cam, seconds = camera, 0.0

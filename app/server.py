@@ -251,7 +251,14 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
             return self._client_camera(tab.client)
 
         return ViewRenderer(tab.client, lambda cam: self._render_tab(tab, cam), camera, lambda f, full: self._frame_sent(tab, f, full),
-                            cost=self._render_cost)
+                            cost=self._render_cost, key_fn=lambda: self._draw_key(tab))
+
+    def _draw_key(self, tab: _Tab) -> tuple:
+        """What ``_render_tab`` would draw now: two re-render requests for one edit (the redraw after
+        a commit, the selection after it) give one frame."""
+        state = tab.hold.state if tab.hold is not None else self.session.state
+        return (state, tab.dragging, tab.drag_committed, self.session.client(tab.client.client_id).selected,
+                tab.hold_selected if tab.hold is not None else None)
 
     def _render_tab(self, tab: _Tab, camera: Camera) -> Frame:
         """The tab's background at ``camera``: the scene as drawn (or as held during a re-run), without
