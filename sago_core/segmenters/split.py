@@ -75,7 +75,6 @@ def low_eigenvectors(a, k: int, coarse_nodes: int) -> np.ndarray:
     weighted adjacency ``a`` (``[n, n]`` sparse): solved on the graph aggregated (pyamg's standard
     aggregation, repeated) to about ``coarse_nodes``, prolonged and smoothed by random-walk steps."""
     from pyamg.aggregation import standard_aggregation
-    from pyamg.strength import symmetric_strength_of_connection
     from scipy.sparse import diags
     from scipy.sparse.linalg import eigsh
 
@@ -83,8 +82,8 @@ def low_eigenvectors(a, k: int, coarse_nodes: int) -> np.ndarray:
     degree = np.asarray(a.sum(1)).ravel()
     prolong, ac = None, a
     while ac.shape[0] > coarse_nodes:
-        dc = np.asarray(ac.sum(1)).ravel()
-        agg = standard_aggregation(symmetric_strength_of_connection((diags(dc) - ac).tocsr(), theta=0.0))[0].tocsr()
+        # Every link counts as a strong connection (the weights already say how strong).
+        agg = standard_aggregation(ac.tocsr())[0].tocsr()
         if agg.shape[1] >= 0.8 * ac.shape[0]:
             break
         prolong = agg if prolong is None else prolong @ agg
