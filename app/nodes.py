@@ -280,11 +280,12 @@ class NodesMixin:
                     node.frame.wxyz, node.frame.position = gizmo.wxyz, gizmo.position
             if event.phase == "end":
                 tab.timings.append(("released", time.perf_counter()))
+                dragged = tab.dragging == oid
+                if dragged:  # set before the commit: the redraw it starts renders the frame with the object in
+                    tab.drag_committed = True
                 self._guarded(tab, lambda: self.session.move_pivot_to(oid, np.asarray(gizmo.wxyz), np.asarray(gizmo.position)))
-                if tab.dragging == oid:
-                    tab.drag_committed = True  # the next frame draws it at its new pose
-                    if tab.view is not None:
-                        tab.view.rerender()
+                if dragged and tab.view is not None:
+                    tab.view.rerender()  # the frame that draws it at its new pose (once: the redraw's is the same)
 
         tab.gizmo, tab.gizmo_for = gizmo, oid
         return gizmo
