@@ -3,8 +3,8 @@
 Two objects that touch are linked over their contact only; one object holds together over its whole
 body. The region's graph (``seam_weights``: a link conducts 1 on a smooth surface, and by its colour
 likeness across a seam, where the surface breaks as where two objects meet: paint on one smooth surface
-and an object's own corners, a frame's, are no contact) is split where the weight of the links cut, relative to the size of the smaller side, is least: an
-isoperimetric number of the sampled surface,
+and an object's own corners, a frame's, are no contact) is split where the weight of the links cut,
+relative to the size of the smaller side, is least: an isoperimetric number of the sampled surface,
 
     h(S) = w(cut S) / (mean weighted degree x sqrt(min(|S|, |rest|)))
 
@@ -22,6 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..checks import check_shape
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,8 @@ def seam_weights(colors: np.ndarray, src: np.ndarray, dst: np.ndarray, smooth: n
     """``[E]`` conductances of links ``src``/``dst`` between nodes of ``colors`` ``[M, 3]``: 1 where the link
     is ``smooth`` (``[E]`` bool, on one smooth surface), else its colour likeness
     ``exp(-|dRGB|^2 / (2 color_sigma^2))`` (as ``cut.link_weights``, without the fold)."""
+    check_shape(colors, ["M", 3], "colors")
+    check_shape(smooth, [len(src)], "smooth")
     d2 = ((colors[src].astype(np.float64) - colors[dst]) ** 2).sum(1)
     return np.where(smooth, 1.0, np.exp(-0.5 * d2 / color_sigma**2))
 
@@ -154,6 +158,9 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
                     config: SplitConfig | None = None) -> np.ndarray:
     """``[n]`` bool: the seeds' object in a region of ``n`` nodes (links ``src``/``dst``/``weight``
     ``[E]``, ``seeds`` local node ids): the region less the touching objects its least cuts part off."""
+    dims = check_shape(src, ["E"], "src")
+    check_shape(dst, ["E"], "dst", dims)
+    check_shape(weight, ["E"], "weight", dims)
     cfg = config or SplitConfig()
     keep = np.ones(n, dtype=bool)
     seeds = np.unique(seeds)
