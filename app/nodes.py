@@ -27,7 +27,6 @@ TINT, TINT_STRENGTH = (255, 170, 0), 0.55  # SuperSplat-like amber over the sele
 GIZMO_SHARE = 0.16  # the gizmo's arms: this share of the view's height...
 GIZMO_MIN_PX, GIZMO_OVER = 48.0, 1.6  # ... or 1.6 object radii on screen if smaller, at least 48 px
 HIDE_AFTER_S = 1.5
-WARM_AFTER_S, WARM_KEEP_S = 1.5, 1.0  # shaders warmed this long after a tab's first full frame, drawn this long
 DRAG_SPLATS = 4_000  # most Gaussians of a dragged object in a server-rendered tab: a software-WebGL page
 # drew 15,000 of the seal's at over 0.6 s a frame (the moved object showed 4.5 s after the release), 4,000
 # at 0.1-0.25 s; the server's frame shows the whole object once the move is committed
@@ -306,44 +305,6 @@ class NodesMixin:
         if tab.view is not None:
             tab.view.rerender()
 
-    def _warm_shaders_later(self, tab) -> None:
-        """``WARM_AFTER_S`` after a server-rendered tab's first full frame, one tiny node of each kind a
-        click adds (the gizmo, a drone view's frustum with its image, a path, the candidates and the
-        marker's point clouds) is drawn for ``WARM_KEEP_S`` under the panel (top right of the canvas),
-        so that the page compiles their shaders then and not in the frames after the first click
-        (SwiftShader compiles each program on its first draw)."""
-
-        def warm() -> None:
-            time.sleep(WARM_AFTER_S)
-            if self._stopping.is_set() or tab.client.camera.image_width <= 0:
-                return
-            cam = self._client_camera(tab.client)
-            depth = max(float(np.linalg.norm(np.asarray(tab.client.camera.look_at) - cam.position)), 1e-3)
-            at = cam.unproject(np.array([[cam.width * 0.96, cam.height * 0.08]]), np.array([depth]))[0]
-            tiny = 1e-4 * depth
-            scene, pos, one = tab.client.scene, tuple(float(x) for x in at), np.zeros((1, 3), np.float32)
-            nodes = []
-            try:
-                nodes.append(scene.add_transform_controls("/sago/warmup/gizmo", scale=tiny, line_width=4.0, depth_test=False, position=pos))
-                nodes.append(scene.add_camera_frustum("/sago/warmup/view", fov=0.8, aspect=1.0, scale=tiny, thickness=2.0, thickness_units="screen",
-                                                      color=(200, 200, 200), image=np.full((8, 8, 3), 255, np.uint8), position=pos))
-                nodes.append(scene.add_line_segments("/sago/warmup/path", np.array([[[0, 0, 0], [tiny, 0, 0]]], np.float32), (200, 200, 200),
-                                                     thickness=3.0, thickness_units="screen", position=pos))
-                nodes.append(scene.add_point_cloud("/sago/warmup/points", one, (255, 200, 0), point_size=tiny, point_shape="circle", position=pos))
-                nodes.append(scene.add_point_cloud("/sago/warmup/marker", one, (30, 200, 60), point_size=tiny, point_shape="circle",
-                                                   point_shading="flat", position=pos))
-                time.sleep(WARM_KEEP_S)
-            except Exception:  # the tab may be gone
-                pass
-            finally:
-                for node in nodes:
-                    try:
-                        node.remove()
-                    except Exception:
-                        pass
-
-        threading.Thread(target=warm, name="sago-warm", daemon=True).start()
-
     def _frame_sent(self, tab, frame, full: bool) -> None:
         """After a server-rendered frame: once a full-resolution frame that draws the dragged object at
         its committed pose has been sent, its splats hide again, ``HIDE_AFTER_S`` later (a loaded
@@ -355,7 +316,6 @@ class NodesMixin:
             tab.splats_warm = True
             z = np.zeros((1, 3), np.float32)
             tab.client.scene.add_gaussian_splats("/sago/warm", z, np.eye(3, dtype=np.float32)[None] * 1e-6, z, np.zeros((1, 1), np.float32))
-            self._warm_shaders_later(tab)
         oid = tab.dragging
         token = frame.token
         if oid is None or token is None or not token[2] or token[1] is not None or not full:
