@@ -2,7 +2,7 @@
 (16k Gaussians: software WebGL is slow). Clicks are placed by projecting an object's 3D centre with the
 tab's own camera as the server sees it.
 
-docs/screenshot.png comes from tests/test_app_editor_e2e.py (SAGO_WRITE_SCREENSHOT=1).
+docs/screenshot.png comes from tests/test_app_real_e2e.py (SAGO_WRITE_SCREENSHOT=1: the seal, server-rendered).
 """
 
 from __future__ import annotations

@@ -15,7 +15,6 @@ hidden, and no frame drawn during edits is blank.
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -34,7 +33,6 @@ from sago_core.scene.io import load_scene, save_scene  # noqa: E402
 from sago_core.scene.synthetic import make_scene  # noqa: E402
 from sago_core.session import Session  # noqa: E402
 
-SCREENSHOT = os.environ.get("SAGO_WRITE_SCREENSHOT") == "1"  # the README's picture
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.slow,
@@ -129,10 +127,6 @@ def test_server_view_shows_the_scene_and_composites_nodes_by_depth(app, tab, dem
 def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo):
     page, client, state = tab
     ball = points_of(demo, "ball")
-    if SCREENSHOT:  # viser's "Software WebGL rendering detected" note would cover the picture
-        wait_for(lambda: page.get_by_text("Software WebGL", exact=False).count() > 0, 10, "viser's software note")
-        close_notifications(page)
-        wait_for(lambda: page.get_by_text("Software WebGL", exact=False).count() == 0, 10, "the note to close")
     before = shot(page)
     inside = erode(silhouette(project(app, client, ball), before.shape[:2], 3), 3)
     mark = len(state.timings)
@@ -149,11 +143,6 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
     _, img = until_pixels(page, lambda im: tint_gain(im, before, inside) > 25, 30, "the tinted object")
     obj = app.session.state.object(job.object_id)
     assert app.session.client(client.client_id).selected == obj.id
-    if SCREENSHOT:  # the README's picture: the selected, tinted ball
-        from PIL import Image
-
-        Image.fromarray(img).save(Path(__file__).resolve().parents[1] / "docs" / "screenshot.png")
-
     # The tint is on the object and nowhere else (away from the gizmo, the marker and the drone views).
     gizmo = state.gizmo
     from sago_core.math3d import quat_to_rotmat

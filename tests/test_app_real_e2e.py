@@ -15,6 +15,7 @@ pixels read back).
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import pytest
 pytest.importorskip("playwright.sync_api")
 
 from _app_browser import (  # noqa: E402
-    CHROMIUM, PANEL_X, check_background, check_depth_compositing, color_distance, drag, drawn_splats, erode, frame_ms, hook_frames, nan_warnings, open_tab, project,
+    CHROMIUM, PANEL_X, check_background, check_depth_compositing, close_notifications, color_distance, drag, drawn_splats, erode, frame_ms, hook_frames, nan_warnings, open_tab, project,
     region_value, scene_area, server_time, shot, silhouette, to_epoch, until_frame, until_pixels, wait_for, watch_pixels,
 )
 from _formats_factory import shared_data  # noqa: E402
@@ -39,6 +40,7 @@ DATA = shared_data()
 BENCH = DATA.parent / "bench" / "real"
 BROWSER_SPLATS = 30_000
 MIN_IOU = 0.7
+SCREENSHOT = os.environ.get("SAGO_WRITE_SCREENSHOT") == "1"  # the README's picture (the seal)
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.slow,
@@ -104,6 +106,8 @@ def test_click_in_the_default_view_cuts_the_reference_object(browser, name, requ
         assert before[:, :PANEL_X].std() > 5, "the scene is not drawn"
         check_background(app, client, before)
         check_depth_compositing(app, client, page, scene.means[reference], name)  # markers on the object itself
+        if SCREENSHOT:  # a notification would cover the picture
+            close_notifications(page)
         time.sleep(1.0)
         before = shot(page)
         x, y = click_on(app, client, scene, reference)
@@ -130,6 +134,10 @@ def test_click_in_the_default_view_cuts_the_reference_object(browser, name, requ
         _, img = until_pixels(
             page, lambda im: (color_distance(before, TINT)[inside] - color_distance(im, TINT)[inside]).mean() > 15, 60, "the tinted object"
         )
+        if SCREENSHOT and name == "seal":  # the README's picture: a real capture, server-rendered
+            from PIL import Image
+
+            Image.fromarray(img).save(Path(__file__).resolve().parents[1] / "docs" / "screenshot.png")
         if name == "seal":
             # The drone views fade first (2.5 s after the run): while their frustums with images are
             # drawn, a SwiftShader frame takes over 0.6 s and the release is drawn 4-4.6 s later.
