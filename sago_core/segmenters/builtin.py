@@ -5,9 +5,10 @@ Gaussian per pixel says which Gaussians the prompt touches (the seeds). From the
 scene's graph (``graph3d``: links only between neighbours closer than their splats' spacing), within
 the view's reach, and reads the object off that region: the part above the support it rests on (a
 pedestal's top, a slab, a table, the ground), less the touching objects that its least cuts for their
-size part off (``split.py``), or one of the same colour touching along a concave crease. The masks are the rendered silhouettes of, best first: the object, the
-object with its support (or before a peer was cut off), and a finer colour region of it; a box picks
-among the objects under its grid the one whose silhouette's bounding box fits it best.
+size part off (``split.py``), or one of the same colour touching along a concave crease. The masks are
+the rendered silhouettes of, best first: the object, the object with its support (or before a peer was
+cut off), and a finer colour region of it; a box picks among the objects under its grid the one whose
+silhouette's bounding box fits it best.
 
 In drone views it answers from memory: the Gaussians inside the drone's accepted masks, where they are
 visible. Per-drone memory keeps those (seeds of later views) and the Gaussians seen outside them.
@@ -259,8 +260,8 @@ class BuiltinSegmenter:
         sets, one per click, the support face below along ``up`` ``[3]``, the nodes a box leaves out
         ``excluded``; normals oriented by the nodes ``shown`` ``[G]`` bool in this view), on the object's
         side of the support less the touching objects its least cuts part off (``split.py``) and a peer
-        across a concave crease (``graph3d.crease_split``); then the
-        region above the support, the region with its support, and a finer colour region."""
+        across a concave crease (``graph3d.crease_split``); then the region above the support, the region
+        with its support, and a finer colour region."""
         whole = graph3d.grow(graph, seeds, within)
         above, support = graph3d.support_cut(graph, whole, seeds, up)
         eye = self.view.camera.position

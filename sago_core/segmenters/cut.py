@@ -12,8 +12,8 @@ takes no part (a later positive click may claim a part there). A pull from the s
 boundary was tried and dropped: a click's core on a creased, shaded object (a white statue's drapery) is
 a few nodes, and a walk against a large background set shrinks the object to them.
 
-Each link conducts by how likely its two Gaussians are one object (``link_weights``): colour likeness, and a concave crease (two surfaces folding towards each other, as
-where objects touch) conducts little. The rest is labelled by a random walk (Grady 2006): a node's
+Each link conducts by how likely its two Gaussians are one object (``link_weights``): colour likeness,
+and a concave crease (two surfaces folding towards each other, as where objects touch) conducts little. The rest is labelled by a random walk (Grady 2006): a node's
 probability of reaching an object node before a background one, the harmonic function of the weighted
 graph Laplacian with the pulled nodes fixed; the object is what holds above one half and links to the
 positives.
@@ -99,6 +99,14 @@ def cores(n: int, src: np.ndarray, dst: np.ndarray, length: np.ndarray, strong: 
     return out
 
 
+def symmetric_adjacency(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray):
+    """``[n, n]`` CSR: the weighted adjacency of links ``src``/``dst``/``weight`` ``[E]`` (each once), both ways."""
+    from scipy.sparse import coo_matrix
+
+    w = np.asarray(weight, dtype=np.float64)
+    return coo_matrix((np.concatenate([w, w]), (np.concatenate([src, dst]), np.concatenate([dst, src]))), shape=(n, n)).tocsr()
+
+
 def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg: np.ndarray, bg: np.ndarray,
                 tol: float = 1e-3, guess: np.ndarray | None = None) -> np.ndarray:
     """``[n]`` float64: the probability that a random walk from each node, stepping along links
@@ -110,7 +118,7 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     and a cheaper setup than smoothed aggregation's on these graphs. ``guess`` ``[n]``: a first guess of
     the probabilities (else each free node's share of weight to object nodes)."""
     import pyamg
-    from scipy.sparse import coo_matrix, diags
+    from scipy.sparse import diags
     from scipy.sparse.csgraph import connected_components
     from scipy.sparse.linalg import cg
 
@@ -119,8 +127,7 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     free = np.flatnonzero(~fixed)
     if not len(free) or not fg.any():
         return p
-    w = np.asarray(weight, dtype=np.float64)
-    a = coo_matrix((np.concatenate([w, w]), (np.concatenate([src, dst]), np.concatenate([dst, src]))), shape=(n, n)).tocsr()
+    a = symmetric_adjacency(n, src, dst, weight)
     # Free nodes with no path to a fixed one have no defined probability: they stay 0.
     _, comp = connected_components(a, directed=False)
     anchored = np.zeros(comp.max() + 1, dtype=bool)
@@ -231,4 +238,4 @@ def _keep_reached(n: int, src: np.ndarray, dst: np.ndarray, obj: np.ndarray, sta
     return obj & _reached(n, src[inner], dst[inner], start & obj) if (start & obj).any() else np.zeros(n, dtype=bool)
 
 
-__all__ = ["CutConfig", "cores", "cut_object", "fold_of", "link_weights", "random_walk"]
+__all__ = ["CutConfig", "cores", "cut_object", "fold_of", "link_weights", "random_walk", "symmetric_adjacency"]

@@ -67,13 +67,6 @@ def isoperimetric_number(side: np.ndarray, src: np.ndarray, dst: np.ndarray, wei
     return float(weight[side[src] != side[dst]].sum()) / (mean_degree * np.sqrt(small))
 
 
-def _adjacency(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray):
-    from scipy.sparse import coo_matrix
-
-    return coo_matrix((np.concatenate([weight, weight]), (np.concatenate([src, dst]), np.concatenate([dst, src]))),
-                      shape=(n, n)).tocsr()
-
-
 def low_eigenvectors(a, k: int, coarse_nodes: int) -> np.ndarray:
     """``[n, k]`` approximations of the ``k`` lowest eigenvectors of the random-walk Laplacian of the
     weighted adjacency ``a`` (``[n, n]`` sparse): solved on the graph aggregated (pyamg's standard
@@ -133,11 +126,11 @@ def sweep_cut(values: np.ndarray, src: np.ndarray, dst: np.ndarray, weight: np.n
 def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, config: SplitConfig) -> tuple[float, np.ndarray]:
     """``(h, side)``: the region's cut of least isoperimetric number found (see the module docstring),
     each side at least ``min_share`` of the ``n`` nodes."""
-    from .cut import random_walk
+    from .cut import random_walk, symmetric_adjacency
 
     min_side = config.min_share * n
     sweeps = [(*sweep_cut(x, src, dst, weight, min_side), x)
-              for x in low_eigenvectors(_adjacency(n, src, dst, weight), 4, config.coarse_nodes).T]
+              for x in low_eigenvectors(symmetric_adjacency(n, src, dst, weight), 4, config.coarse_nodes).T]
     if not sweeps:
         return float("inf"), np.ones(n, dtype=bool)
     h, side, x = min(sweeps, key=lambda t: t[0])
