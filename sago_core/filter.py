@@ -141,46 +141,84 @@ def mask_frustum_filter(
     if mode not in ("center", "splat"):
         raise ValueError(f"mff mode: expected 'center' or 'splat', got {mode!r}")
     m = dilate_mask(mask, expand)
-    h, w = m.shape
-    uv, z = camera.project(means)
-    front = z > _NEAR
-    u = np.where(front, uv[:, 0], -1.0)
-    v = np.where(front, uv[:, 1], -1.0)
-    on = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    ui = np.clip(u, 0, w - 1).astype(np.int64)
-    vi = np.clip(v, 0, h - 1).astype(np.int64)
+    pix, z = centre_pixels(means, camera)
+    on = pix >= 0
     keep = np.zeros(sizes["N"], dtype=bool)
-    keep[on] = m[vi[on], ui[on]]
+    keep[on] = m.ravel()[pix[on]]
     if mode == "splat":
         if quats is None or log_scales is None:
             raise ValueError("mff mode 'splat' needs quats and log_scales")
-        test = front & ~keep
+        test = (z > _NEAR) & ~keep
         if test.any():
+            uv, _ = camera.project(means[test])
             cov2 = project_covariances(means[test], quats[test], log_scales[test], camera)
-            keep[np.flatnonzero(test)] = _ellipse_hits(m, uv[test], cov2)
+            keep[np.flatnonzero(test)] = _ellipse_hits(m, uv, cov2)
     if offscreen == "keep" or (offscreen == "border" and touches_border(m)):
         keep |= ~on
     if depth is not None:
-        keep |= hidden_behind(means, camera, depth, occlusion_margin, projected=(uv, z))
+        keep |= _behind(pix, z, depth, occlusion_margin)
     return keep
 
 
-def hidden_behind(means: np.ndarray, camera: Camera, depth: np.ndarray, margin: float = 0.01, *,
-                  projected: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-    """``[N]`` bool: centres ``means`` ``[N, 3]`` on-screen in ``camera`` that lie behind the rendered
-    surface ``depth`` ``[H, W]`` at their pixel by more than ``margin`` (world units, along z).
-    ``projected``: ``camera.project(means)`` when the caller has it already."""
+def _pixel_kernel():
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True)
+    def centre_pixels(means, r, t, fx, fy, cx, cy, w, h, pix, z):
+        # The arithmetic of Camera.project, term by term (identical results), in one pass.
+        for i in prange(len(means)):
+            p0, p1, p2 = np.float64(means[i, 0]), np.float64(means[i, 1]), np.float64(means[i, 2])
+            x = p0 * r[0, 0] + p1 * r[0, 1] + p2 * r[0, 2] + t[0]
+            y = p0 * r[1, 0] + p1 * r[1, 1] + p2 * r[1, 2] + t[1]
+            zz = p0 * r[2, 0] + p1 * r[2, 1] + p2 * r[2, 2] + t[2]
+            z[i] = zz
+            pix[i] = -1
+            if zz > _NEAR:
+                inv = 1.0 / zz
+                u = fx * x * inv + cx
+                v = fy * y * inv + cy
+                if u >= 0 and u < w and v >= 0 and v < h:
+                    pix[i] = int(v) * w + int(u)
+
+    return centre_pixels
+
+
+_KERNELS: dict = {}
+
+
+def centre_pixels(means: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """``([N] int64, [N] float64)``: the flat pixel index ``v * width + u`` where each centre of ``means``
+    ``[N, 3]`` projects in front of ``camera`` and on-screen (else -1), and its camera z. One compiled pass:
+    MFF runs over every candidate in every drone view."""
     check_shape(means, ["N", 3], "means")
-    check_shape(depth, [camera.height, camera.width], "depth")
-    h, w = depth.shape
-    uv, z = camera.project(means) if projected is None else projected
-    with np.errstate(invalid="ignore"):
-        on = (z > _NEAR) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    out = np.zeros(len(means), dtype=bool)
+    if "pixels" not in _KERNELS:
+        _KERNELS["pixels"] = _pixel_kernel()
+    n = len(means)
+    pix, z = np.empty(n, np.int64), np.empty(n, np.float64)
+    wc = camera.world_to_camera
+    _KERNELS["pixels"](np.ascontiguousarray(means), np.ascontiguousarray(wc[:3, :3], dtype=np.float64),
+                       np.ascontiguousarray(wc[:3, 3], dtype=np.float64), float(camera.fx), float(camera.fy),
+                       float(camera.cx), float(camera.cy), int(camera.width), int(camera.height), pix, z)
+    return pix, z
+
+
+def _behind(pix: np.ndarray, z: np.ndarray, depth: np.ndarray, margin: float) -> np.ndarray:
+    """``[N]`` bool: centres at flat pixels ``pix`` (-1: off-screen) with camera z ``z`` that lie behind
+    ``depth`` ``[H, W]`` there by more than ``margin``."""
+    on = pix >= 0
+    out = np.zeros(len(pix), dtype=bool)
     if on.any():
-        surf = depth[uv[on, 1].astype(np.int64), uv[on, 0].astype(np.int64)]
+        surf = depth.ravel()[pix[on]]
         out[on] = (surf > 0) & (z[on] > surf + margin)
     return out
+
+
+def hidden_behind(means: np.ndarray, camera: Camera, depth: np.ndarray, margin: float = 0.01) -> np.ndarray:
+    """``[N]`` bool: centres ``means`` ``[N, 3]`` on-screen in ``camera`` that lie behind the rendered
+    surface ``depth`` ``[H, W]`` at their pixel by more than ``margin`` (world units, along z)."""
+    check_shape(means, ["N", 3], "means")
+    check_shape(depth, [camera.height, camera.width], "depth")
+    return _behind(*centre_pixels(means, camera), depth, margin)
 
 
 def seen_outside(index: np.ndarray, alpha: np.ndarray, mask: np.ndarray, ids: np.ndarray, *, min_alpha: float = 0.5) -> np.ndarray:
@@ -199,11 +237,15 @@ def seen_outside(index: np.ndarray, alpha: np.ndarray, mask: np.ndarray, ids: np
         return np.zeros(len(ids), dtype=bool)
     # Votes are counted per distinct id (found by binary search), so the cost follows the pixels and
     # the candidates, not the scene size.
-    uniq, back = np.unique(ids, return_inverse=True)
+    if len(ids) < 2 or (ids[1:] > ids[:-1]).all():  # candidate sets are kept sorted: no sort needed
+        uniq, back = ids, None
+    else:
+        uniq, back = np.unique(ids, return_inverse=True)
     painted = index[ok].astype(np.int64)
     pos = np.minimum(np.searchsorted(uniq, painted), len(uniq) - 1)
     found = uniq[pos] == painted
     in_mask = mask[ok]
     inside = np.bincount(pos[found & in_mask], minlength=len(uniq))
     outside = np.bincount(pos[found & ~in_mask], minlength=len(uniq))
-    return (outside > inside)[back]
+    out = outside > inside
+    return out if back is None else out[back]

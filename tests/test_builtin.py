@@ -416,3 +416,22 @@ def test_support_cut_finds_grassy_ground_under_a_bush(bowl):
     assert support is not None and support.normal[2] > 0.99
     # The bush's foot, among the grass blades, stays with the lawn.
     assert above[is_bush].mean() > 0.8 and above[~is_bush].mean() < 0.01
+
+
+def test_link_kernels_match_the_numpy_expressions():
+    # smooth_links / link_turns run compiled; they must decide exactly as the float32 numpy formulas.
+    rng = np.random.default_rng(5)
+    pts = rng.normal(0, 1, (500, 3)).astype(np.float32)
+    nrm = rng.normal(0, 1, (500, 3)).astype(np.float32)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    flat = rng.random(500) > 0.2
+    src, dst = rng.integers(0, 500, 3000), rng.integers(0, 500, 3000)
+    src, dst = src[src != dst], dst[src != dst]
+    d = pts[src] - pts[dst]
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    c, s = np.cos(np.radians(40.0)), np.sin(np.radians(40.0))
+    ref = (flat[src] & flat[dst] & (np.abs((nrm[src] * nrm[dst]).sum(1)) > c) & (np.abs((nrm[src] * d).sum(1)) < s)
+           & (np.abs((nrm[dst] * d).sum(1)) < s))
+    got = graph3d.smooth_links(pts, nrm, flat, src, dst, 40.0)
+    assert np.array_equal(got, ref) and 0 < ref.sum() < len(ref)
+    assert np.array_equal(graph3d.unit_directions(pts, src, dst), d)

@@ -111,3 +111,20 @@ def test_seen_outside_any_order_duplicates_and_absent_ids():
     assert got.tolist() == expected and any(expected) and not all(expected)
     assert got[1] == got[2] and not got[3]
     assert seen_outside(index, alpha, mask, np.zeros(0, np.int64)).shape == (0,)
+
+
+def test_centre_pixels_match_the_camera_projection():
+    # The compiled pass must give Camera.project's pixels exactly (MFF decisions at pixel edges).
+    rng = np.random.default_rng(3)
+    cam = Camera(64, 48, 50.0, 55.0, 31.3, 24.7, np.eye(4))
+    cam.world_to_camera[:3, 3] = [0.1, -0.2, 0.3]
+    pts = np.concatenate([rng.normal(0, 1, (4000, 2)), rng.uniform(-0.5, 4, (4000, 1))], 1)
+    from sago_core.filter import centre_pixels
+
+    pix, z = centre_pixels(pts, cam)
+    uv, z_ref = cam.project(pts)
+    with np.errstate(invalid="ignore"):
+        on = (z_ref > 1e-3) & (uv[:, 0] >= 0) & (uv[:, 0] < 64) & (uv[:, 1] >= 0) & (uv[:, 1] < 48)
+    assert np.array_equal(z, z_ref)
+    assert np.array_equal(pix >= 0, on) and 0 < on.sum() < len(pts)
+    assert np.array_equal(pix[on], uv[on, 1].astype(np.int64) * 64 + uv[on, 0].astype(np.int64))

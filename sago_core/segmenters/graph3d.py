@@ -223,17 +223,92 @@ def splat_normals(quats: np.ndarray, log_scales: np.ndarray, flat_ratio: float) 
     return normals, ls[:, 0] < ls[:, 1] + math.log(flat_ratio)
 
 
+def _link_kernels():
+    from numba import njit
+
+    # The arithmetic of the numpy expressions they replace, in float32 and in the same order, fused:
+    # no [E, 3] temporaries (these run over every link of a region, half a million on a large object).
+    @njit(cache=True)
+    def unit_dirs(points, src, dst):
+        out = np.empty((len(src), 3), np.float32)
+        tiny = np.float32(1e-12)
+        for e in range(len(src)):
+            a, b = src[e], dst[e]
+            d0 = points[a, 0] - points[b, 0]
+            d1 = points[a, 1] - points[b, 1]
+            d2 = points[a, 2] - points[b, 2]
+            norm = max(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), tiny)
+            out[e, 0], out[e, 1], out[e, 2] = d0 / norm, d1 / norm, d2 / norm
+        return out
+
+    @njit(cache=True)
+    def smooth(normals, flat, src, dst, dirs, cos_s, sin_s):
+        out = np.zeros(len(src), np.bool_)
+        for e in range(len(src)):
+            a, b = src[e], dst[e]
+            if not (flat[a] and flat[b]):
+                continue
+            ab = normals[a, 0] * normals[b, 0] + normals[a, 1] * normals[b, 1] + normals[a, 2] * normals[b, 2]
+            ad = normals[a, 0] * dirs[e, 0] + normals[a, 1] * dirs[e, 1] + normals[a, 2] * dirs[e, 2]
+            bd = normals[b, 0] * dirs[e, 0] + normals[b, 1] * dirs[e, 1] + normals[b, 2] * dirs[e, 2]
+            out[e] = abs(ab) > cos_s and abs(ad) < sin_s and abs(bd) < sin_s
+        return out
+
+    @njit(cache=True)
+    def turns(normals, sign, flat, src, dst, dirs):
+        out = np.zeros(len(src), np.float32)
+        for e in range(len(src)):
+            a, b = src[e], dst[e]
+            if flat[a] and flat[b]:
+                t = np.float32(0.0)
+                for k in range(3):
+                    t += (normals[a, k] * sign[a] - normals[b, k] * sign[b]) * dirs[e, k]
+                out[e] = t
+        return out
+
+    @njit(cache=True)
+    def across(comp, src, dst, points, n_comp):
+        # Per surface: the links leaving it, and the sum of the points they reach (in float64, summed in
+        # the order of the bincounts over [src ends, dst ends] that this replaces).
+        count = np.zeros(n_comp, np.float64)
+        total = np.zeros((n_comp, 3), np.float64)
+        for end, far in ((src, dst), (dst, src)):
+            for e in range(len(src)):
+                c = comp[end[e]]
+                if c != comp[far[e]]:
+                    count[c] += 1.0
+                    for k in range(3):
+                        total[c, k] += np.float64(points[far[e], k])
+        return count, total
+
+    return unit_dirs, smooth, turns, across
+
+
+def _links_kernel(name: str):
+    if "links" not in _KERNELS:
+        _KERNELS["links"] = dict(zip(("unit_dirs", "smooth", "turns", "across"), _link_kernels()))
+    return _KERNELS["links"][name]
+
+
+def unit_directions(points: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """``[E, 3]`` float32 unit vectors ``points[src] - points[dst]`` (``points`` ``[G, 3]`` float32)."""
+    check_shape(points, ["G", 3], "points")
+    return _links_kernel("unit_dirs")(np.ascontiguousarray(points, dtype=np.float32), np.asarray(src, np.int64),
+                                      np.asarray(dst, np.int64))
+
+
 def smooth_links(points: np.ndarray, normals: np.ndarray, flat: np.ndarray, src: np.ndarray, dst: np.ndarray,
-                 smooth_deg: float = 30.0) -> np.ndarray:
+                 smooth_deg: float = 30.0, dirs: np.ndarray | None = None) -> np.ndarray:
     """``[E]`` bool: the links ``src``/``dst`` that lie on one smooth surface: both splats flat (``flat``
     ``[G]``), their normals (``normals`` ``[G, 3]``) within ``smooth_deg`` of each other and the link
-    within ``smooth_deg`` of both tangent planes (``points`` ``[G, 3]``)."""
-    d = points[src] - points[dst]
-    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    na, nb = normals[src], normals[dst]
+    within ``smooth_deg`` of both tangent planes (``points`` ``[G, 3]``; ``dirs``: their
+    ``unit_directions`` when the caller has them)."""
+    check_shape(normals, ["G", 3], "normals")
+    dirs = unit_directions(points, src, dst) if dirs is None else dirs
     cos_s, sin_s = math.cos(math.radians(smooth_deg)), math.sin(math.radians(smooth_deg))
-    return (flat[src] & flat[dst] & (np.abs((na * nb).sum(1)) > cos_s) & (np.abs((na * d).sum(1)) < sin_s)
-            & (np.abs((nb * d).sum(1)) < sin_s))
+    return _links_kernel("smooth")(np.ascontiguousarray(normals, dtype=np.float32), np.ascontiguousarray(flat, dtype=bool),
+                                   np.asarray(src, np.int64), np.asarray(dst, np.int64), dirs, np.float32(cos_s),
+                                   np.float32(sin_s))
 
 
 def link_turns(
@@ -246,6 +321,7 @@ def link_turns(
     visible: np.ndarray,
     smooth_deg: float = 30.0,
     smooth: np.ndarray | None = None,
+    dirs: np.ndarray | None = None,
 ) -> np.ndarray:
     """``[E]`` float: how much the oriented normals of links ``src``/``dst`` ``[E]`` between flat splats
     (``points``, ``normals`` ``[G, 3]``, ``flat`` ``[G]``) turn towards each other along the link
@@ -262,11 +338,10 @@ def link_turns(
     from scipy.sparse.csgraph import connected_components
 
     g = len(points)
-    d = points[src] - points[dst]
-    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    both = flat[src] & flat[dst]
+    src, dst = np.asarray(src, np.int64), np.asarray(dst, np.int64)
+    dirs = unit_directions(points, src, dst) if dirs is None else dirs  # ``unit_directions``, if the caller has them
     if smooth is None:  # ``[E]`` bool, ``smooth_links`` when the caller has it already
-        smooth = smooth_links(points, normals, flat, src, dst, smooth_deg)
+        smooth = smooth_links(points, normals, flat, src, dst, smooth_deg, dirs)
     adj = coo_matrix((np.ones(int(smooth.sum()), np.int8), (src[smooth], dst[smooth])), shape=(g, g))
     _, comp = connected_components(adj, directed=False)
     count = np.bincount(comp, minlength=comp.max() + 1).astype(np.float64)
@@ -284,16 +359,13 @@ def link_turns(
     facing_eye = (normals * to_eye).sum(1)
     head_on = visible & (np.abs(facing_eye) > 0.3 * np.linalg.norm(to_eye, axis=1))
     seen = np.bincount(comp, head_on, len(count)) >= np.maximum(3, 0.05 * count)
-    other = comp[src] != comp[dst]
-    ends = np.concatenate([comp[src[other]], comp[dst[other]]])
-    across = np.concatenate([dst[other], src[other]])
-    n_across = np.bincount(ends, minlength=len(count)).astype(np.float64)
-    beside = np.stack([np.bincount(ends, points[across, k], len(count)) for k in range(3)], 1) / np.maximum(n_across, 1)[:, None]
+    n_across, beside = _links_kernel("across")(comp, src, dst, np.ascontiguousarray(points, dtype=np.float32), len(count))
+    beside /= np.maximum(n_across, 1)[:, None]
     facing = np.where((seen | (n_across == 0))[comp], facing_eye, (normals * (points - beside[comp])).sum(1))
     side = np.where(bent[comp] > 0.2, along, facing)
-    oriented = normals * np.where(side < 0, -1.0, 1.0)[:, None].astype(np.float32)
-    turn = ((oriented[src] - oriented[dst]) * d).sum(1)
-    return np.where(both, turn, 0.0)
+    sign = np.where(side < 0, -1.0, 1.0).astype(np.float32)
+    return _links_kernel("turns")(np.ascontiguousarray(normals, dtype=np.float32), sign,
+                                  np.ascontiguousarray(flat, dtype=bool), src, dst, dirs)
 
 
 # -- growing ---------------------------------------------------------------------------------------------
@@ -348,19 +420,36 @@ def grow(graph: SceneGraph, seeds: np.ndarray, allowed: np.ndarray | None = None
     return out
 
 
-def _links_of(graph: SceneGraph, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Every link of the nodes ``ids`` ``[M]``: its two ends ``(own [L], neighbour [L])``."""
-    starts, counts = graph.indptr[ids], graph.indptr[ids + 1] - graph.indptr[ids]
-    return np.repeat(ids, counts), graph.indices[np.repeat(starts, counts) + _ranges(counts)]
+def _inner_links_kernel():
+    from numba import njit
+
+    @njit(cache=True)
+    def inner_links(indptr, indices, ids, obj, loc):
+        n = 0
+        for a in ids:
+            for e in range(indptr[a], indptr[a + 1]):
+                b = indices[e]
+                if obj[b] and a < b:
+                    n += 1
+        src, dst = np.empty(n, np.int64), np.empty(n, np.int64)
+        n = 0
+        for a in ids:
+            for e in range(indptr[a], indptr[a + 1]):
+                b = indices[e]
+                if obj[b] and a < b:
+                    src[n], dst[n] = loc[a], loc[b]
+                    n += 1
+        return src, dst
+
+    return inner_links
 
 
-def _ranges(counts: np.ndarray) -> np.ndarray:
-    """``[sum(counts)]``: 0..c-1 for each c in ``counts``."""
-    total = int(counts.sum())
-    if not total:
-        return np.zeros(0, np.int64)
-    offsets = np.repeat(np.cumsum(counts) - counts, counts)
-    return np.arange(total) - offsets
+def _inner_links(graph: SceneGraph, ids: np.ndarray, obj: np.ndarray, loc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The links among the nodes ``ids`` (sorted; ``obj`` ``[G]`` bool marks them, ``loc`` ``[G]`` their
+    positions in ``ids``), each once: local ends ``(src [E], dst [E])`` in CSR order."""
+    if "inner_links" not in _KERNELS:
+        _KERNELS["inner_links"] = _inner_links_kernel()
+    return _KERNELS["inner_links"](graph.indptr, graph.indices, ids, obj, loc)
 
 
 # -- support ----------------------------------------------------------------------------------------------
@@ -662,13 +751,12 @@ def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: n
     ids = np.flatnonzero(obj)
     loc = np.full(graph.n_nodes, -1, np.int64)
     loc[ids] = np.arange(len(ids))
-    own, nbrs = _links_of(graph, ids)
-    keep = obj[nbrs] & (own < nbrs)
-    src, dst = loc[own[keep]], loc[nbrs[keep]]
+    src, dst = _inner_links(graph, ids, np.ascontiguousarray(obj, dtype=bool), loc)
     if len(src):
         pts, nrm, flat = graph.points[ids], graph.normals[ids], graph.flat[ids]
-        smooth = smooth_links(pts, nrm, flat, src, dst, cfg.smooth_deg)
-        turn = link_turns(pts, nrm, flat, src, dst, eye, visible[ids], cfg.smooth_deg, smooth)
+        dirs = unit_directions(pts, src, dst)
+        smooth = smooth_links(pts, nrm, flat, src, dst, cfg.smooth_deg, dirs)
+        turn = link_turns(pts, nrm, flat, src, dst, eye, visible[ids], cfg.smooth_deg, smooth, dirs)
     else:
         turn, smooth = np.zeros(0), np.zeros(0, dtype=bool)
     return ObjectLinks(ids, src, dst, turn, turn < -cfg.crease, smooth)
