@@ -302,6 +302,7 @@ def default_real_variants(ablations: bool) -> list[Variant]:
     if ablations:
         out += [
             Variant("prompt view only (planner none)", base.with_(planner="none")),
+            Variant("drones try theta_0 only", base.with_(pitches_deg=(None,))),
             Variant("3D growing, no drones", base, method="grow3d"),
         ]
     return out

@@ -34,6 +34,16 @@ __all__ = [
 ]
 
 
+def _one_blas_thread():
+    """A context in which OpenBLAS & co. run on one thread. Their workers spin for a while after each call
+    and take the cores from numba's kernels (the renderer, the graph passes), while the BLAS calls here
+    are small (3x3 products, an eigensolve on 1,500 nodes): the split's eigenvectors on the biker's
+    region took 151 ms with them, 102 ms without."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1, user_api="blas")
+
+
 def _default_segmenter(segmenter: Segmenter | None) -> Segmenter:
     if segmenter is not None:
         return segmenter
@@ -74,7 +84,8 @@ def segment(
     """
     config = config or SegmentConfig()
     planner = Planner(scene, config, _default_segmenter(segmenter), backend=backend, on_step=on_step, cancel=cancel)
-    return planner.run(camera, prompt, prompt_mask)
+    with _one_blas_thread():
+        return planner.run(camera, prompt, prompt_mask)
 
 
 def prompt_view_masks(
@@ -91,6 +102,7 @@ def prompt_view_masks(
     ``config.prompt_size``). Pass one mask back to ``segment(..., prompt_mask=...)``."""
     config = config or SegmentConfig()
     planner = Planner(scene, config, _default_segmenter(segmenter), backend=backend)
-    pv = planner.prompt_view(camera, prompt)
+    with _one_blas_thread():
+        pv = planner.prompt_view(camera, prompt)
     masks = np.stack([resize_mask(m, camera.width, camera.height) for m in pv.masks])
     return masks, pv.scores, pv.render

@@ -42,6 +42,10 @@ class SegmentConfig:
             the prompt cone that no drone saw) when some view was accepted.
         confirm_visible: "seen" also means not hidden behind that view's surface (by confirm_margin x
             the occlusion margin): drops background splats hidden under the object in every view.
+        confirm_rerender: an accepted view is rendered again for that test only when the candidates have
+            lost more than this share since it was rendered (0.01: a surface that lost a hundredth of its
+            splats is the same to a test with a margin of a third of the object's size; with the built-in
+            segmenter the drones prune tens of floaters, and the renders were a fifth of their time).
         start_from_region: when the segmenter offers the 3D region behind m_0 (``region_of(mask)``, as
             the built-in one does), the candidates start as that region within the prompt view's MFF
             instead of the whole mask-shaped frustum; the drones then prune it.
@@ -75,6 +79,7 @@ class SegmentConfig:
     confirm: bool = True
     confirm_visible: bool = True
     confirm_margin: float = 6.0
+    confirm_rerender: float = 0.01
     start_from_region: bool = True
     pixel_vote: bool = True
     center_update: Literal["mean", "median"] = "mean"
@@ -94,6 +99,8 @@ class SegmentConfig:
             raise ValueError(f"SegmentConfig.planner: expected 'nbv', 'ring' or 'none', got {self.planner!r}")
         if self.expand < 0 or (self.drone_expand is not None and self.drone_expand < 0):
             raise ValueError(f"SegmentConfig.expand/drone_expand: must be >= 0, got {self.expand}/{self.drone_expand}")
+        if not 0.0 <= self.confirm_rerender < 1.0:
+            raise ValueError(f"SegmentConfig.confirm_rerender: must be in [0, 1), got {self.confirm_rerender}")
         for d in self.drones:
             if d not in ("cw", "ccw"):
                 raise ValueError(f"SegmentConfig.drones: expected 'cw'/'ccw', got {d!r}")

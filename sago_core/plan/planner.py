@@ -402,8 +402,9 @@ class Planner:
             inside = self.clock.run("filter", local, mask_frustum_filter, means, trial.camera, trial.mask,
                                     expand=self.drone_expand, offscreen="drop")
             if self.cfg.confirm_visible:
-                # Candidates only shrink: the same count means the trial rendered this very set.
-                same = len(trial.view.subset) == len(self.A)
+                # Candidates only shrink: a view that has lost at most ``confirm_rerender`` of them since it
+                # was rendered shows the same surface.
+                same = len(self.A) >= (1.0 - self.cfg.confirm_rerender) * len(trial.view.subset)
                 depth = trial.view.depth if same else self.render(trial.camera, self.A, local).depth
                 inside &= ~self.clock.run("filter", local, hidden_behind, means, trial.camera, depth,
                                           self.cfg.confirm_margin * self.margin)

@@ -51,9 +51,10 @@ def seam_weights(colors: np.ndarray, src: np.ndarray, dst: np.ndarray, smooth: n
     """``[E]`` conductances of links ``src``/``dst`` between nodes of ``colors`` ``[M, 3]``: 1 where the link
     is ``smooth`` (``[E]`` bool, on one smooth surface), else its colour likeness
     ``exp(-|dRGB|^2 / (2 color_sigma^2))`` (as ``cut.link_weights``, without the fold)."""
-    check_shape(colors, ["M", 3], "colors")
+    from .cut import color_d2
+
     check_shape(smooth, [len(src)], "smooth")
-    d2 = ((colors[src].astype(np.float64) - colors[dst]) ** 2).sum(1)
+    d2 = color_d2(colors, src, dst)
     return np.where(smooth, 1.0, np.exp(-0.5 * d2 / color_sigma**2))
 
 
@@ -98,10 +99,43 @@ def low_eigenvectors(a, k: int, coarse_nodes: int) -> np.ndarray:
     vals, vecs = eigsh(normalized, k=k, sigma=-1e-3, which="LM", v0=start)
     vecs = isq @ vecs[:, np.argsort(vals)]
     x = vecs if prolong is None else prolong @ vecs
-    step = diags(1.0 / np.maximum(degree, 1e-12)) @ a
-    for _ in range(20):  # smooth the aggregates' steps away (lazy random-walk steps keep low frequencies)
-        x = 0.5 * x + 0.5 * (step @ x)
-    return x
+    step = (diags(1.0 / np.maximum(degree, 1e-12)) @ a).tocsr()
+    # Smooth the aggregates' steps away (lazy random-walk steps keep low frequencies).
+    return lazy_walk(step.indptr, step.indices, step.data, np.ascontiguousarray(x, dtype=np.float64), 20)
+
+
+def _lazy_walk_kernel():
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True)
+    def lazy_walk(indptr, indices, data, x, steps):
+        # x <- (x + P x) / 2, ``steps`` times, for the row-stochastic CSR P; each row sums its links in
+        # CSR order from 0, as scipy's product does (identical results), over both cores.
+        y = np.empty_like(x)
+        for _ in range(steps):
+            for i in prange(x.shape[0]):
+                y[i] = 0.0
+                for e in range(indptr[i], indptr[i + 1]):
+                    j, w = indices[e], data[e]
+                    for c in range(x.shape[1]):
+                        y[i, c] += w * x[j, c]
+                for c in range(x.shape[1]):
+                    y[i, c] = 0.5 * x[i, c] + 0.5 * y[i, c]
+            x, y = y, x
+        return x
+
+    return lazy_walk
+
+
+_KERNELS: dict = {}
+
+
+def lazy_walk(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray, steps: int) -> np.ndarray:
+    """``[n, k]``: ``x`` ``[n, k]`` after ``steps`` lazy random-walk steps ``x <- (x + P x) / 2`` with the
+    row-stochastic CSR matrix ``P`` (``indptr``, ``indices``, ``data``)."""
+    if "lazy_walk" not in _KERNELS:
+        _KERNELS["lazy_walk"] = _lazy_walk_kernel()
+    return _KERNELS["lazy_walk"](indptr, indices, data, x, steps)
 
 
 def sweep_cut(values: np.ndarray, src: np.ndarray, dst: np.ndarray, weight: np.ndarray,
@@ -129,8 +163,8 @@ def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, conf
     from .cut import random_walk, symmetric_adjacency
 
     min_side = config.min_share * n
-    sweeps = [(*sweep_cut(x, src, dst, weight, min_side), x)
-              for x in low_eigenvectors(symmetric_adjacency(n, src, dst, weight), 4, config.coarse_nodes).T]
+    adjacency = symmetric_adjacency(n, src, dst, weight)
+    sweeps = [(*sweep_cut(x, src, dst, weight, min_side), x) for x in low_eigenvectors(adjacency, 4, config.coarse_nodes).T]
     if not sweeps:
         return float("inf"), np.ones(n, dtype=bool)
     h, side, x = min(sweeps, key=lambda t: t[0])
@@ -143,7 +177,7 @@ def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, conf
     hi, lo = np.median(x[side]), np.median(x[~side])
     fg, bg = side & (x > hi), ~side & (x < lo)
     guess = (x - lo) / max(hi - lo, 1e-300)  # the vector rescaled: CG starts near the answer (3 steps, not 8)
-    walked = sweep_cut(random_walk(n, src, dst, weight, fg, bg, guess=guess), src, dst, weight, min_side)
+    walked = sweep_cut(random_walk(n, src, dst, weight, fg, bg, guess=guess, adjacency=adjacency), src, dst, weight, min_side)
     return min((h, side), walked, key=lambda t: t[0])
 
 
