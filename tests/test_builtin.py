@@ -435,3 +435,40 @@ def test_link_kernels_match_the_numpy_expressions():
     got = graph3d.smooth_links(pts, nrm, flat, src, dst, 40.0)
     assert np.array_equal(got, ref) and 0 < ref.sum() < len(ref)
     assert np.array_equal(graph3d.unit_directions(pts, src, dst), d)
+
+
+def test_a_correction_starts_from_the_first_clicks_region_and_ends_as_a_fresh_one(demo):
+    # The next click in the same view reuses the region the first click found (kept with the scene's
+    # graph); the result must be the one found from scratch.
+    target = demo.targets[0]
+    cam = target.prompt_camera.resized(256, 256)
+    click = np.array(target.click) / 2
+    view = _view(demo, cam)
+    seg = BuiltinSegmenter()
+    seg.set_image(view)
+    seg.predict(click[None], np.array([1]))
+    kept = graph3d.scene_graph(demo.scene).memo["region"][1]
+    ys, xs = np.nonzero(view.alpha > 0.5)
+    far = np.argmax(np.hypot(xs - click[0], ys - click[1]))
+    points, labels = np.array([click, [xs[far] + 0.5, ys[far] + 0.5]]), np.array([1, 0])
+    masks, _ = seg.predict(points, labels)
+    assert graph3d.scene_graph(demo.scene).memo["region"][1] is kept and kept.whole_links is not None
+    fresh_scene = demo.scene.subset(np.arange(demo.scene.n))  # a new scene object: a new graph, no memo
+    r = render(fresh_scene, cam, want_index=True)
+    fresh = BuiltinSegmenter()
+    fresh.set_image(SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=fresh_scene))
+    fresh_masks, _ = fresh.predict(points, labels)
+    assert np.array_equal(seg.region_of(masks[0]), fresh.region_of(fresh_masks[0]))
+
+
+def test_stable_argsort_is_numpys_stable_order_with_ties_and_plateaus():
+    from sago_core.segmenters.split import stable_argsort
+
+    rng = np.random.default_rng(1)
+    for trial in range(60):
+        v = rng.standard_normal(int(rng.integers(1, 2000)))
+        if trial % 2:
+            v = np.round(v, int(rng.integers(0, 3)))  # many small runs of ties
+        if trial % 3 == 0:
+            v[rng.random(len(v)) < 0.3], v[rng.random(len(v)) < 0.3] = 1.0, 0.0  # a walk's plateaus
+        assert np.array_equal(stable_argsort(v), np.argsort(v, kind="stable")), trial

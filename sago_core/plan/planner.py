@@ -375,11 +375,25 @@ class Planner:
             # Trials that prune nothing (or the same) leave the same set: one render-back per set.
             key = kept.tobytes()
             if key not in self.checked:
-                cam = self.prompt_cam.resized(*self._check_size(self.prompt_cam))
-                r = self.render(cam, kept, trial.timings)
-                self.checked[key] = check_value(r.alpha, self.m0_check, self.cfg.check, self.cfg.check_alpha)
+                self.checked[key] = self._check_value(trial, kept)
             trial.check = self.checked[key]
         return trial.check
+
+    def _check_value(self, trial: _Trial, kept: np.ndarray) -> float:
+        """The render-back check of ``kept`` (the candidates less the trial's pruned ones), or a lower
+        bound of it that already passes. A pruned Gaussian only takes away pixels it reaches: with the
+        coverage check, the current candidates' value less the share of m_0 the pruned ones reach
+        (rendered alone: a tenth of the cost or less) bounds it from below, so a pass on the bound is a
+        pass (the drones prune tens of floaters from the built-in segmenter's region)."""
+        cam = self.prompt_cam.resized(*self._check_size(self.prompt_cam))
+        base = self.checked.get(self.A.tobytes()) if self.cfg.check == "coverage" else None
+        if base is not None and 10 * trial.n_removed <= len(kept):
+            reach = self.render(cam, self.A[~trial.keep], trial.timings).alpha > 0
+            bound = base - float((reach & self.m0_check).sum()) / max(float(self.m0_check.sum()), 1.0)
+            if self._passes(bound):
+                return bound
+        r = self.render(cam, kept, trial.timings)
+        return check_value(r.alpha, self.m0_check, self.cfg.check, self.cfg.check_alpha)
 
     def _passes(self, value: float) -> bool:
         return value >= (self.cfg.coverage_min if self.cfg.check == "coverage" else self.cfg.sigma)

@@ -62,6 +62,28 @@ class BuiltinConfig:
 
 
 @dataclass
+class RegionAnalysis:
+    """One seed set's region in one view, as a first click finds it; a correction (the next click in
+    the same view) starts from it instead of finding it again.
+
+    Attributes:
+        whole: ``[G]`` bool the seeds' connected region within the view's reach.
+        above: ``[G]`` bool its part above the support face (``whole`` when there is none).
+        has_support: whether a support face was found.
+        peer: ``[G]`` bool the seeds' object once touching ones were split off; None when none was.
+        links: the links the first click's cut walks over (within ``peer`` when there is one).
+        whole_links: the links over ``whole`` (a correction's), built by the first correction.
+    """
+
+    whole: np.ndarray
+    above: np.ndarray
+    has_support: bool
+    peer: np.ndarray | None
+    links: graph3d.ObjectLinks
+    whole_links: graph3d.ObjectLinks | None = None
+
+
+@dataclass
 class BuiltinMemory:
     """A drone's memory: Gaussians (scene positions) inside its accepted masks, and seen outside them."""
 
@@ -262,14 +284,46 @@ class BuiltinSegmenter:
         side of the support less the touching objects its least cuts part off (``split.py``) and a peer
         across a concave crease (``graph3d.crease_split``); then the region above the support, the region
         with its support, and a finer colour region."""
+        correcting = len(positives) > 1 or bool(negatives)
+        an = self._analysis(graph, seeds, within, up, shown, reuse=correcting)
+        # A later positive click is the user's word against the split: the walk spans all above.
+        bound = an.above if an.peer is None or len(positives) > 1 else an.peer
+        if correcting:
+            # Later clicks correct the split and the support too: the walk spans the whole region, so
+            # that a positive click may take back a part below the support or a peer.
+            if an.whole_links is None:
+                an.whole_links = graph3d.object_links(graph, an.whole, self.view.camera.position, shown)
+            links = an.whole_links
+        else:
+            links = an.links
+        obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg)
+        out = [obj] if obj.any() else []
+        out.append(an.above)
+        if an.has_support:
+            out.append(an.whole)
+        finer = graph3d.grow(graph, seeds, out[0], self.cfg.finer_tol)
+        if 0 < finer.sum() < out[0].sum():
+            out.append(finer)
+        return out
+
+    def _analysis(self, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray, shown: np.ndarray,
+                  reuse: bool) -> RegionAnalysis:
+        """The region of ``seeds`` grown ``within`` (``[G]`` bool) in this view (see ``RegionAnalysis``):
+        the part above the support along ``up``, less the touching objects its least cuts part off
+        (``split.py``) or, of one colour touching along a line (two cans side by side), a peer across a
+        concave crease. The last one found is kept with the scene's graph; with ``reuse`` (a correction)
+        it is taken from there when it is of these seeds in this very view."""
+        v = self.view
+        cam = v.camera
+        key = (cam.world_to_camera.tobytes(), (cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy),
+               np.asarray(up, np.float64).tobytes(), np.asarray(seeds).tobytes(), v.subset is None,
+               self.cfg, self.graph_cfg, self.split_cfg, self.cut_cfg)
+        kept = graph.memo.get("region")
+        if reuse and kept is not None and kept[0] == key:
+            return kept[1]
         whole = graph3d.grow(graph, seeds, within)
         above, support = graph3d.support_cut(graph, whole, seeds, up)
-        eye = self.view.camera.position
-        # Touching objects are left out, the walk stays above the support: at the region's least cut for
-        # its size, or (of one colour, touching along a line: two cans side by side) at a concave crease.
-        # Later clicks correct that: the walk then spans the whole region, so that a positive click may
-        # take back a part below the support or a peer.
-        links = graph3d.object_links(graph, above, eye, shown)
+        links = graph3d.object_links(graph, above, cam.position, shown)
         weight = seam_weights(graph.colors[links.ids], links.src, links.dst, links.smooth, self.cut_cfg.color_sigma)
         # The click's side is the one its neighbourhood lies on (a click's own splats may sit on a
         # detail that a cut leaves on the other side).
@@ -283,21 +337,10 @@ class BuiltinSegmenter:
         creased = graph3d.crease_split(graph, above if peer is None else peer, seeds, links)
         if creased is not None:
             peer = creased
-        # A later positive click is the user's word against the split: the walk spans all above.
-        bound = above if peer is None or len(positives) > 1 else peer
-        if len(positives) > 1 or negatives:
-            links = graph3d.object_links(graph, whole, eye, shown)
-        elif creased is not None:
             links = links.within(creased)  # the peer is cut off where it touches
-        obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg)
-        out = [obj] if obj.any() else []
-        out.append(above)
-        if support is not None:
-            out.append(whole)
-        finer = graph3d.grow(graph, seeds, out[0], self.cfg.finer_tol)
-        if 0 < finer.sum() < out[0].sum():
-            out.append(finer)
-        return out
+        an = RegionAnalysis(whole, above, support is not None, peer, links)
+        graph.memo["region"] = (key, an)
+        return an
 
     def _drone_view(self) -> tuple[np.ndarray, np.ndarray]:
         """A drone view: the remembered region's Gaussians where they are visible (one mask)."""

@@ -136,8 +136,50 @@ def symmetric_adjacency(n: int, src: np.ndarray, dst: np.ndarray, weight: np.nda
     return coo_matrix((np.concatenate([w, w]), (np.concatenate([src, dst]), np.concatenate([dst, src]))), shape=(n, n)).tocsr()
 
 
+def aggregate(a, coarse_nodes: int):
+    """``(P, A_c)``: the weighted adjacency ``a`` (``[n, n]`` sparse) aggregated (pyamg's standard
+    aggregation, repeated; every link counts as a strong connection, the weights already say how
+    strong) until it has at most about ``coarse_nodes`` nodes: the ``[n, c]`` aggregation ``P`` (None when
+    nothing was aggregated) and ``A_c = P^T a P`` without self-links."""
+    from pyamg.aggregation import standard_aggregation
+
+    prolong, ac = None, a
+    while ac.shape[0] > coarse_nodes:
+        agg = standard_aggregation(ac.tocsr())[0].tocsr()
+        if agg.shape[1] >= 0.8 * ac.shape[0]:
+            break
+        prolong = agg if prolong is None else prolong @ agg
+        ac = (agg.T @ ac @ agg).tocsr()
+        ac.setdiag(0)
+        ac.eliminate_zeros()
+    return prolong, ac
+
+
+def _coarse_walk(a, fg: np.ndarray, bg: np.ndarray, coarse_nodes: int) -> np.ndarray | None:
+    """``[n]`` a first guess of the walk's probabilities: the walk solved exactly on the graph aggregated
+    to about ``coarse_nodes`` (an aggregate holding ``fg`` nodes fixed at 1, ``bg`` ones at 0, both:
+    free), prolonged; None when nothing aggregates."""
+    from scipy.sparse import diags
+    from scipy.sparse.linalg import spsolve
+
+    prolong, ac = aggregate(a, coarse_nodes)
+    if prolong is None:
+        return None
+    fgc = (prolong.T @ fg.astype(np.float64)) > 0
+    bgc = (prolong.T @ bg.astype(np.float64)) > 0
+    fgc, bgc = fgc & ~bgc, bgc & ~fgc
+    free = np.flatnonzero(~(fgc | bgc))
+    pc = np.where(fgc, 1.0, 0.0)
+    if len(free) and fgc.any() and bgc.any():
+        degree = np.asarray(ac.sum(1)).ravel()
+        lap = (diags(degree[free]) - ac[free][:, free]).tocsc()
+        lap.setdiag(np.maximum(lap.diagonal(), 1e-12))  # an aggregate with no links stays solvable
+        pc[free] = spsolve(lap, ac[free] @ pc)
+    return prolong @ pc
+
+
 def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg: np.ndarray, bg: np.ndarray,
-                tol: float = 1e-3, guess: np.ndarray | None = None, adjacency=None) -> np.ndarray:
+                tol: float = 1e-3, guess: np.ndarray | None = None, adjacency=None, coarse_nodes: int = 1500) -> np.ndarray:
     """``[n]`` float64: the probability that a random walk from each node, stepping along links
     ``src``/``dst`` ``[E]`` in proportion to ``weight`` ``[E]``, reaches a ``fg`` node (``[n]`` bool, 1)
     before a ``bg`` one (0). Nodes cut off from both get 0.
@@ -146,8 +188,9 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     with a classical (Ruge-Stuben) AMG preconditioner: a handful of steps where Jacobi needs hundreds,
     and a cheaper setup than smoothed aggregation's on these graphs (with direct interpolation: the
     same steps as the default's, in 60% of its setup time on the guitar's and biker's regions). ``guess`` ``[n]``: a first guess of
-    the probabilities (else each free node's share of weight to object nodes); ``adjacency``: the links'
-    ``symmetric_adjacency`` when the caller has it."""
+    the probabilities (else the walk solved on the graph aggregated to about ``coarse_nodes``, prolonged:
+    CG then needs 13 steps where it needed 21 from each node's share of weight to object nodes, on the
+    guitar's correction); ``adjacency``: the links' ``symmetric_adjacency`` when the caller has it."""
     import pyamg
     from scipy.sparse import diags
     from scipy.sparse.csgraph import connected_components
@@ -174,6 +217,8 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     rhs = a[free] @ p  # sum of weights to object nodes (background ones carry 0)
     lap = (diags(degree[free]) - a_uu).tocsr()
     ml = pyamg.ruge_stuben_solver(lap, interpolation="direct")
+    if guess is None:
+        guess = _coarse_walk(a, fg, bg, coarse_nodes)
     x0 = np.clip(rhs / np.maximum(degree[free], 1e-300) if guess is None else guess[free], 0.0, 1.0)
     x, _ = cg(lap, rhs, x0=x0, rtol=tol, maxiter=200, M=ml.aspreconditioner(cycle="V"))
     p[free] = np.clip(x, 0.0, 1.0)
@@ -269,4 +314,4 @@ def _keep_reached(n: int, src: np.ndarray, dst: np.ndarray, obj: np.ndarray, sta
     return obj & _reached(n, src[inner], dst[inner], start & obj) if (start & obj).any() else np.zeros(n, dtype=bool)
 
 
-__all__ = ["CutConfig", "color_d2", "cores", "cut_object", "fold_of", "link_weights", "random_walk", "symmetric_adjacency"]
+__all__ = ["CutConfig", "aggregate", "color_d2", "cores", "cut_object", "fold_of", "link_weights", "random_walk", "symmetric_adjacency"]

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -103,6 +103,8 @@ class SceneGraph:
         tree: a cKDTree over ``points``.
         faint: ``[F]`` int64 scene positions of the Gaussians too faint to be nodes that lie within a
             link of one; faint_node ``[F]`` that node (they go with whatever region holds it).
+        memo: what a segmenter keeps about this scene between prompts (the built-in one: the last
+            click's region, which the next click corrects).
     """
 
     nodes: np.ndarray
@@ -118,6 +120,7 @@ class SceneGraph:
     config: GraphConfig
     faint: np.ndarray
     faint_node: np.ndarray
+    memo: dict = field(default_factory=dict)
 
     @property
     def n_nodes(self) -> int:

@@ -72,22 +72,14 @@ def low_eigenvectors(a, k: int, coarse_nodes: int) -> np.ndarray:
     """``[n, k]`` approximations of the ``k`` lowest eigenvectors of the random-walk Laplacian of the
     weighted adjacency ``a`` (``[n, n]`` sparse): solved on the graph aggregated (pyamg's standard
     aggregation, repeated) to about ``coarse_nodes``, prolonged and smoothed by random-walk steps."""
-    from pyamg.aggregation import standard_aggregation
     from scipy.sparse import diags
     from scipy.sparse.linalg import eigsh
 
+    from .cut import aggregate
+
     n = a.shape[0]
     degree = np.asarray(a.sum(1)).ravel()
-    prolong, ac = None, a
-    while ac.shape[0] > coarse_nodes:
-        # Every link counts as a strong connection (the weights already say how strong).
-        agg = standard_aggregation(ac.tocsr())[0].tocsr()
-        if agg.shape[1] >= 0.8 * ac.shape[0]:
-            break
-        prolong = agg if prolong is None else prolong @ agg
-        ac = (agg.T @ ac @ agg).tocsr()
-        ac.setdiag(0)
-        ac.eliminate_zeros()
+    prolong, ac = aggregate(a, coarse_nodes)
     dc = np.maximum(np.asarray(ac.sum(1)).ravel(), 1e-12)
     isq = diags(1.0 / np.sqrt(dc))
     normalized = (isq @ (diags(dc) - ac) @ isq).tocsc()
@@ -138,13 +130,31 @@ def lazy_walk(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.n
     return _KERNELS["lazy_walk"](indptr, indices, data, x, steps)
 
 
+def stable_argsort(values: np.ndarray) -> np.ndarray:
+    """``[n]``: ``np.argsort(values, kind="stable")``, from numpy's vectorised (unstable) sort, 3x faster on
+    these vectors: equal values (a walk's plateaus at 0 and 1) are put back in index order."""
+    order = np.argsort(values)
+    v = values[order]
+    tie = np.flatnonzero(v[1:] == v[:-1])
+    if not len(tie):
+        return order
+    # Runs of equal values: [first, last] positions in the sorted order.
+    starts = tie[np.concatenate([[True], tie[1:] != tie[:-1] + 1])]
+    ends = tie[np.concatenate([tie[1:] != tie[:-1] + 1, [True]])] + 1
+    if len(starts) > 64:
+        return np.argsort(values, kind="stable")
+    for a, b in zip(starts, ends):
+        order[a : b + 1] = np.sort(order[a : b + 1])
+    return order
+
+
 def sweep_cut(values: np.ndarray, src: np.ndarray, dst: np.ndarray, weight: np.ndarray,
               min_side: float) -> tuple[float, np.ndarray]:
     """Cheeger's sweep: ``(h, side)`` for the prefix of the nodes ordered by ``values`` (``[n]``, highest
     first) with the least isoperimetric number, each side at least ``min_side`` nodes."""
     n = len(values)
     rank = np.empty(n, np.int64)
-    rank[np.argsort(-values, kind="stable")] = np.arange(n)
+    rank[stable_argsort(-values)] = np.arange(n)
     lo, hi = np.minimum(rank[src], rank[dst]), np.maximum(rank[src], rank[dst])
     # A link is cut by the prefixes of sizes lo+1 .. hi.
     diff = np.bincount(lo + 1, weight, n + 1) - np.bincount(hi + 1, weight, n + 1)
@@ -210,4 +220,4 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
     return keep
 
 
-__all__ = ["SplitConfig", "isoperimetric_number", "least_cut", "low_eigenvectors", "seam_weights", "split_off_peers", "sweep_cut"]
+__all__ = ["SplitConfig", "isoperimetric_number", "least_cut", "low_eigenvectors", "seam_weights", "split_off_peers", "stable_argsort", "sweep_cut"]
