@@ -20,6 +20,41 @@ from .errors import CameraError
 from .math3d import normalize, quat_to_rotmat, rotmat_to_quat
 
 
+_COMPILED_FROM = 50_000  # points from which projecting runs compiled (below, numpy is as fast)
+_KERNELS: dict = {}
+
+
+def _project_kernel():
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True)
+    def project(points, r, t, fx, fy, cx, cy, uv, z):
+        # Camera.to_camera's and project's arithmetic, term by term (identical results), in one pass.
+        for i in prange(len(points)):
+            p0, p1, p2 = np.float64(points[i, 0]), np.float64(points[i, 1]), np.float64(points[i, 2])
+            x = p0 * r[0, 0] + p1 * r[0, 1] + p2 * r[0, 2] + t[0]
+            y = p0 * r[1, 0] + p1 * r[1, 1] + p2 * r[1, 2] + t[1]
+            zz = p0 * r[2, 0] + p1 * r[2, 1] + p2 * r[2, 2] + t[2]
+            z[i] = zz
+            inv = 1.0 / zz if zz > 1e-9 else np.nan
+            uv[i, 0] = fx * x * inv + cx
+            uv[i, 1] = fy * y * inv + cy
+
+    return project
+
+
+def _project_compiled(camera: "Camera", points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if "project" not in _KERNELS:
+        _KERNELS["project"] = _project_kernel()
+    n = len(points)
+    uv, z = np.empty((n, 2), np.float64), np.empty(n, np.float64)
+    wc = camera.world_to_camera
+    _KERNELS["project"](np.ascontiguousarray(points), np.ascontiguousarray(wc[:3, :3], dtype=np.float64),
+                        np.ascontiguousarray(wc[:3, 3], dtype=np.float64), float(camera.fx), float(camera.fy),
+                        float(camera.cx), float(camera.cy), uv, z)
+    return uv, z
+
+
 @dataclass(frozen=True, eq=False)
 class Camera:
     """A pinhole camera: intrinsics in pixels and a ``[4, 4]`` world-to-camera transform."""
@@ -91,6 +126,9 @@ class Camera:
 
         Points at z <= 0 get NaN pixels.
         """
+        if len(points) >= _COMPILED_FROM:
+            check_shape(points, ["N", 3], "points")
+            return _project_compiled(self, points)
         pc = self.to_camera(points)
         z = pc[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -295,15 +295,16 @@ def reference_positions(scene, reference: np.ndarray, source: str = "reference")
 
 
 def default_real_variants(ablations: bool) -> list[Variant]:
-    """The full planner; with ``ablations`` also the prompt view alone and 3D growing with no drones (the
-    generated-scene benchmark's definition, :func:`sago_core.evaluation.grow3d_selection`)."""
+    """The full planner; with ``ablations`` also the prompt view alone, 3D growing with no drones (the
+    generated-scene benchmark's definition, :func:`sago_core.evaluation.grow3d_selection`) and drones
+    trying the prompt camera's pitch only (one trial per yaw step instead of four)."""
     base = SegmentConfig()
     out = [Variant("sago (built-in)", base)]
     if ablations:
         out += [
             Variant("prompt view only (planner none)", base.with_(planner="none")),
-            Variant("drones try theta_0 only", base.with_(pitches_deg=(None,))),
             Variant("3D growing, no drones", base, method="grow3d"),
+            Variant("drones try theta_0 only", base.with_(pitches_deg=(None,))),
         ]
     return out
 

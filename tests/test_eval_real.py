@@ -230,6 +230,7 @@ def test_real_ablation_rows():
     assert names[0] == "sago (built-in)" and any("planner none" in n for n in names) and "3D growing, no drones" in names
     assert default_real_variants(True)[1].config.planner == "none"
     assert default_real_variants(True)[2].method == "grow3d"
+    assert default_real_variants(True)[3].config.pitches_deg == (None,)
     assert len(default_real_variants(False)) == 1
 
 

@@ -181,11 +181,13 @@ class BuiltinSegmenter:
         regions: list[np.ndarray] = []  # node masks, in the order of preference for a click
         scores: list[float] = []  # with a box: how well each region's bounding box fits it
         objects: list[np.ndarray] = []
+        shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
         for ids in seed_sets[: self.cfg.max_seed_sets]:
-            seeds, within = self._seeds(graph, ids, allowed)
+            seeds = self._nodes_at(graph, ids, allowed)
             if not len(seeds) or any(o[seeds].all() for o in objects):
                 continue  # a box's grid point on an object already found inside the box
-            found = self._candidates(graph, seeds, within, up, shown, clicks or [seeds], negatives, excluded)
+            within = self._within(graph, ids, allowed)
+            found = self._candidates(graph, seeds, within, up, shown, clicks or [seeds], negatives, excluded, shared)
             if box is None or self._inside_box(graph.nodes[found[0]], box):
                 objects.append(found[0])
             regions.extend(found)
@@ -220,13 +222,15 @@ class BuiltinSegmenter:
         return member[self.view.index]
 
     def _inside_box(self, ids: np.ndarray, box: np.ndarray) -> bool:
-        """Whether the Gaussians ``ids`` seen in this view lie within ``box`` grown by a tenth."""
+        """Whether the Gaussians ``ids`` seen in this view lie within ``box`` grown by a tenth (their 1st to
+        99th percentile of pixels, as in ``_box_score``: a few stray splats do not take them out)."""
         ys, xs = np.nonzero(self._visible(ids))
         if not len(xs):
             return False
         x0, y0, x1, y1 = box
         mx, my = 0.1 * (x1 - x0), 0.1 * (y1 - y0)
-        return xs.min() >= x0 - mx and xs.max() < x1 + mx and ys.min() >= y0 - my and ys.max() < y1 + my
+        (lx, ly), (hx, hy) = np.percentile(np.stack([xs, ys], 1), [1, 99], axis=0)
+        return lx >= x0 - mx and hx < x1 + mx and ly >= y0 - my and hy < y1 + my
 
     def _allowed(self, graph) -> np.ndarray:
         """``[G]`` bool: the nodes a region may hold: those rendered in this view."""
@@ -260,32 +264,28 @@ class BuiltinSegmenter:
         with np.errstate(invalid="ignore"):
             return ~((z > 0) & (uv[:, 0] >= x0) & (uv[:, 0] <= x1) & (uv[:, 1] >= y0) & (uv[:, 1] <= y1))
 
-    def _seeds(self, graph, ids: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """Node ids to grow from (``_nodes_at`` of the Gaussians ``ids``), and ``[G]`` bool the ``allowed``
-        nodes the region may reach: within ``domain_factor`` x the view's half-diagonal at the seeds'
-        depth (big scenes stay cheap)."""
+    def _within(self, graph, ids: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+        """``[G]`` bool: the ``allowed`` nodes a region grown from the Gaussians ``ids`` (non-empty) may
+        reach: within ``domain_factor`` x the view's half-diagonal at their depth (big scenes stay cheap)."""
         v, cfg = self.view, self.cfg
-        if not len(ids):
-            return np.zeros(0, np.int64), None
         centre = np.median(v.scene.means[ids], axis=0)
-        seeds = self._nodes_at(graph, ids, allowed)
         cam = v.camera
         z = max(float(cam.to_camera(centre[None])[0, 2]), 1e-6)
         r = cfg.domain_factor * 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * z
-        within = allowed & (((graph.points - centre.astype(np.float32)) ** 2).sum(1) <= r * r)
-        return seeds, within
+        return allowed & graph3d.within_ball(graph, centre, r)
 
     def _candidates(self, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray, shown: np.ndarray,
-                    positives: list[np.ndarray], negatives: list[np.ndarray], excluded: np.ndarray | None) -> list[np.ndarray]:
+                    positives: list[np.ndarray], negatives: list[np.ndarray], excluded: np.ndarray | None,
+                    shared: dict | None = None) -> list[np.ndarray]:
         """``[G]`` bool regions for one seed set grown ``within`` (``[G]`` bool), the object first: the
         cut of the seeds' connected region (``cut.cut_object``: the ``positives`` and ``negatives`` node
         sets, one per click, the support face below along ``up`` ``[3]``, the nodes a box leaves out
         ``excluded``; normals oriented by the nodes ``shown`` ``[G]`` bool in this view), on the object's
         side of the support less the touching objects its least cuts part off (``split.py``) and a peer
         across a concave crease (``graph3d.crease_split``); then the region above the support, the region
-        with its support, and a finer colour region."""
+        with its support, and a finer colour region. ``shared``: see ``_analysis``."""
         correcting = len(positives) > 1 or bool(negatives)
-        an = self._analysis(graph, seeds, within, up, shown, reuse=correcting)
+        an = self._analysis(graph, seeds, within, up, shown, reuse=correcting, shared=shared)
         # A later positive click is the user's word against the split: the walk spans all above.
         bound = an.above if an.peer is None or len(positives) > 1 else an.peer
         if correcting:
@@ -307,12 +307,14 @@ class BuiltinSegmenter:
         return out
 
     def _analysis(self, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray, shown: np.ndarray,
-                  reuse: bool) -> RegionAnalysis:
+                  reuse: bool, shared: dict | None = None) -> RegionAnalysis:
         """The region of ``seeds`` grown ``within`` (``[G]`` bool) in this view (see ``RegionAnalysis``):
         the part above the support along ``up``, less the touching objects its least cuts part off
         (``split.py``) or, of one colour touching along a line (two cans side by side), a peer across a
         concave crease. The last one found is kept with the scene's graph; with ``reuse`` (a correction)
-        it is taken from there when it is of these seeds in this very view."""
+        it is taken from there when it is of these seeds in this very view. ``shared`` (a dict, one per
+        prompt) keeps each region's links and least cuts for the prompt's other seed sets: a box's grid
+        points on one object find the same region above its support, and its cuts are the costly part."""
         v = self.view
         cam = v.camera
         key = (cam.world_to_camera.tobytes(), (cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy),
@@ -323,12 +325,19 @@ class BuiltinSegmenter:
             return kept[1]
         whole = graph3d.grow(graph, seeds, within)
         above, support = graph3d.support_cut(graph, whole, seeds, up)
-        links = graph3d.object_links(graph, above, cam.position, shown)
-        weight = seam_weights(graph.colors[links.ids], links.src, links.dst, links.smooth, self.cut_cfg.color_sigma)
+        region_key = np.packbits(above).tobytes()
+        if shared is not None and region_key in shared:
+            links, weight, cuts = shared[region_key]
+        else:
+            links = graph3d.object_links(graph, above, cam.position, shown)
+            weight = seam_weights(graph.colors[links.ids], links.src, links.dst, links.smooth, self.cut_cfg.color_sigma)
+            cuts = {}
+            if shared is not None:
+                shared[region_key] = (links, weight, cuts)
         # The click's side is the one its neighbourhood lies on (a click's own splats may sit on a
         # detail that a cut leaves on the other side).
         near = links.to_local(np.union1d(seeds, graph.nearest(graph.points[seeds].mean(0), self.cfg.side_vote)))
-        own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg)
+        own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts)
         peer = None
         if not own.all():
             peer = np.zeros(graph.n_nodes, dtype=bool)

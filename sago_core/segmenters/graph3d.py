@@ -408,6 +408,31 @@ def _grow_kernel():
 _KERNELS: dict = {}
 
 
+def _ball_kernel():
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=True)
+    def in_ball(points, centre, r2, out):
+        # float32, as numpy's ((points - centre) ** 2).sum(1) <= r2: identical decisions.
+        for i in prange(len(points)):
+            d0 = points[i, 0] - centre[0]
+            d1 = points[i, 1] - centre[1]
+            d2 = points[i, 2] - centre[2]
+            out[i] = d0 * d0 + d1 * d1 + d2 * d2 <= r2
+
+    return in_ball
+
+
+def within_ball(graph: SceneGraph, centre: np.ndarray, radius: float) -> np.ndarray:
+    """``[G]`` bool: the nodes within ``radius`` of ``centre`` ``[3]`` (one compiled pass: a click asks
+    it of every node of a scene of millions)."""
+    if "ball" not in _KERNELS:
+        _KERNELS["ball"] = _ball_kernel()
+    out = np.empty(graph.n_nodes, dtype=bool)
+    _KERNELS["ball"](graph.points, np.asarray(centre, dtype=np.float32), np.float32(radius * radius), out)
+    return out
+
+
 def grow(graph: SceneGraph, seeds: np.ndarray, allowed: np.ndarray | None = None, color_tol: float = math.inf) -> np.ndarray:
     """``[G]`` bool: the nodes reached from node ids ``seeds`` over links between ``allowed`` ``[G]`` bool
     nodes whose colours differ by less than ``color_tol``."""

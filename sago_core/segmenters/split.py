@@ -192,9 +192,11 @@ def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, conf
 
 
 def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, seeds: np.ndarray,
-                    config: SplitConfig | None = None) -> np.ndarray:
+                    config: SplitConfig | None = None, cuts: dict | None = None) -> np.ndarray:
     """``[n]`` bool: the seeds' object in a region of ``n`` nodes (links ``src``/``dst``/``weight``
-    ``[E]``, ``seeds`` local node ids): the region less the touching objects its least cuts part off."""
+    ``[E]``, ``seeds`` local node ids): the region less the touching objects its least cuts part off.
+    ``cuts``: a dict of least cuts by the part they cut, kept by the caller for other seeds in the same
+    region (the cut of a part does not depend on the seeds; which side is kept does)."""
     dims = check_shape(src, ["E"], "src")
     check_shape(dst, ["E"], "dst", dims)
     check_shape(weight, ["E"], "weight", dims)
@@ -208,8 +210,14 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
         loc = np.full(n, -1, np.int64)
         loc[ids] = np.arange(len(ids))
         on = keep[src] & keep[dst]
-        s, d, w = loc[src[on]], loc[dst[on]], weight[on]
-        h, side = least_cut(len(ids), s, d, w, cfg)
+        key = np.packbits(keep).tobytes()
+        if cuts is not None and key in cuts:
+            h, side = cuts[key]
+        else:
+            s, d, w = loc[src[on]], loc[dst[on]], weight[on]
+            h, side = least_cut(len(ids), s, d, w, cfg)
+            if cuts is not None:
+                cuts[key] = (h, side)
         if h >= cfg.max_h:
             break
         in_side = side[loc[seeds[keep[seeds]]]]
