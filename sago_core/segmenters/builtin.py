@@ -222,15 +222,13 @@ class BuiltinSegmenter:
         return member[self.view.index]
 
     def _inside_box(self, ids: np.ndarray, box: np.ndarray) -> bool:
-        """Whether the Gaussians ``ids`` seen in this view lie within ``box`` grown by a tenth (their 1st to
-        99th percentile of pixels, as in ``_box_score``: a few stray splats do not take them out)."""
+        """Whether the Gaussians ``ids`` seen in this view lie within ``box`` grown by a tenth."""
         ys, xs = np.nonzero(self._visible(ids))
         if not len(xs):
             return False
         x0, y0, x1, y1 = box
         mx, my = 0.1 * (x1 - x0), 0.1 * (y1 - y0)
-        (lx, ly), (hx, hy) = np.percentile(np.stack([xs, ys], 1), [1, 99], axis=0)
-        return lx >= x0 - mx and hx < x1 + mx and ly >= y0 - my and hy < y1 + my
+        return xs.min() >= x0 - mx and xs.max() < x1 + mx and ys.min() >= y0 - my and ys.max() < y1 + my
 
     def _allowed(self, graph) -> np.ndarray:
         """``[G]`` bool: the nodes a region may hold: those rendered in this view."""
