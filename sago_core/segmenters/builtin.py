@@ -43,7 +43,8 @@ class BuiltinConfig:
             their depth (an object the user points at shows whole in the view; 1.5 leaves room for a
             click off its centre). Keeps big scenes cheap.
         max_seed_sets: most grid points of a box that start a region of their own.
-        box_fit: a grid point's object whose bounding box fits the box this well (IoU) ends the search.
+        box_fit: a grid point's region (the object, or it with its support or a peer) whose bounding box
+            fits the box this well (IoU) ends the search.
         finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate.
         side_vote: the nodes nearest the click that say which side of a split is the click's (256: a
             patch 16 splats across, wider than a detail the click may land on).
@@ -184,8 +185,13 @@ class BuiltinSegmenter:
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
         for ids in seed_sets[: self.cfg.max_seed_sets]:
             seeds = self._nodes_at(graph, ids, allowed)
-            if not len(seeds) or any(o[seeds].all() for o in objects):
-                continue  # a box's grid point on an object already found inside the box
+            # A box's grid point on an object already found inside the box finds it again: skipped. "On"
+            # is read from the pixel's own Gaussians (the seeds add their nearest nodes, which on a thin
+            # object are mostly what lies around it).
+            own = graph.to_local(ids)
+            own = own[allowed[own]]
+            if not len(seeds) or any(o[own if len(own) else seeds].all() for o in objects):
+                continue
             within = self._within(graph, ids, allowed)
             found = self._candidates(graph, seeds, within, up, shown, clicks or [seeds], negatives, excluded, shared)
             if box is None or self._inside_box(graph.nodes[found[0]], box):
@@ -193,8 +199,9 @@ class BuiltinSegmenter:
             regions.extend(found)
             if box is not None:
                 scores.extend(self._box_score(self._visible(graph.nodes[r]), box) for r in found)
-                if scores[-len(found)] >= self.cfg.box_fit:
-                    break  # an object that fills the box: the other grid points would find it again
+                if max(scores[-len(found):]) >= self.cfg.box_fit:
+                    break  # a region that fills the box (the object, or it with its support or peer): the
+                    # other grid points would find it again
         if not regions:
             return np.zeros((1, h, w), dtype=bool), np.zeros(1)
         if box is not None:
