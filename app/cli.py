@@ -99,5 +99,8 @@ def warm_up_and_tell(out=None) -> float:
         print(f"sago: preparing the renderer failed ({type(e).__name__}: {e}); the first click will be slow", file=out, flush=True)
         return -1.0
     what = "compiled" if seconds > 2.0 else "loaded from the cache"
-    print(f"sago: renderer ready: kernels {what} in {seconds:.1f} s", file=out, flush=True)
+    try:
+        print(f"sago: renderer ready: kernels {what} in {seconds:.1f} s", file=out, flush=True)
+    except ValueError:  # the stream was closed meanwhile (the server stopped): nothing to tell
+        pass
     return seconds
