@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from sago_core.arrays import unique
 from sago_core.scene.model import GaussianScene
 
 # viser's control panel with control_width="large": 25 em plus its margins, on the right.
@@ -59,7 +60,7 @@ def view_direction(scene: GaussianScene, up: np.ndarray, *, seed: int = 0) -> np
         eye, target = frame_view(low, high, _raised(side, up), up, width=PROBE_PX, height=PROBE_PX, fov_y=math.radians(50.0), panel_px=0)
         out = render(scene, look_at(eye, target, up, width=PROBE_PX, height=PROBE_PX, fov_y_deg=50.0), subset=inside, want_index=True)
         seen = out.index[(out.alpha > 0.5) & (out.index >= 0)]
-        scores[k] = len(np.unique(seen)) / max(len(seen), 1)
+        scores[k] = len(unique(seen)) / max(len(seen), 1)
     weights = (scores - scores.min()) / (np.ptp(scores) + 1e-12)
     horizontal = weights @ sides
     if np.linalg.norm(horizontal) < 1e-6:  # no side stands out: the best probe

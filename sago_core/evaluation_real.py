@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .arrays import unique
 from .cameras import Camera
 from .errors import SagoError
 from .evaluation import Variant, grow3d_selection
@@ -273,7 +274,7 @@ class ReferenceViews:
 
     def score(self, selected: np.ndarray) -> tuple[float, list[float]]:
         """(mean view IoU, per-view IoUs) of ``selected`` against the reference."""
-        sel = np.unique(np.asarray(selected, dtype=np.int64))
+        sel = unique(np.asarray(selected, dtype=np.int64))
         key = hashlib.sha1(sel.tobytes()).digest()
         if key not in self._cache:
             self._cache[key] = view_mask_iou(selection_masks(self.scene, sel, self.cameras, backend=self.backend), self.masks)

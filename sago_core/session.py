@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .arrays import union, unique
 from .cameras import Camera
 from .errors import PromptError, SagoError
 from .plan.types import Segmentation, Step
@@ -253,7 +254,7 @@ def compose_view(state: EditState, pool: GaussianScene) -> SceneView:
 
 
 def _union(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.union1d(a, b).astype(np.int64)
+    return union(a, b).astype(np.int64)
 
 
 def _minus(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -709,7 +710,7 @@ class Session:
                 raise PromptError("the segmentation selected nothing that is still in the scene")
             frame = target.pose if target is not None else Pose()
             taken = [self._rows_in_frame(rs, pose, frame) for rs, pose in pieces.values()]
-            new_rows = np.unique(np.concatenate(taken)).astype(np.int64)
+            new_rows = unique(np.concatenate(taken)).astype(np.int64)
             background = _minus(state.background, pieces[-1][0]) if -1 in pieces else state.background
             objects = []
             for obj in state.objects:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ..arrays import unique
 from ..cameras import Camera, OrbitFrame, orbit_camera
 from ..errors import PromptError
 from ..filter import dilate_mask, hidden_behind, mask_frustum_filter, resize_mask, seen_outside
@@ -119,7 +120,7 @@ def core_gaussians(render: RenderOutput, mask: np.ndarray, erode: int) -> np.nda
     ok = inner & (render.alpha > 0.5) & (render.index >= 0)
     if not ok.any():
         ok = mask & (render.index >= 0)
-    return np.unique(render.index[ok]).astype(np.int64)
+    return unique(render.index[ok]).astype(np.int64)
 
 
 def _is_cancelled(cancel: Cancel) -> bool:
@@ -267,7 +268,7 @@ class Planner:
         region_of = getattr(self.seg, "region_of", None)  # a segmenter that knows the 3D region behind m_0
         region = self.clock.run("segment", local, region_of, m0) if cfg.start_from_region and region_of is not None else None
         # MFF of m_0 over the region alone when there is one (the same set as over all N, then within it).
-        a0 = np.arange(scene.n, dtype=np.int64) if region is None else np.unique(np.asarray(region, dtype=np.int64))
+        a0 = np.arange(scene.n, dtype=np.int64) if region is None else unique(np.asarray(region, dtype=np.int64))
         a0 = a0[self.mff(a0, cam, m0, "drop", None, local, cfg.expand)]
         if cfg.pixel_vote:
             a0 = a0[~self.clock.run("filter", local, seen_outside, r0.index, r0.alpha, m0, a0)]
@@ -460,6 +461,8 @@ class Planner:
                 self._accept(drone, winner)
                 drone.candidates = self.A
             for tr in trials:
+                if self.stop_requested():
+                    return  # a listener may take its time over each step: a cancel need not wait for all
                 self._record(drone, tr, tr is winner)
             if winner is not None:
                 return

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arrays import unique
 from ..cameras import Camera
 from ..checks import check_shape
 from ..errors import ShapeError
@@ -126,7 +127,7 @@ def normalise_subset(subset: np.ndarray | None, n: int) -> np.ndarray | None:
     if idx.size and (idx.min() < 0 or idx.max() >= n):
         raise ShapeError(f"subset: indices must lie in [0, {n}), got range [{idx.min()}, {idx.max()}]")
     if idx.size > 1 and not np.all(idx[1:] > idx[:-1]):
-        idx = np.unique(idx)  # the tie-break key uses the scene index, so keep them ordered
+        idx = unique(idx)  # the tie-break key uses the scene index, so keep them ordered
     return idx
 
 

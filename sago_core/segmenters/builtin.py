@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..arrays import union, unique
 from ..filter import dilate_mask, resize_mask
 from ..scene.up import estimate_up
 from . import graph3d
@@ -128,7 +129,7 @@ class BuiltinSegmenter:
         region = self.region_of(mask)
         if region is None:
             inner = ~dilate_mask(~mask, 2)
-            region = np.unique(v.index[inner & (v.index >= 0)])
+            region = unique(v.index[inner & (v.index >= 0)])
         seen_out = ~dilate_mask(mask, 3) & (v.alpha > 0.5) & (v.index >= 0)
         # Set algebra on masks over the scene: numpy's sorting set functions cost more at these sizes.
         inside = np.zeros(v.scene.n, dtype=bool)
@@ -256,7 +257,7 @@ class BuiltinSegmenter:
         ``seed_neighbours`` nodes nearest their centre (the splat under a pixel may be a faint one that
         is no node)."""
         near = graph.nearest(np.median(self.view.scene.means[ids], axis=0), self.cfg.seed_neighbours)
-        nodes = np.union1d(graph.to_local(ids), near)
+        nodes = union(graph.to_local(ids), near)
         return nodes[allowed[nodes]]
 
     def _outside_box(self, graph, box: np.ndarray) -> np.ndarray:
@@ -341,7 +342,7 @@ class BuiltinSegmenter:
                 shared[region_key] = (links, weight, cuts)
         # The click's side is the one its neighbourhood lies on (a click's own splats may sit on a
         # detail that a cut leaves on the other side).
-        near = links.to_local(np.union1d(seeds, graph.nearest(graph.points[seeds].mean(0), self.cfg.side_vote)))
+        near = links.to_local(union(seeds, graph.nearest(graph.points[seeds].mean(0), self.cfg.side_vote)))
         own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts)
         peer = None
         if not own.all():
@@ -385,7 +386,7 @@ class BuiltinSegmenter:
             if v.alpha is not None:
                 ok &= v.alpha[max(i - r, 0) : i + r + 1, max(j - r, 0) : j + r + 1] > 0.3
             out.append(win[ok])
-        return np.unique(np.concatenate(out)).astype(np.int64) if out else np.zeros(0, np.int64)
+        return unique(np.concatenate(out)).astype(np.int64) if out else np.zeros(0, np.int64)
 
     def _box_seeds(self, box: np.ndarray) -> list[np.ndarray]:
         """Seed sets on a 5x5 grid over the box, nearest first (what a box holds is in front of what shows

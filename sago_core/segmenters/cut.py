@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arrays import unique
 from ..checks import check_shape
 
 
@@ -109,7 +110,7 @@ def cores(n: int, src: np.ndarray, dst: np.ndarray, length: np.ndarray, strong: 
     from scipy.sparse.csgraph import dijkstra
 
     owner = np.full(n, -1, np.int64)
-    starts = [np.unique(s) for s in seeds]
+    starts = [unique(s) for s in seeds]
     flat = np.concatenate(starts) if starts else np.zeros(0, np.int64)
     if len(flat):
         # Zero-length links would read as missing in a sparse matrix.
@@ -231,7 +232,7 @@ def _reached(n: int, src: np.ndarray, dst: np.ndarray, start: np.ndarray) -> np.
     from scipy.sparse.csgraph import connected_components
 
     _, comp = connected_components(coo_matrix((np.ones(len(src), np.int8), (src, dst)), shape=(n, n)), directed=False)
-    return np.isin(comp, np.unique(comp[start]))
+    return np.isin(comp, unique(comp[start]))
 
 
 def fold_of(turn: np.ndarray) -> np.ndarray:

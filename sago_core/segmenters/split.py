@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arrays import unique
 from ..checks import check_shape
 
 
@@ -202,7 +203,7 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
     check_shape(weight, ["E"], "weight", dims)
     cfg = config or SplitConfig()
     keep = np.ones(n, dtype=bool)
-    seeds = np.unique(seeds)
+    seeds = unique(seeds)
     for _ in range(cfg.max_splits):
         ids = np.flatnonzero(keep)
         if len(ids) < 64:
