@@ -28,8 +28,9 @@ def _project_kernel():
     from numba import njit, prange
 
     @njit(parallel=True, cache=True)
-    def project(points, r, t, fx, fy, cx, cy, uv, z):
-        # Camera.to_camera's and project's arithmetic, term by term (identical results), in one pass.
+    def project(points, r, t, fx, fy, cx, cy, width, height, near, uv, z, pix):
+        # Camera.to_camera's and project's arithmetic, term by term (identical results), in one pass;
+        # pix: the flat pixel index of a centre in front (z > near) and on-screen, else -1.
         for i in prange(len(points)):
             p0, p1, p2 = np.float64(points[i, 0]), np.float64(points[i, 1]), np.float64(points[i, 2])
             x = p0 * r[0, 0] + p1 * r[0, 1] + p2 * r[0, 2] + t[0]
@@ -37,22 +38,27 @@ def _project_kernel():
             zz = p0 * r[2, 0] + p1 * r[2, 1] + p2 * r[2, 2] + t[2]
             z[i] = zz
             inv = 1.0 / zz if zz > 1e-9 else np.nan
-            uv[i, 0] = fx * x * inv + cx
-            uv[i, 1] = fy * y * inv + cy
+            u = fx * x * inv + cx
+            v = fy * y * inv + cy
+            uv[i, 0], uv[i, 1] = u, v
+            pix[i] = -1
+            if zz > near and u >= 0 and u < width and v >= 0 and v < height:
+                pix[i] = int(v) * width + int(u)
 
     return project
 
 
-def _project_compiled(camera: "Camera", points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _project_compiled(camera: "Camera", points: np.ndarray, near: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(uv [N, 2], z [N], pix [N])`` of ``points`` ``[N, 3]`` (see ``_project_kernel``)."""
     if "project" not in _KERNELS:
         _KERNELS["project"] = _project_kernel()
     n = len(points)
-    uv, z = np.empty((n, 2), np.float64), np.empty(n, np.float64)
+    uv, z, pix = np.empty((n, 2), np.float64), np.empty(n, np.float64), np.empty(n, np.int64)
     wc = camera.world_to_camera
     _KERNELS["project"](np.ascontiguousarray(points), np.ascontiguousarray(wc[:3, :3], dtype=np.float64),
                         np.ascontiguousarray(wc[:3, 3], dtype=np.float64), float(camera.fx), float(camera.fy),
-                        float(camera.cx), float(camera.cy), uv, z)
-    return uv, z
+                        float(camera.cx), float(camera.cy), int(camera.width), int(camera.height), float(near), uv, z, pix)
+    return uv, z, pix
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,13 +134,22 @@ class Camera:
         """
         if len(points) >= _COMPILED_FROM:
             check_shape(points, ["N", 3], "points")
-            return _project_compiled(self, points)
+            return _project_compiled(self, points, math.inf)[:2]
         pc = self.to_camera(points)
         z = pc[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = np.where(z > 1e-9, 1.0 / z, np.nan)
         uv = np.stack([self.fx * pc[:, 0] * inv + self.cx, self.fy * pc[:, 1] * inv + self.cy], axis=1)
         return uv, z
+
+    def pixels(self, points: np.ndarray, near: float) -> tuple[np.ndarray, np.ndarray]:
+        """``([N] int64, [N] float64)``: the flat pixel index ``v * width + u`` where each of ``points``
+        ``[N, 3]`` projects in front of the camera (camera z > ``near``) and on-screen, else -1, and its
+        camera z; the pixels ``project`` gives, in one compiled pass (MFF asks it of every candidate in
+        every drone view)."""
+        check_shape(points, ["N", 3], "points")
+        _, z, pix = _project_compiled(self, points, near)
+        return pix, z
 
     def unproject(self, uv: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Pixels ``[N, 2]`` with camera-z depth ``[N]`` to world points ``[N, 3]``."""

@@ -160,46 +160,10 @@ def mask_frustum_filter(
     return keep
 
 
-def _pixel_kernel():
-    from numba import njit, prange
-
-    @njit(parallel=True, cache=True)
-    def centre_pixels(means, r, t, fx, fy, cx, cy, w, h, pix, z):
-        # The arithmetic of Camera.project, term by term (identical results), in one pass.
-        for i in prange(len(means)):
-            p0, p1, p2 = np.float64(means[i, 0]), np.float64(means[i, 1]), np.float64(means[i, 2])
-            x = p0 * r[0, 0] + p1 * r[0, 1] + p2 * r[0, 2] + t[0]
-            y = p0 * r[1, 0] + p1 * r[1, 1] + p2 * r[1, 2] + t[1]
-            zz = p0 * r[2, 0] + p1 * r[2, 1] + p2 * r[2, 2] + t[2]
-            z[i] = zz
-            pix[i] = -1
-            if zz > _NEAR:
-                inv = 1.0 / zz
-                u = fx * x * inv + cx
-                v = fy * y * inv + cy
-                if u >= 0 and u < w and v >= 0 and v < h:
-                    pix[i] = int(v) * w + int(u)
-
-    return centre_pixels
-
-
-_KERNELS: dict = {}
-
-
 def centre_pixels(means: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """``([N] int64, [N] float64)``: the flat pixel index ``v * width + u`` where each centre of ``means``
-    ``[N, 3]`` projects in front of ``camera`` and on-screen (else -1), and its camera z. One compiled pass:
-    MFF runs over every candidate in every drone view."""
-    check_shape(means, ["N", 3], "means")
-    if "pixels" not in _KERNELS:
-        _KERNELS["pixels"] = _pixel_kernel()
-    n = len(means)
-    pix, z = np.empty(n, np.int64), np.empty(n, np.float64)
-    wc = camera.world_to_camera
-    _KERNELS["pixels"](np.ascontiguousarray(means), np.ascontiguousarray(wc[:3, :3], dtype=np.float64),
-                       np.ascontiguousarray(wc[:3, 3], dtype=np.float64), float(camera.fx), float(camera.fy),
-                       float(camera.cx), float(camera.cy), int(camera.width), int(camera.height), pix, z)
-    return pix, z
+    ``[N, 3]`` projects in front of ``camera`` and on-screen (else -1), and its camera z."""
+    return camera.pixels(means, _NEAR)
 
 
 def _behind(pix: np.ndarray, z: np.ndarray, depth: np.ndarray, margin: float) -> np.ndarray:
