@@ -195,11 +195,14 @@ class BuiltinSegmenter:
                 continue
             within = self._within(graph, ids, allowed)
             found = self._candidates(graph, seeds, within, up, shown, clicks or [seeds], negatives, excluded, shared)
-            if box is None or self._inside_box(graph.nodes[found[0]], box):
-                objects.append(found[0])
             regions.extend(found)
-            if box is not None:
-                scores.extend(self._box_score(self._visible(graph.nodes[r]), box) for r in found)
+            if box is None:
+                objects.append(found[0])
+            else:
+                visible = [self._visible(graph.nodes[r]) for r in found]
+                if self._inside_box(visible[0], box):
+                    objects.append(found[0])
+                scores.extend(self._box_score(m, box) for m in visible)
                 if max(scores[-len(found):]) >= self.cfg.box_fit:
                     break  # a region that fills the box (the object, or it with its support or peer): the
                     # other grid points would find it again
@@ -229,9 +232,11 @@ class BuiltinSegmenter:
         member[ids] = True
         return member[self.view.index]
 
-    def _inside_box(self, ids: np.ndarray, box: np.ndarray) -> bool:
-        """Whether the Gaussians ``ids`` seen in this view lie within ``box`` grown by a tenth."""
-        ys, xs = np.nonzero(self._visible(ids))
+    @staticmethod
+    def _inside_box(visible: np.ndarray, box: np.ndarray) -> bool:
+        """Whether the pixels of ``visible`` (``[H, W]`` bool, a region's ``_visible``) lie within ``box``
+        grown by a tenth."""
+        ys, xs = np.nonzero(visible)
         if not len(xs):
             return False
         x0, y0, x1, y1 = box

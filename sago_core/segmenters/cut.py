@@ -13,10 +13,10 @@ boundary was tried and dropped: a click's core on a creased, shaded object (a wh
 a few nodes, and a walk against a large background set shrinks the object to them.
 
 Each link conducts by how likely its two Gaussians are one object (``link_weights``): colour likeness,
-and a concave crease (two surfaces folding towards each other, as where objects touch) conducts little. The rest is labelled by a random walk (Grady 2006): a node's
-probability of reaching an object node before a background one, the harmonic function of the weighted
-graph Laplacian with the pulled nodes fixed; the object is what holds above one half and links to the
-positives.
+and a concave crease (two surfaces folding towards each other, as where objects touch) conducts little.
+The rest is labelled by a random walk (Grady 2006): a node's probability of reaching an object node
+before a background one, the harmonic function of the weighted graph Laplacian with the pulled nodes
+fixed; the object is what holds above one half and links to the positives.
 
 A correction runs a second walk inside that object between the clicks alone, positive and negative, as
 sets of equal size: the split falls where the object conducts least between them (a walk from a whole
@@ -188,10 +188,11 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     The harmonic function: L_uu x_u = -L_uf x_f over the free nodes u, solved by conjugate gradients
     with a classical (Ruge-Stuben) AMG preconditioner: a handful of steps where Jacobi needs hundreds,
     and a cheaper setup than smoothed aggregation's on these graphs (with direct interpolation: the
-    same steps as the default's, in 60% of its setup time on the guitar's and biker's regions). ``guess`` ``[n]``: a first guess of
-    the probabilities (else the walk solved on the graph aggregated to about ``coarse_nodes``, prolonged:
-    CG then needs 13 steps where it needed 21 from each node's share of weight to object nodes, on the
-    guitar's correction); ``adjacency``: the links' ``symmetric_adjacency`` when the caller has it."""
+    same steps as the default's, in 60% of its setup time on the guitar's and biker's regions).
+    ``guess`` ``[n]``: a first guess of the probabilities (else the walk solved on the graph aggregated to
+    about ``coarse_nodes``, prolonged: CG then needs 13 steps where it needed 21 from each node's share
+    of weight to object nodes, on the guitar's correction); ``adjacency``: the links'
+    ``symmetric_adjacency`` when the caller has it."""
     import pyamg
     from scipy.sparse import diags
     from scipy.sparse.csgraph import connected_components

@@ -210,11 +210,11 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
             break
         loc = np.full(n, -1, np.int64)
         loc[ids] = np.arange(len(ids))
-        on = keep[src] & keep[dst]
         key = np.packbits(keep).tobytes()
         if cuts is not None and key in cuts:
             h, side = cuts[key]
         else:
+            on = keep[src] & keep[dst]
             s, d, w = loc[src[on]], loc[dst[on]], weight[on]
             h, side = least_cut(len(ids), s, d, w, cfg)
             if cuts is not None:
