@@ -5,7 +5,8 @@ project's renderer and sent as the tab's background image with its depth, so tha
 One thread per tab runs a small state machine like nerfstudio's viewer (``render_state_machine.py``):
 a camera update renders at a reduced resolution chosen from the measured render rate, so that a frame
 takes about ``MOVE_FRAME_S``; once the camera rests ``STATIC_S`` the full tab resolution follows; an edit
-re-renders the frame (at full resolution when that is fast, else reduced first). A render in progress
+re-renders the frame (at full resolution when that is fast, else reduced first), or re-tints the last one
+when the edit moved no Gaussian (a cut, a selection: the frame keeps its index map). A render in progress
 is not interrupted (the numba kernels cannot be): the next one starts from the newest camera.
 
 Depth, as viser 1.1.1's background shader reads it (client ``App.tsx``, ``BackgroundImage``): camera-space
@@ -93,33 +94,59 @@ class Frame:
     """One rendered background.
 
     Attributes:
-        rgb: ``[H, W, 3]`` uint8, composited over white (the page's background).
+        rgb: ``[H, W, 3]`` uint8, composited over white (the page's background), the selection tinted.
         depth: ``[H, W]`` float32 camera z in scene units, ``FAR_DEPTH`` where the scene is (mostly) empty.
         token: whatever the render function wants back in ``on_sent`` (the edit state it drew).
+        plain: ``[H, W, 3]`` uint8, ``rgb`` before the tint.
+        index: ``[H, W]`` int32 the most-weighted Gaussian of each pixel (-1: none), in the scene drawn.
+        content: what the pixels show, the tint aside (see ``ViewRenderer``'s ``content_fn``): a frame of
+            the same content at the same camera is re-tinted (:func:`retinted`), not rendered again.
     """
 
     rgb: np.ndarray
     depth: np.ndarray
     token: Any = None
+    plain: np.ndarray | None = None
+    index: np.ndarray | None = None
+    content: Any = None
+
+
+def tinted(plain: np.ndarray, index: np.ndarray, owners: np.ndarray | None, tint_owner: int | None,
+           tint: tuple[int, int, int], strength: float) -> np.ndarray:
+    """``[H, W, 3]`` uint8: ``plain`` with the pixels whose most-weighted Gaussian (``index`` ``[H, W]``)
+    belongs to ``tint_owner`` (``owners`` ``[N]`` per Gaussian) blended toward ``tint`` by ``strength``."""
+    if tint_owner is None or owners is None:
+        return plain
+    hit = (index >= 0) & (owners[np.maximum(index, 0)] == tint_owner)
+    if not hit.any():
+        return plain
+    rgb = plain.copy()
+    rgb[hit] = ((1.0 - strength) * plain[hit] + strength * np.asarray(tint, np.float32) + 0.5).astype(np.uint8)
+    return rgb
 
 
 def background_frame(scene, camera: Camera, *, subset=None, owners: np.ndarray | None = None, tint_owner: int | None = None,
-                     tint: tuple[int, int, int] = (255, 170, 0), tint_strength: float = 0.55, token: Any = None) -> Frame:
+                     tint: tuple[int, int, int] = (255, 170, 0), tint_strength: float = 0.55, token: Any = None,
+                     content: Any = None) -> Frame:
     """Renders ``scene`` (or its ``subset``) at ``camera`` as a background :class:`Frame`. Pixels whose
     most-weighted Gaussian belongs to ``tint_owner`` (``owners`` ``[N]`` per Gaussian of ``scene``) are
     blended toward ``tint`` by ``tint_strength``: the selection, tinted exactly where it is seen."""
     from sago_core.render import render
 
-    want_index = tint_owner is not None and owners is not None
-    out = render(scene, camera, subset=subset, want_index=want_index, background=(1.0, 1.0, 1.0))
-    rgb = out.rgb
-    if want_index:
-        hit = (out.index >= 0) & (owners[np.maximum(out.index, 0)] == tint_owner)
-        if hit.any():
-            rgb = rgb.copy()
-            rgb[hit] = (1.0 - tint_strength) * rgb[hit] + tint_strength * np.asarray(tint, np.float32) / 255.0
-    depth = np.where(out.alpha >= SOLID_ALPHA, out.depth, FAR_DEPTH).astype(np.float32)
-    return Frame(np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8), np.minimum(depth, FAR_DEPTH), token)
+    out = render(scene, camera, subset=subset, want_index=True, background=(1.0, 1.0, 1.0))
+    plain = np.clip(out.rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    depth = np.minimum(np.where(out.alpha >= SOLID_ALPHA, out.depth, FAR_DEPTH), FAR_DEPTH).astype(np.float32)
+    rgb = tinted(plain, out.index, owners, tint_owner, tint, tint_strength)
+    return Frame(rgb, depth, token, plain, out.index, content)
+
+
+def retinted(frame: Frame, owners: np.ndarray | None, tint_owner: int | None, tint: tuple[int, int, int],
+             tint_strength: float, token: Any = None) -> Frame:
+    """``frame`` with another selection tinted (``owners`` ``[N]`` per Gaussian of the scene it drew):
+    what an edit that moves no Gaussian (a new object cut out in place, another selection) shows, in
+    milliseconds instead of a render."""
+    rgb = tinted(frame.plain, frame.index, owners, tint_owner, tint, tint_strength)
+    return Frame(rgb, frame.depth, token, frame.plain, frame.index, frame.content)
 
 
 def scaled(camera: Camera, scale: float) -> Camera:
@@ -141,6 +168,13 @@ def downsample(depth: np.ndarray, max_side: int) -> np.ndarray:
     return depth[:hh, :ww].reshape(hh // k, k, ww // k, k).min(axis=(1, 3))
 
 
+def same_camera(a: Camera, b: Camera) -> bool:
+    """The same view: resolution, focal length and pose (to float noise)."""
+    if (a.width, a.height) != (b.width, b.height) or abs(a.fy - b.fy) > 1e-6 * b.fy:
+        return False
+    return bool(np.allclose(a.world_to_camera, b.world_to_camera, atol=1e-7))
+
+
 def same_key(a: Any, b: Any) -> bool:
     """Keys are equal: tuples element by element, numbers and strings by value, anything else (edit
     states) by identity."""
@@ -157,21 +191,25 @@ class ViewRenderer:
 
     Args:
         client: the tab's viser client (its camera is read, its background set).
-        render_fn: ``(camera) -> Frame`` at the given camera (the newest scene state).
+        render_fn: ``(camera, reuse) -> Frame`` at the given camera (the newest scene state); ``reuse``
+            is the last full-resolution frame when it was drawn at this camera with the content
+            ``content_fn`` gives now (re-tint it: :func:`retinted`), else None.
         camera_fn: ``() -> Camera | None`` the tab's camera at its full resolution (None: not known yet).
         on_sent: ``(frame, full_resolution) -> None`` after a frame was sent.
         cost: the scene's :class:`RenderCost`, shared by the tabs (default: this tab's own).
         key_fn: ``() -> hashable``: what a frame would draw now (the edit state, the selection...); a
             re-render whose key and camera are those of the last full frame is not rendered again
             (default: every ``rerender()`` renders).
+        content_fn: ``() -> hashable``: what a frame's pixels would show now, the tint aside (compared
+            with ``Frame.content`` as keys are); None: frames are never re-tinted.
     """
 
     def __init__(self, client: Any, render_fn: Callable[[Camera], Frame], camera_fn: Callable[[], Camera | None],
                  on_sent: Callable[[Frame, bool], None] | None = None, cost: RenderCost | None = None,
-                 key_fn: Callable[[], Any] | None = None):
+                 key_fn: Callable[[], Any] | None = None, content_fn: Callable[[], Any] | None = None):
         self.client, self.render_fn, self.camera_fn, self.on_sent = client, render_fn, camera_fn, on_sent
         self.cost = cost if cost is not None else RenderCost()
-        self.key_fn = key_fn
+        self.key_fn, self.content_fn = key_fn, content_fn
         self._wake, self._stop = threading.Event(), threading.Event()
         self._lock = threading.Lock()
         self._moved_at = -1e9
@@ -250,10 +288,19 @@ class ViewRenderer:
         full = self._full
         if full is None or not same_key(full[2], self._key(self._edit)):
             return None
-        cam = full[0]
-        if (cam.width, cam.height) != (camera.width, camera.height) or abs(cam.fy - camera.fy) > 1e-6 * camera.fy:
+        return full[1] if same_camera(full[0], camera) else None
+
+    def _reusable(self, camera: Camera) -> Frame | None:
+        """The last full-resolution frame if it was rendered at ``camera`` and its pixels show what a
+        frame would show now, the tint aside."""
+        full = self._full
+        if full is None or self.content_fn is None or full[1].index is None or not same_camera(full[0], camera):
             return None
-        return full[1] if np.allclose(cam.world_to_camera, camera.world_to_camera, atol=1e-7) else None
+        try:
+            content = self.content_fn()
+        except Exception:  # never reuse a frame on doubt
+            return None
+        return full[1] if same_key(full[1].content, content) else None
 
     def _loop(self) -> None:
         while not self._stop.is_set():
@@ -278,7 +325,7 @@ class ViewRenderer:
                     time.sleep(wait)
                     camera = self.camera_fn() or camera
                 scale = min(self._scale_for(camera, MOVE_FRAME_S), 1.0)
-            elif edited and not self._sharp and self._cached(camera) is None:
+            elif edited and not self._sharp and self._cached(camera) is None and self._reusable(camera) is None:
                 scale = self._first_scale(camera)
             else:
                 scale = 1.0
@@ -298,9 +345,11 @@ class ViewRenderer:
         if frame is None:
             cam = scaled(camera, scale)
             key = self._key(edit)
-            frame = self.render_fn(cam)
+            reuse = self._reusable(camera) if full else None
+            frame = self.render_fn(cam, reuse)
             seconds = time.perf_counter() - t0
-            self.cost.add(cam.width * cam.height, seconds)
+            if reuse is None or frame.index is not reuse.index:  # a re-tint says nothing of render costs
+                self.cost.add(cam.width * cam.height, seconds)
             if full:
                 self._full = (camera, frame, key)
         else:  # the camera is back where the last full frame was drawn (an echo of the camera, a spurious

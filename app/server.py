@@ -37,7 +37,7 @@ from .nodes import TINT, TINT_STRENGTH, NodesMixin
 from .overlays import FADE_AFTER_S, OverlayMixin
 from .panel import STATIC, PanelMixin
 from .prompts import PromptMixin
-from .render_view import Frame, RenderCost, ViewRenderer, background_frame
+from .render_view import Frame, RenderCost, ViewRenderer, background_frame, retinted, same_key
 from .splats import is_software_renderer
 from .view import content_bounds, frame_view, view_direction
 
@@ -250,8 +250,9 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
                 return None
             return self._client_camera(tab.client)
 
-        return ViewRenderer(tab.client, lambda cam: self._render_tab(tab, cam), camera, lambda f, full: self._frame_sent(tab, f, full),
-                            cost=self._render_cost, key_fn=lambda: self._draw_key(tab))
+        return ViewRenderer(tab.client, lambda cam, reuse: self._render_tab(tab, cam, reuse), camera,
+                            lambda f, full: self._frame_sent(tab, f, full), cost=self._render_cost,
+                            key_fn=lambda: self._draw_key(tab), content_fn=lambda: self._drawn_content(tab)[1])
 
     def _draw_key(self, tab: _Tab) -> tuple:
         """What ``_render_tab`` would draw now: two re-render requests for one edit (the redraw after
@@ -260,19 +261,31 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
         return (state, tab.dragging, tab.drag_committed, self.session.client(tab.client.client_id).selected,
                 tab.hold_selected if tab.hold is not None else None)
 
-    def _render_tab(self, tab: _Tab, camera: Camera) -> Frame:
-        """The tab's background at ``camera``: the scene as drawn (or as held during a re-run), without
-        the object being dragged, the selected object tinted where it is seen."""
-        committed = tab.drag_committed
+    def _drawn_content(self, tab: _Tab) -> tuple[SceneView, tuple, int | None]:
+        """``(view, content, exclude)``: the scene a frame of the tab draws now (as held during a re-run),
+        what its pixels show (the view's scene, the same object for every edit that moves no Gaussian:
+        ``compose_view`` returns the pool itself then; and the object left out while it is dragged) and
+        that object."""
         view = tab.hold if tab.hold is not None else self.session.view()
-        exclude = tab.dragging if tab.dragging is not None and not committed else None
+        exclude = tab.dragging if tab.dragging is not None and not tab.drag_committed else None
+        return view, (view.scene, exclude, None if exclude is None else view.state), exclude
+
+    def _render_tab(self, tab: _Tab, camera: Camera, reuse: Frame | None = None) -> Frame:
+        """The tab's background at ``camera``: the scene as drawn (or as held during a re-run), without
+        the object being dragged, the selected object tinted where it is seen; ``reuse`` (a frame of
+        the same content at this camera) re-tinted instead of rendered."""
+        committed = tab.drag_committed
+        view, content, exclude = self._drawn_content(tab)
         selected = self.session.client(tab.client.client_id).selected
         if tab.hold is not None and selected is None:
             selected = tab.hold_selected
         subset = None if exclude is None else np.flatnonzero(view.owners != exclude)
         tint = selected if selected is not None and selected in view.poses and selected != exclude else None
+        token = (view.state, exclude, committed)
+        if reuse is not None and same_key(reuse.content, content):
+            return retinted(reuse, view.owners, tint, TINT, TINT_STRENGTH, token)
         return background_frame(view.scene, camera, subset=subset, owners=view.owners, tint_owner=tint, tint=TINT,
-                                tint_strength=TINT_STRENGTH, token=(view.state, exclude, committed))
+                                tint_strength=TINT_STRENGTH, token=token, content=content)
 
     def _set_renderer(self, tab: _Tab, renderer: str) -> None:
         """The tab told its WebGL renderer: a GPU one gets the splat view if the scene fits."""

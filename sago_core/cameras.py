@@ -27,7 +27,7 @@ _KERNELS: dict = {}
 def _project_kernel():
     from numba import njit, prange
 
-    @njit(parallel=True, cache=True)
+    @njit(parallel=True, cache=True, nogil=True)
     def project(points, r, t, fx, fy, cx, cy, width, height, near, uv, z, pix):
         # Camera.to_camera's and project's arithmetic, term by term (identical results), in one pass;
         # pix: the flat pixel index of a centre in front (z > near) and on-screen, else -1.

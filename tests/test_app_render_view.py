@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from app.render_view import FAR_DEPTH, Frame, ViewRenderer, background_frame, downsample, scaled
+from app.render_view import FAR_DEPTH, Frame, ViewRenderer, background_frame, downsample, retinted, scaled
 from sago_core.cameras import look_at
 from sago_core.scene.model import GaussianScene
 
@@ -49,6 +49,18 @@ def test_tint_only_on_the_owner_pixels():
     assert changed[:, 32:].sum() > 0 and changed[:, :32].sum() == 0
 
 
+def test_a_retinted_frame_equals_a_rendered_one():
+    # Another selection on the same pixels: the frame's index map tints it as a render would.
+    camera = look_at([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0], width=64, height=64, fov_y_deg=60)
+    scene = blob([[-0.8, 0.0, 3.0], [0.8, 0.0, 3.0]])
+    first = background_frame(scene, camera, owners=np.array([-1, 7]), tint_owner=7)
+    for owners, tint in [(np.array([-1, 7]), None), (np.array([3, 7]), 3), (np.array([3, 7]), 7)]:
+        rendered = background_frame(scene, camera, owners=owners, tint_owner=tint)
+        again = retinted(first, owners, tint, (255, 170, 0), 0.55)
+        assert np.array_equal(again.rgb, rendered.rgb) and np.array_equal(again.depth, rendered.depth)
+    assert not np.array_equal(retinted(first, np.array([3, 7]), 3, (255, 170, 0), 0.55).rgb, first.rgb)
+
+
 def test_downsample_keeps_the_nearer_surface():
     depth = np.full((8, 8), 5.0, np.float32)
     depth[3, 3] = 1.0
@@ -78,7 +90,7 @@ def test_moves_render_reduced_then_full_resolution_at_rest():
     camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=400, height=200, fov_y_deg=50)
     client = FakeClient()
 
-    def render_fn(cam):
+    def render_fn(cam, reuse):
         time.sleep(0.02 * cam.width * cam.height / (400 * 200))  # slower at full resolution
         return Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32))
 
@@ -119,7 +131,7 @@ def test_render_cost_fits_a_fixed_part_and_picks_full_resolution_when_reduced_sa
     assert 0.35 < a < 0.5 and 0.1 < b * 1280 * 800 < 0.25
     camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=1280, height=800, fov_y_deg=50)
     client = FakeClient()
-    view = ViewRenderer(client, lambda cam: Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32)),
+    view = ViewRenderer(client, lambda cam, reuse: Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32)),
                         lambda: None, cost=cost)
     try:
         assert view._first_scale(camera) == 1.0  # a reduced frame would take 0.4 s of the full one's 0.6
@@ -136,7 +148,7 @@ def test_a_camera_back_at_the_last_full_frame_is_not_rendered_again():
     client = FakeClient()
     calls = []
 
-    def render_fn(cam):
+    def render_fn(cam, reuse):
         calls.append((cam.width, cam.height))
         return Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32))
 
@@ -154,5 +166,44 @@ def test_a_camera_back_at_the_last_full_frame_is_not_rendered_again():
         while len(calls) == n_calls and time.monotonic() < deadline:
             time.sleep(0.02)
         assert len(calls) == n_calls + 1
+    finally:
+        view.stop()
+
+
+def test_an_edit_of_the_same_content_reuses_the_last_full_frame():
+    # The app re-tints a frame whose pixels show what it would render now (same camera, same content);
+    # another content, or another camera, renders.
+    camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=200, height=100, fov_y_deg=50)
+    cams, content, calls = [camera], ["pool"], []
+    client = FakeClient()
+
+    def render_fn(cam, reuse):
+        calls.append(reuse)
+        h, w = cam.height, cam.width
+        return Frame(np.zeros((h, w, 3), np.uint8), np.ones((h, w), np.float32), None, np.zeros((h, w, 3), np.uint8),
+                     np.full((h, w), -1, np.int32), content[0])
+
+    view = ViewRenderer(client, render_fn, lambda: cams[-1], content_fn=lambda: content[0])
+
+    def edit():
+        n = len(calls)
+        view.rerender()
+        deadline = time.monotonic() + 10
+        while (len(calls) == n or not view.sharp) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert len(calls) == n + 1
+        return calls[-1]
+
+    try:
+        deadline = time.monotonic() + 10
+        while not view.sharp and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert calls == [None]
+        first = view.sent[-1][2]
+        assert edit() is first  # a selection, a cut in place: the same pixels
+        content[0] = "moved"
+        assert edit() is None  # something moved: rendered
+        cams.append(look_at([0.5, 0, 0], [0, 0, 1], [0, -1, 0], width=200, height=100, fov_y_deg=50))
+        assert edit() is None  # another camera: rendered
     finally:
         view.stop()

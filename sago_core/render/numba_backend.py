@@ -82,7 +82,7 @@ _U, _V, _CA, _CB, _CC, _CUT, _OP, _R, _G, _B, _Z, _STEP, _J0, _J1, _I0, _I1 = ra
 _NCOL = 16
 
 
-@njit(parallel=True, cache=True, fastmath=_FAST_FINITE)
+@njit(parallel=True, cache=True, nogil=True, fastmath=_FAST_FINITE)
 def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos, fx, fy, cx, cy, width, height, lims, rows, depth, tiles, ok):
     """Fills packed rows ``[M, 16]``, depth ``[M]``, tile boxes ``[M, 4]`` (tx0, tx1, ty0, ty1) and the
     visible flag ``[M]`` for the Gaussians ``idx``."""
@@ -185,7 +185,7 @@ def _project(means, cov3d, cutoff, opacity, sh, colors0, idx, rot, trans, campos
                 rows[r, _B] = colors0[g, 2]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def _bin_count(ok, tiles, tiles_x, nt, nchunks):
     """First half of a counting sort of the (tile, Gaussian) pairs of the visible rows ``ok`` ``[M]``
     with tile boxes ``tiles`` ``[M, 4]``: returns each chunk's write offset per tile ``[nchunks, nt]``
@@ -211,7 +211,7 @@ def _bin_count(ok, tiles, tiles_x, nt, nchunks):
     return counts, start
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def _bin_fill(ok, tiles, counts, tiles_x, lists):
     """Second half: ``lists[start[t]:start[t + 1]]`` are the rows touching tile t, in increasing row
     order (chunks cover increasing rows), i.e. in scene index order."""
@@ -228,7 +228,7 @@ def _bin_fill(ok, tiles, counts, tiles_x, lists):
                         counts[ch, t] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sort_by_key(keys, vals):
     """Sorts ``vals`` ``[n]`` in place by ``keys`` ``[n]`` (uint32, overwritten), stably: insertion sort
     for short lists, else an LSD radix sort in as few passes of at most ``_RADIX_BITS`` bits as the
@@ -289,7 +289,7 @@ def _sort_by_key(keys, vals):
         vals[:] = va
 
 
-@njit(parallel=True, cache=True, fastmath=_FAST_RASTER)
+@njit(parallel=True, cache=True, nogil=True, fastmath=_FAST_RASTER)
 def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_index):
     irows = rows.view(np.int32)
     bits = depth.view(np.uint32)

@@ -66,7 +66,7 @@ class CutConfig:
 def _color_d2_kernel():
     from numba import njit
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def color_d2(colors, src, dst):
         # In float64, summed over the channels in order: numpy's ((c_a - c_b) ** 2).sum(1), exactly.
         out = np.empty(len(src), np.float64)

@@ -231,7 +231,7 @@ def _link_kernels():
 
     # The arithmetic of the numpy expressions they replace, in float32 and in the same order, fused:
     # no [E, 3] temporaries (these run over every link of a region, half a million on a large object).
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def unit_dirs(points, src, dst):
         out = np.empty((len(src), 3), np.float32)
         tiny = np.float32(1e-12)
@@ -244,7 +244,7 @@ def _link_kernels():
             out[e, 0], out[e, 1], out[e, 2] = d0 / norm, d1 / norm, d2 / norm
         return out
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def smooth(normals, flat, src, dst, dirs, cos_s, sin_s):
         out = np.zeros(len(src), np.bool_)
         for e in range(len(src)):
@@ -257,7 +257,7 @@ def _link_kernels():
             out[e] = abs(ab) > cos_s and abs(ad) < sin_s and abs(bd) < sin_s
         return out
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def turns(normals, sign, flat, src, dst, dirs):
         out = np.zeros(len(src), np.float32)
         for e in range(len(src)):
@@ -269,7 +269,7 @@ def _link_kernels():
                 out[e] = t
         return out
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def across(comp, src, dst, points, n_comp):
         # Per surface: the links leaving it, and the sum of the points they reach (in float64, summed in
         # the order of the bincounts over [src ends, dst ends] that this replaces).
@@ -377,7 +377,7 @@ def link_turns(
 def _grow_kernel():
     from numba import njit
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def grow_kernel(indptr, indices, colors, seeds, allowed, tol2, out):
         stack = np.empty(len(out), np.int64)
         top = 0
@@ -411,7 +411,7 @@ _KERNELS: dict = {}
 def _ball_kernel():
     from numba import njit, prange
 
-    @njit(parallel=True, cache=True)
+    @njit(parallel=True, cache=True, nogil=True)
     def in_ball(points, centre, r2, out):
         # float32, as numpy's ((points - centre) ** 2).sum(1) <= r2: identical decisions.
         for i in prange(len(points)):
@@ -451,7 +451,7 @@ def grow(graph: SceneGraph, seeds: np.ndarray, allowed: np.ndarray | None = None
 def _inner_links_kernel():
     from numba import njit
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def inner_links(indptr, indices, ids, obj, loc):
         n = 0
         for a in ids:
@@ -567,7 +567,7 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
 def _sweep_kernel():
     from numba import njit
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def find(parent, a):
         root = a
         while parent[root] != root:
@@ -576,7 +576,7 @@ def _sweep_kernel():
             parent[a], a = root, parent[a]
         return root
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def sweep(order, slab, indptr, indices, in_region, is_seed, parent, member):
         """Adds the nodes of ``order`` (top first) slab by slab, joining each to its linked neighbours
         already added; ``member[k]`` is whether ``order[k]`` belongs to a seed's component once its

@@ -100,7 +100,7 @@ def low_eigenvectors(a, k: int, coarse_nodes: int) -> np.ndarray:
 def _lazy_walk_kernel():
     from numba import njit, prange
 
-    @njit(parallel=True, cache=True)
+    @njit(parallel=True, cache=True, nogil=True)
     def lazy_walk(indptr, indices, data, x, steps):
         # x <- (x + P x) / 2, ``steps`` times, for the row-stochastic CSR P; each row sums its links in
         # CSR order from 0, as scipy's product does (identical results), over both cores.
