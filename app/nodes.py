@@ -106,6 +106,7 @@ class NodesMixin:
         self._chunk_rows: dict[int, np.ndarray] = {}  # chunk -> its background rows
         self._chunk_bufs: dict[int, tuple[np.ndarray, Any]] = {}  # chunk -> (rows, SplatBuffers or None)
         self._chunk_shown: dict[int, int] = {}
+        self._chunks_for: np.ndarray | None = None  # the background the chunks were cut from
         self._buffers: dict[tuple[int, str], Buffers] = {}
 
     # -- background chunks -----------------------------------------------------------------------------
@@ -115,9 +116,16 @@ class NodesMixin:
         self._chunk_rows.clear()
         self._chunk_bufs.clear()
         self._chunk_shown.clear()
+        self._chunks_for = None
         self._buffers.clear()
         self._grid = ChunkGrid.fit(pool.means)
         self._full.reset(pool)
+
+    def _ensure_chunks(self, state: EditState) -> None:
+        """The chunks cut from ``state``'s background (cut again only when it changed)."""
+        if self._chunks_for is not state.background:
+            self._update_chunks(state, self.session.pool)
+            self._chunks_for = state.background
 
     def _update_chunks(self, state: EditState, pool: GaussianScene) -> None:
         """The chunks' shared buffers to the background of ``state`` (only changed chunks rebuilt)."""
@@ -135,13 +143,23 @@ class NodesMixin:
             self._chunk_shown[c] = len(shown)
             self._chunk_bufs[c] = (rows, splat_buffers(pool.subset(shown)) if len(shown) else None)
 
-    def _sync_chunks(self, tab) -> None:
-        """A splat-view tab's chunk nodes to the shared buffers (re-sent only where they changed, replaced
-        under the same name so that the old one is drawn until the new one arrives); a server-rendered
-        tab has none."""
+    def _splat_counts(self, state: EditState) -> tuple[int, int]:
+        """``(shown, total)``: the Gaussians the splat view draws of ``state`` and all of them (the first
+        is all of them until a splat-view tab has had the chunks cut)."""
+        total = len(state.background) + sum(len(o.rows) for o in state.objects)
+        if self._chunks_for is not state.background:
+            return total, total
+        return sum(self._chunk_shown.values()) + sum(self._object_buffers(o, self._full).n for o in state.objects), total
+
+    def _sync_chunks(self, tab, state: EditState | None = None) -> None:
+        """A splat-view tab's chunk nodes to the shared buffers of ``state``'s background (default: the
+        session's; re-sent only where they changed, replaced under the same name so that the old one is
+        drawn until the new one arrives); a server-rendered tab has none. The chunks are cut only for a
+        splat-view tab: at 3M Gaussians cutting them took 0.4 s of every edit, under the draw lock."""
         scene = tab.client.scene
         if tab.server_view:
             return self._clear_chunks(tab)
+        self._ensure_chunks(state if state is not None else self.session.state)
         for c, (rows, b) in self._chunk_bufs.items():
             old = tab.chunks.get(c)
             if old is not None and old[0] is rows:

@@ -138,7 +138,7 @@ class PanelMixin:
         if not g:
             return
         client = self.session.client(tab.client.client_id)
-        shown, total = self._shown["full"]
+        shown, total = self._splat_counts(state)
         if tab.server_view:
             g["info"].content = f"Server-rendered view: all {total:,} Gaussians drawn by the server" + (
                 " (this browser renders WebGL in software)." if is_software_renderer(tab.renderer) else ".")

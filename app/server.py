@@ -130,7 +130,6 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
         self._drawn: EditState | None = None
         self._grid = None
         self._init_nodes()
-        self._shown: dict[str, tuple[int, int]] = {"full": (0, 0)}
         self._tabs: dict[int, _Tab] = {}
         self._bounds: tuple[int, tuple[np.ndarray, np.ndarray]] | None = None
         self._render_cost = RenderCost(session.pool.n)  # the server-rendered views' render times, all tabs
@@ -184,8 +183,6 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
                     self._clear_chunks(tab)
                 self._reset_chunks(pool)
                 self._render_cost.reset(pool.n)
-            if prev is None or prev.background is not state.background:
-                self._update_chunks(state, pool)
             keep = {o.id for o in state.objects}
             for key in [k for k in self._buffers if k[0] not in keep]:
                 del self._buffers[key]
@@ -197,11 +194,9 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
                         tab.rerender_skipped = True  # the tab's own result: on_done selects it and re-renders once
                     else:
                         tab.view.rerender()
-                self._sync_chunks(tab)
+                self._sync_chunks(tab, state)
                 self._sync_tab(tab, state)
             self._drawn = state
-            total = len(state.background) + sum(len(o.rows) for o in state.objects)
-            self._shown["full"] = (sum(self._chunk_shown.values()) + sum(self._object_buffers(o, self._full).n for o in state.objects), total)
             for tab in list(self._tabs.values()):
                 self._refresh_panel(tab)
 

@@ -345,5 +345,6 @@ def test_upload_bad_file_keeps_scene_good_file_replaces_it(app, tab, demo, tmp_p
     assert app.session.pool.n == len(range(0, demo.scene.n, 4))
     # The count this tab is shown: every Gaussian (the server-rendered view) or the splat view's share.
     n = app.session.pool.n
-    text = lambda: f"all {n:,} Gaussians" if app._tabs[client.client_id].server_view else f"{app._shown['full'][0]:,} of {n:,}"  # noqa: E731
-    wait_for(lambda: app._shown["full"][1] == n and page.get_by_text(text(), exact=False).count() > 0, 30, "the new count")
+    counts = lambda: app._splat_counts(app.session.state)  # noqa: E731
+    text = lambda: f"all {n:,} Gaussians" if app._tabs[client.client_id].server_view else f"{counts()[0]:,} of {n:,}"  # noqa: E731
+    wait_for(lambda: counts()[1] == n and page.get_by_text(text(), exact=False).count() > 0, 30, "the new count")
