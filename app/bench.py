@@ -17,6 +17,7 @@ import argparse
 import json
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -106,6 +107,7 @@ def _start(args):
     from sago_core.scene.up import estimate_up
     from sago_core.session import Session
 
+    from .cli import warm_up_and_tell
     from .server import AppOptions, SagoApp, fit_view
 
     if args.scene is None:
@@ -121,6 +123,8 @@ def _start(args):
     scene = tiled(scene, up, args.tile)
     if args.tile > 1:
         name += f" x{args.tile}"
+    # As `sago serve` does: the kernels warmed in the background while the page loads.
+    threading.Thread(target=warm_up_and_tell, args=(sys.stderr,), name="sago-warm-up", daemon=True).start()
     t0 = time.perf_counter()
     session = Session(scene, up=up)
     app = SagoApp(session, AppOptions(port=0, up=up, initial_view=fit_view(scene, up), frame=True, server_view=args.server_view))

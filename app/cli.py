@@ -85,22 +85,27 @@ def run(args: argparse.Namespace) -> int:
 
 
 def warm_up_and_tell(out=None) -> float:
-    """Compiles (or loads from numba's cache) the renderer's kernels, saying so on ``out`` (stdout):
-    a line before, and how long it took after. Returns the seconds."""
+    """Compiles (or loads from numba's cache) the renderer's kernels, then the segmentation's (one click
+    on a small generated scene: a fresh process's first click took twice as long as the next ones),
+    saying so on ``out`` (stdout): a line before, and how long each took after. Returns the seconds."""
     import sys
 
+    from sago_core.plan import warm_up as warm_up_segmentation
     from sago_core.render import warm_up
 
     out = out or sys.stdout
     print("sago: preparing the renderer's kernels (compiled once after an install, 10-20 s; cached after)...", file=out, flush=True)
-    try:
-        seconds = warm_up()
-    except Exception as e:  # the app still serves; the first click compiles instead
-        print(f"sago: preparing the renderer failed ({type(e).__name__}: {e}); the first click will be slow", file=out, flush=True)
-        return -1.0
-    what = "compiled" if seconds > 2.0 else "loaded from the cache"
-    try:
-        print(f"sago: renderer ready: kernels {what} in {seconds:.1f} s", file=out, flush=True)
-    except ValueError:  # the stream was closed meanwhile (the server stopped): nothing to tell
-        pass
-    return seconds
+    total = 0.0
+    for name, fn in (("renderer", warm_up), ("segmentation", warm_up_segmentation)):
+        try:
+            seconds = fn()
+        except Exception as e:  # the app still serves; the first click compiles instead
+            print(f"sago: preparing the {name} failed ({type(e).__name__}: {e}); the first click will be slow", file=out, flush=True)
+            return -1.0
+        total += seconds
+        what = "compiled" if seconds > 4.0 else "loaded from the cache"
+        try:
+            print(f"sago: {name} ready: kernels {what} in {seconds:.1f} s", file=out, flush=True)
+        except ValueError:  # the stream was closed meanwhile (the server stopped): nothing to tell
+            pass
+    return total

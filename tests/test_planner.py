@@ -198,3 +198,49 @@ def test_no_view_is_rendered_twice_for_the_same_candidates(demo):
     assert sum(s.accepted for s in res.steps if s.drone != "prompt") >= 2  # the confirmation had views to use
     drone_views = sum(1 for s in res.steps if s.drone != "prompt")
     assert len(rec.calls) < 1 + 3 * drone_views  # fewer than a render-back and a confirmation per view
+
+
+
+# Run in a fresh interpreter: in the test session every kernel is loaded already.
+_FIRST_CLICK = r"""
+import gc, json, sys
+import numpy as np
+from numba.core.registry import CPUDispatcher
+from sago_core.cameras import Camera
+from sago_core.plan import segment, warm_up
+from sago_core.prompts import Prompt
+
+def signatures():
+    return {id(d): len(d.signatures) for d in gc.get_objects() if isinstance(d, CPUDispatcher)}
+
+warm_up()
+before = signatures()
+if len(sys.argv) > 1:
+    from sago_core.scene.io import load_scene
+    target = json.load(open(sys.argv[1]))["seal"]
+    scene = load_scene(sys.argv[2])
+    camera, click = Camera.from_dict(target["camera"]), target["click"]
+else:
+    from sago_core.scene.synthetic import make_scene
+    synth = make_scene("tabletop")
+    scene, camera, click = synth.scene, synth.targets[0].prompt_camera, synth.targets[0].click
+segment(scene, camera, Prompt.click(*click))
+after = signatures()
+print(sum(1 for k, n in after.items() if before.get(k, 0) != n))
+"""
+
+
+def test_warm_up_loads_every_kernel_a_first_click_on_a_capture_uses():
+    """After ``plan.warm_up`` (the app runs it at start) a click on a real capture (the seal; a generated
+    scene without the captures) compiles or loads no further kernel: the user's first click is warm."""
+    import subprocess
+    import sys
+
+    from _formats_factory import shared_data
+
+    targets = shared_data().parent / "bench" / "real" / "targets.json"
+    seal = shared_data() / "luma-seal.splat"
+    args = [str(targets), str(seal)] if targets.is_file() and seal.is_file() else []
+    out = subprocess.run([sys.executable, "-c", _FIRST_CLICK, *args], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "0", out.stdout  # kernels loaded after the warm-up
