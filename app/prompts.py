@@ -11,6 +11,7 @@ import numpy as np
 
 from sago_core.cameras import Camera
 from sago_core.prompts import Prompt
+from sago_core.session import DrawnMaps
 
 POSITIVE, NEGATIVE = (30, 200, 60), (230, 40, 40)
 CLICK_LABELS = ("selects it", "segments it again")
@@ -30,7 +31,7 @@ class PromptMixin:
         Alt add a negative / positive point to the last prompt."""
         camera = self._client_camera(event.client)
         u, v = event.screen_pos[0] * camera.width, event.screen_pos[1] * camera.height
-        pick = self.session.pick(camera, u, v)
+        pick = self.session.pick(camera, u, v, drawn=self._drawn_maps(tab, camera))
         if extra_label is not None:
             self._restart(tab, extra_point=(u, v, extra_label))
             self._mark(tab, camera, pick, extra_label)
@@ -41,6 +42,17 @@ class PromptMixin:
             return
         self._start(tab, camera, Prompt.click(u, v))
         self._mark(tab, camera, pick, 1)
+
+    def _drawn_maps(self, tab: Any, camera: Camera) -> DrawnMaps | None:
+        """The tab's last full-resolution frame at ``camera``, when it shows the whole scene as drawn now
+        (no object left out for a drag): a click reads what lies under it there instead of rendering."""
+        frame = tab.view.frame_at(camera) if tab.view is not None else None
+        if frame is None or frame.index is None or frame.alpha is None or frame.z is None:
+            return None
+        scene, exclude, _ = frame.content if isinstance(frame.content, tuple) else (None, None, None)
+        if scene is None or exclude is not None:
+            return None
+        return DrawnMaps(scene, frame.index, frame.alpha, frame.z)
 
     def _mark(self, tab: Any, camera: Camera, pick: Any, label: int) -> None:
         """A prompt point as a small disc on the surface under it, green positive, red negative, a bit

@@ -18,6 +18,7 @@ there). The renderer's depth is that z (expected z, normalised by alpha); pixels
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -101,6 +102,8 @@ class Frame:
         index: ``[H, W]`` int32 the most-weighted Gaussian of each pixel (-1: none), in the scene drawn.
         content: what the pixels show, the tint aside (see ``ViewRenderer``'s ``content_fn``): a frame of
             the same content at the same camera is re-tinted (:func:`retinted`), not rendered again.
+        alpha, z: ``[H, W]`` float32 the render's opacity and camera z (0 where empty): with ``index``,
+            what a click on the frame picks (``Session.pick``'s ``drawn``) without a render.
     """
 
     rgb: np.ndarray
@@ -109,6 +112,8 @@ class Frame:
     plain: np.ndarray | None = None
     index: np.ndarray | None = None
     content: Any = None
+    alpha: np.ndarray | None = None
+    z: np.ndarray | None = None
 
 
 def tinted(plain: np.ndarray, index: np.ndarray, owners: np.ndarray | None, tint_owner: int | None,
@@ -137,7 +142,7 @@ def background_frame(scene, camera: Camera, *, subset=None, owners: np.ndarray |
     plain = np.clip(out.rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
     depth = np.minimum(np.where(out.alpha >= SOLID_ALPHA, out.depth, FAR_DEPTH), FAR_DEPTH).astype(np.float32)
     rgb = tinted(plain, out.index, owners, tint_owner, tint, tint_strength)
-    return Frame(rgb, depth, token, plain, out.index, content)
+    return Frame(rgb, depth, token, plain, out.index, content, out.alpha, out.depth)
 
 
 def retinted(frame: Frame, owners: np.ndarray | None, tint_owner: int | None, tint: tuple[int, int, int],
@@ -146,7 +151,7 @@ def retinted(frame: Frame, owners: np.ndarray | None, tint_owner: int | None, ti
     what an edit that moves no Gaussian (a new object cut out in place, another selection) shows, in
     milliseconds instead of a render."""
     rgb = tinted(frame.plain, frame.index, owners, tint_owner, tint, tint_strength)
-    return Frame(rgb, frame.depth, token, frame.plain, frame.index, frame.content)
+    return dataclasses.replace(frame, rgb=rgb, token=token)
 
 
 def scaled(camera: Camera, scale: float) -> Camera:
@@ -289,6 +294,11 @@ class ViewRenderer:
         if full is None or not same_key(full[2], self._key(self._edit)):
             return None
         return full[1] if same_camera(full[0], camera) else None
+
+    def frame_at(self, camera: Camera) -> Frame | None:
+        """The last full-resolution frame if it was rendered at ``camera`` (whatever it draws)."""
+        full = self._full
+        return full[1] if full is not None and same_camera(full[0], camera) else None
 
     def _reusable(self, camera: Camera) -> Frame | None:
         """The last full-resolution frame if it was rendered at ``camera`` and its pixels show what a

@@ -32,6 +32,7 @@ import numpy as np
 
 from .arrays import union, unique
 from .cameras import Camera
+from .checks import check_shape
 from .errors import PromptError, SagoError
 from .plan.types import Segmentation, Step
 from .prompts import Prompt
@@ -207,6 +208,25 @@ def object_extent(scene: GaussianScene) -> float:
         return 0.0
     lo, hi = np.percentile(scene.means.astype(np.float64), [2.0, 98.0], axis=0)
     return float(0.5 * np.max(hi - lo))
+
+
+@dataclass(frozen=True)
+class DrawnMaps:
+    """A render of the scene as drawn, at a camera's own resolution, kept by whoever drew it (the app's
+    last server-rendered frame): ``Session.pick`` reads its window there instead of rendering one (a
+    render projects every Gaussian: 70-80 ms at 3M).
+
+    Attributes:
+        scene: the scene rendered (a ``SceneView.scene``; the maps are read only while it is the one drawn).
+        index: ``[H, W]`` int32 most-weighted Gaussian per pixel, -1 for none.
+        alpha: ``[H, W]`` float32 accumulated opacity.
+        depth: ``[H, W]`` float32 expected camera z (0 where nothing is drawn).
+    """
+
+    scene: GaussianScene
+    index: np.ndarray
+    alpha: np.ndarray
+    depth: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -431,19 +451,29 @@ class Session:
                 self._view_cache = view
         return view
 
-    def pick(self, camera: Camera, u: float, v: float, *, radius: int = 2, min_alpha: float = 0.5) -> Pick:
+    def pick(self, camera: Camera, u: float, v: float, *, radius: int = 2, min_alpha: float = 0.5,
+             drawn: DrawnMaps | None = None) -> Pick:
         """What lies under pixel ``(u, v)`` of ``camera``: the renderer's index map (the Gaussian with the
         largest blending weight per pixel) over a small window around the pixel, at the camera's own
         resolution. The object owning most of the window's opaque pixels (the centre pixel breaking
-        ties) is the pick; the background or an empty pixel gives ``object_id=None``."""
+        ties) is the pick; the background or an empty pixel gives ``object_id=None``. ``drawn``: the
+        current scene already rendered at ``camera`` (its maps ``[camera.height, camera.width]``): the
+        window is read from it when it is of the scene drawn now and the window lies inside."""
         from .render import render
 
         view = self.view()
         size = 2 * radius + 1
         x0, y0 = int(np.floor(u)) - radius, int(np.floor(v)) - radius
-        window = Camera(size, size, camera.fx, camera.fy, camera.cx - x0, camera.cy - y0, camera.world_to_camera)
-        out = render(view.scene, window, want_index=True)
-        index, alpha = out.index, out.alpha
+        inside = 0 <= x0 and 0 <= y0 and x0 + size <= camera.width and y0 + size <= camera.height
+        if drawn is not None and drawn.scene is view.scene and inside:
+            for name in ("index", "alpha", "depth"):
+                check_shape(getattr(drawn, name), [camera.height, camera.width], f"drawn.{name}")
+            win = (slice(y0, y0 + size), slice(x0, x0 + size))
+            index, alpha, depths = drawn.index[win], drawn.alpha[win], drawn.depth[win]
+        else:
+            window = Camera(size, size, camera.fx, camera.fy, camera.cx - x0, camera.cy - y0, camera.world_to_camera)
+            out = render(view.scene, window, want_index=True)
+            index, alpha, depths = out.index, out.alpha, out.depth
         c = radius
         if index[c, c] < 0 or alpha[c, c] < min_alpha * 0.5:
             return Pick(None, None, float(alpha[c, c]))
@@ -452,7 +482,7 @@ class Session:
         votes = {int(o): int(n) for o, n in zip(*np.unique(owners[owners > -2], return_counts=True))}
         centre = int(view.owners[index[c, c]])
         best = max(votes, key=lambda o: (votes[o], o == centre)) if votes else centre
-        depth = float(out.depth[c, c])
+        depth = float(depths[c, c])
         point = camera.unproject(np.array([[u, v]], dtype=np.float64), np.array([depth]))[0] if depth > 0 else None
         return Pick(None if best < 0 else best, point, float(alpha[c, c]))
 

@@ -380,3 +380,34 @@ def test_view_maps_every_drawn_gaussian_to_its_row_and_owner():
     session.duplicate(b)
     dup = compose_view(session.state, session.pool)
     assert dup.scene.n == session.pool.n + len(session.state.object(b).rows)
+
+
+def test_pick_reads_the_drawn_maps_as_a_render_of_its_window_would():
+    """A click on a frame the caller already rendered (the app's server-rendered view) reads the window
+    from its maps: the same object and surface point as the window's own render; maps of another scene,
+    or a window over the image's edge, are not read (rendered instead)."""
+    from sago_core.render import render
+    from sago_core.session import DrawnMaps
+
+    session, labels, _ = make_session()
+    job = run(session, 1, click_on(CENTERS[0]))
+    view = session.view()
+    out = render(view.scene, CAMERA, want_index=True)
+    drawn = DrawnMaps(view.scene, out.index, out.alpha, out.depth)
+    probes = [CENTERS[0], CENTERS[1], CENTERS[2], CENTERS[0] + [0.3, 0.2, 0.0]]
+    pixels = [camera_uv for camera_uv in (CAMERA.project(np.asarray(p, float)[None])[0][0] for p in probes)] + [np.array([200.0, 3.0])]
+    picked = []
+    for u, v in pixels:
+        a, b = session.pick(CAMERA, u, v), session.pick(CAMERA, u, v, drawn=drawn)
+        assert a.object_id == b.object_id and abs(a.alpha - b.alpha) < 1e-4
+        assert (a.point is None) == (b.point is None) and (a.point is None or np.allclose(a.point, b.point, atol=1e-3))
+        picked.append(b.object_id)
+    assert picked[0] == job.object_id and picked[1] is None  # the object, and the other ball (background)
+    # Maps that say "nothing here" everywhere: read only while their scene is the one drawn.
+    empty = DrawnMaps(view.scene, np.full_like(out.index, -1), np.zeros_like(out.alpha), np.zeros_like(out.depth))
+    u, v = pixels[0]
+    assert session.pick(CAMERA, u, v, drawn=empty).object_id is None
+    stale = DrawnMaps(view.scene.subset(np.arange(10)), empty.index, empty.alpha, empty.depth)
+    assert session.pick(CAMERA, u, v, drawn=stale).object_id == job.object_id
+    with pytest.raises(Exception, match="drawn.index"):
+        session.pick(CAMERA, u, v, drawn=DrawnMaps(view.scene, out.index[:-1], out.alpha, out.depth))
