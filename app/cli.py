@@ -94,7 +94,7 @@ def warm_up_and_tell(out=None) -> float:
     from sago_core.render import warm_up
 
     out = out or sys.stdout
-    print("sago: preparing the renderer's kernels (compiled once after an install, 10-20 s; cached after)...", file=out, flush=True)
+    print("sago: preparing the renderer's and the segmentation's kernels (compiled once after an install: about 40 s here; from the cache after)...", file=out, flush=True)
     total = 0.0
     for name, fn in (("renderer", warm_up), ("segmentation", warm_up_segmentation)):
         try:
