@@ -49,7 +49,8 @@ class PromptMixin:
         frame = tab.view.frame_at(camera) if tab.view is not None else None
         if frame is None or frame.index is None or frame.alpha is None or frame.z is None:
             return None
-        scene, exclude, _ = frame.content if isinstance(frame.content, tuple) else (None, None, None)
+        # The frame's content as ``_drawn_content`` keys it: (scene drawn, object left out, state).
+        scene, exclude, _ = frame.content if isinstance(frame.content, tuple) and len(frame.content) == 3 else (None, None, None)
         if scene is None or exclude is not None:
             return None
         return DrawnMaps(scene, frame.index, frame.alpha, frame.z)

@@ -209,7 +209,7 @@ class ViewRenderer:
             with ``Frame.content`` as keys are); None: frames are never re-tinted.
     """
 
-    def __init__(self, client: Any, render_fn: Callable[[Camera], Frame], camera_fn: Callable[[], Camera | None],
+    def __init__(self, client: Any, render_fn: Callable[[Camera, Frame | None], Frame], camera_fn: Callable[[], Camera | None],
                  on_sent: Callable[[Frame, bool], None] | None = None, cost: RenderCost | None = None,
                  key_fn: Callable[[], Any] | None = None, content_fn: Callable[[], Any] | None = None):
         self.client, self.render_fn, self.camera_fn, self.on_sent = client, render_fn, camera_fn, on_sent
