@@ -103,7 +103,6 @@ class NodesMixin:
         opts = self.options
         self._full = Profile("full", opts.max_splats, importance, max(20_000, opts.max_splats // 4))
         self._drag = Profile("drag", DRAG_SPLATS, few_fragments_score, DRAG_SPLATS)
-        self._chunk_rows: dict[int, np.ndarray] = {}  # chunk -> its background rows
         self._chunk_bufs: dict[int, tuple[np.ndarray, Any]] = {}  # chunk -> (rows, SplatBuffers or None)
         self._chunk_shown: dict[int, int] = {}
         self._chunks_for: np.ndarray | None = None  # the background the chunks were cut from
@@ -113,7 +112,6 @@ class NodesMixin:
     def _reset_chunks(self, pool: GaussianScene) -> None:
         from .splats import ChunkGrid
 
-        self._chunk_rows.clear()
         self._chunk_bufs.clear()
         self._chunk_shown.clear()
         self._chunks_for = None
@@ -135,7 +133,6 @@ class NodesMixin:
         bounds = np.searchsorted(ids[order], np.arange(self._grid.size + 1))
         for c in range(self._grid.size):
             rows = bg[order[bounds[c] : bounds[c + 1]]]
-            self._chunk_rows[c] = rows
             old = self._chunk_bufs.get(c)
             if old is not None and len(old[0]) == len(rows) and np.array_equal(old[0], rows):
                 continue
