@@ -395,7 +395,8 @@ def test_pick_reads_the_drawn_maps_as_a_render_of_its_window_would():
     out = render(view.scene, CAMERA, want_index=True)
     drawn = DrawnMaps(view.scene, out.index, out.alpha, out.depth)
     probes = [CENTERS[0], CENTERS[1], CENTERS[2], CENTERS[0] + [0.3, 0.2, 0.0]]
-    pixels = [camera_uv for camera_uv in (CAMERA.project(np.asarray(p, float)[None])[0][0] for p in probes)] + [np.array([200.0, 3.0])]
+    # The last pixel's window crosses the image's top edge: rendered, whatever the maps.
+    pixels = [CAMERA.project(np.asarray(p, float)[None])[0][0] for p in probes] + [np.array([200.0, 1.0])]
     picked = []
     for u, v in pixels:
         a, b = session.pick(CAMERA, u, v), session.pick(CAMERA, u, v, drawn=drawn)
