@@ -13,6 +13,8 @@ from sago_core.cameras import Camera
 from sago_core.prompts import Prompt
 from sago_core.session import DrawnMaps
 
+from .render_view import same_key
+
 POSITIVE, NEGATIVE = (30, 200, 60), (230, 40, 40)
 CLICK_LABELS = ("selects it", "segments it again")
 
@@ -49,11 +51,10 @@ class PromptMixin:
         frame = tab.view.frame_at(camera) if tab.view is not None else None
         if frame is None or frame.index is None or frame.alpha is None or frame.z is None:
             return None
-        # The frame's content as ``_drawn_content`` keys it: (scene drawn, object left out, state).
-        scene, exclude, _ = frame.content if isinstance(frame.content, tuple) and len(frame.content) == 3 else (None, None, None)
-        if scene is None or exclude is not None:
+        view, content, exclude = self._drawn_content(tab)
+        if exclude is not None or not same_key(frame.content, content):
             return None
-        return DrawnMaps(scene, frame.index, frame.alpha, frame.z)
+        return DrawnMaps(view.scene, frame.index, frame.alpha, frame.z)
 
     def _mark(self, tab: Any, camera: Camera, pick: Any, label: int) -> None:
         """A prompt point as a small disc on the surface under it, green positive, red negative, a bit

@@ -29,6 +29,8 @@ import numpy as np
 
 from sago_core.cameras import Camera
 
+from .splats import tinted
+
 log = logging.getLogger(__name__)
 
 STATIC_S = 0.1  # no camera update for this long: the camera rests, render at full resolution (viser's
@@ -116,17 +118,18 @@ class Frame:
     z: np.ndarray | None = None
 
 
-def tinted(plain: np.ndarray, index: np.ndarray, owners: np.ndarray | None, tint_owner: int | None,
-           tint: tuple[int, int, int], strength: float) -> np.ndarray:
+def tint_seen(plain: np.ndarray, index: np.ndarray, owners: np.ndarray | None, tint_owner: int | None,
+              tint: tuple[int, int, int], strength: float) -> np.ndarray:
     """``[H, W, 3]`` uint8: ``plain`` with the pixels whose most-weighted Gaussian (``index`` ``[H, W]``)
-    belongs to ``tint_owner`` (``owners`` ``[N]`` per Gaussian) blended toward ``tint`` by ``strength``."""
+    belongs to ``tint_owner`` (``owners`` ``[N]`` per Gaussian) tinted as the splat view tints the
+    selected object's splats (``splats.tinted``)."""
     if tint_owner is None or owners is None:
         return plain
     hit = (index >= 0) & (owners[np.maximum(index, 0)] == tint_owner)
     if not hit.any():
         return plain
     rgb = plain.copy()
-    rgb[hit] = ((1.0 - strength) * plain[hit] + strength * np.asarray(tint, np.float32) + 0.5).astype(np.uint8)
+    rgb[hit] = np.clip(tinted(plain[hit] / 255.0, tint, strength) * 255.0 + 0.5, 0, 255).astype(np.uint8)
     return rgb
 
 
@@ -141,7 +144,7 @@ def background_frame(scene, camera: Camera, *, subset=None, owners: np.ndarray |
     out = render(scene, camera, subset=subset, want_index=True, background=(1.0, 1.0, 1.0))
     plain = np.clip(out.rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
     depth = np.minimum(np.where(out.alpha >= SOLID_ALPHA, out.depth, FAR_DEPTH), FAR_DEPTH).astype(np.float32)
-    rgb = tinted(plain, out.index, owners, tint_owner, tint, tint_strength)
+    rgb = tint_seen(plain, out.index, owners, tint_owner, tint, tint_strength)
     return Frame(rgb, depth, token, plain, out.index, content, out.alpha, out.depth)
 
 
@@ -150,7 +153,7 @@ def retinted(frame: Frame, owners: np.ndarray | None, tint_owner: int | None, ti
     """``frame`` with another selection tinted (``owners`` ``[N]`` per Gaussian of the scene it drew):
     what an edit that moves no Gaussian (a new object cut out in place, another selection) shows, in
     milliseconds instead of a render."""
-    rgb = tinted(frame.plain, frame.index, owners, tint_owner, tint, tint_strength)
+    rgb = tint_seen(frame.plain, frame.index, owners, tint_owner, tint, tint_strength)
     return dataclasses.replace(frame, rgb=rgb, token=token)
 
 
