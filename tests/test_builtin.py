@@ -472,3 +472,35 @@ def test_stable_argsort_is_numpys_stable_order_with_ties_and_plateaus():
         if trial % 3 == 0:
             v[rng.random(len(v)) < 0.3], v[rng.random(len(v)) < 0.3] = 1.0, 0.0  # a walk's plateaus
         assert np.array_equal(stable_argsort(v), np.argsort(v, kind="stable")), trial
+
+
+def test_sweep_cut_is_the_numpy_prefix_sweep_bit_for_bit():
+    """The compiled sweep against its definition: the prefix cuts by bincount and cumsum, h per prefix,
+    the first least one (random graphs, tied values, tiny graphs)."""
+    from sago_core.segmenters.split import stable_argsort, sweep_cut
+
+    def reference(values, src, dst, weight, min_side):
+        n = len(values)
+        rank = np.empty(n, np.int64)
+        rank[stable_argsort(-values)] = np.arange(n)
+        lo, hi = np.minimum(rank[src], rank[dst]), np.maximum(rank[src], rank[dst])
+        cut = np.cumsum(np.bincount(lo + 1, weight, n + 1) - np.bincount(hi + 1, weight, n + 1))[1:n]
+        small = np.minimum(np.arange(1, n), n - np.arange(1, n))
+        h = cut / (2.0 * weight.sum() / n * np.sqrt(small))
+        h[small < max(min_side, 1)] = np.inf
+        j = int(np.argmin(h)) if len(h) else 0
+        return (float(h[j]) if len(h) else float("inf")), rank <= j
+
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        n = int(rng.integers(1, 3000))
+        e = int(rng.integers(1, 4 * n + 2))
+        src, dst = rng.integers(0, n, e), rng.integers(0, n, e)
+        weight = rng.random(e)
+        values = rng.standard_normal(n) if trial % 2 else np.round(rng.standard_normal(n), 1)
+        min_side = float(rng.uniform(0, 0.3) * n)
+        h, side = sweep_cut(values, src, dst, weight, min_side)
+        h_ref, side_ref = reference(values, src, dst, weight, min_side)
+        assert h == h_ref and np.array_equal(side, side_ref), trial
+    # No link conducts: nothing to measure, and no split.
+    assert sweep_cut(np.arange(4.0), np.array([0, 1]), np.array([1, 2]), np.zeros(2), 1)[0] == np.inf

@@ -120,6 +120,38 @@ def _lazy_walk_kernel():
     return lazy_walk
 
 
+def _sweep_kernel():
+    from numba import njit
+
+    @njit(cache=True, nogil=True)
+    def sweep(order, src, dst, weight, scale, min_side):
+        # The prefix cuts of ``sweep_cut`` term by term as its numpy did: per prefix size, the weights of
+        # the links entering and leaving the prefix summed in link order, their difference cumulated.
+        n = order.shape[0]
+        rank = np.empty(n, np.int64)
+        for k in range(n):
+            rank[order[k]] = k
+        enter = np.zeros(n + 1)
+        leave = np.zeros(n + 1)
+        for e in range(src.shape[0]):
+            a, b = rank[src[e]], rank[dst[e]]
+            enter[min(a, b) + 1] += weight[e]
+            leave[max(a, b) + 1] += weight[e]
+        best, best_j = np.inf, 0
+        cut = enter[0] - leave[0]
+        for j in range(n - 1):
+            cut += enter[j + 1] - leave[j + 1]
+            small = min(j + 1, n - j - 1)
+            if small < min_side:
+                continue
+            h = cut / (scale * np.sqrt(np.float64(small)))
+            if h < best:
+                best, best_j = h, j
+        return best, rank <= best_j
+
+    return sweep
+
+
 _KERNELS: dict = {}
 
 
@@ -154,18 +186,14 @@ def sweep_cut(values: np.ndarray, src: np.ndarray, dst: np.ndarray, weight: np.n
     """Cheeger's sweep: ``(h, side)`` for the prefix of the nodes ordered by ``values`` (``[n]``, highest
     first) with the least isoperimetric number, each side at least ``min_side`` nodes."""
     n = len(values)
-    rank = np.empty(n, np.int64)
-    rank[stable_argsort(-values)] = np.arange(n)
-    lo, hi = np.minimum(rank[src], rank[dst]), np.maximum(rank[src], rank[dst])
-    # A link is cut by the prefixes of sizes lo+1 .. hi.
-    diff = np.bincount(lo + 1, weight, n + 1) - np.bincount(hi + 1, weight, n + 1)
-    cut = np.cumsum(diff)[1:n]
-    size = np.arange(1, n)
-    small = np.minimum(size, n - size)
-    h = cut / (2.0 * weight.sum() / n * np.sqrt(small))
-    h[small < max(min_side, 1)] = np.inf
-    j = int(np.argmin(h)) if len(h) else 0
-    return (float(h[j]) if len(h) else float("inf")), rank <= j
+    total = float(np.sum(weight))
+    if not total > 0.0:  # no link conducts: no cut to measure
+        return float("inf"), np.zeros(n, dtype=bool)
+    if "sweep" not in _KERNELS:
+        _KERNELS["sweep"] = _sweep_kernel()
+    h, side = _KERNELS["sweep"](stable_argsort(-values), src, dst, np.asarray(weight, np.float64),
+                                2.0 * total / n, float(max(min_side, 1)))
+    return float(h), side
 
 
 def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, config: SplitConfig) -> tuple[float, np.ndarray]:
