@@ -471,7 +471,10 @@ def test_stable_argsort_is_numpys_stable_order_with_ties_and_plateaus():
             v = np.round(v, int(rng.integers(0, 3)))  # many small runs of ties
         if trial % 3 == 0:
             v[rng.random(len(v)) < 0.3], v[rng.random(len(v)) < 0.3] = 1.0, 0.0  # a walk's plateaus
+        if trial % 5 == 0:
+            v = -v  # -0.0 beside 0.0: equal, in index order
         assert np.array_equal(stable_argsort(v), np.argsort(v, kind="stable")), trial
+    assert stable_argsort(np.zeros(0)).shape == (0,)
 
 
 def test_sweep_cut_is_the_numpy_prefix_sweep_bit_for_bit():

@@ -152,3 +152,19 @@ def test_reached_in_is_the_fixed_nodes_components():
         start = rng.random(n) < 0.005
         _, comp = connected_components(a, directed=False)
         assert np.array_equal(reached_in(a, start), np.isin(comp, comp[start])), trial
+
+
+def test_reached_over_links_is_the_start_nodes_components():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from sago_core.segmenters.cut import _reached
+
+    rng = np.random.default_rng(6)
+    for trial in range(20):
+        n = int(rng.integers(1, 4000))
+        e = int(rng.integers(0, 2 * n))
+        src, dst = rng.integers(0, n, e), rng.integers(0, n, e)
+        start = rng.random(n) < 0.01
+        _, comp = connected_components(coo_matrix((np.ones(e, np.int8), (src, dst)), shape=(n, n)), directed=False)
+        assert np.array_equal(_reached(n, src, dst, start), np.isin(comp, comp[start])), trial

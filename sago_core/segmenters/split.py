@@ -163,22 +163,58 @@ def lazy_walk(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.n
     return _KERNELS["lazy_walk"](indptr, indices, data, x, steps)
 
 
+def _radix_kernel():
+    from numba import njit
+
+    @njit(cache=True, nogil=True)
+    def radix_argsort(values):
+        # LSD radix sort (stable) of the float64s mapped to order-keeping uint64 keys, 8 bits a pass;
+        # a pass whose digit is the same for every key is skipped.
+        n = values.shape[0]
+        cell = np.empty(1, np.float64)
+        bits = cell.view(np.uint64)
+        top = np.uint64(1) << np.uint64(63)
+        keys = np.empty(n, np.uint64)
+        hist = np.zeros((8, 256), np.int64)
+        for i in range(n):
+            cell[0] = values[i] + 0.0  # -0.0 -> 0.0: numpy counts them equal
+            u = bits[0]
+            k = ~u if u & top else u | top
+            keys[i] = k
+            for p in range(8):
+                hist[p, (k >> np.uint64(8 * p)) & np.uint64(255)] += 1
+        order = np.arange(n)
+        ka, oa = keys, order
+        kb, ob = np.empty(n, np.uint64), np.empty(n, np.int64)
+        for p in range(8):
+            if hist[p].max() == n:
+                continue
+            total = 0
+            for d in range(256):
+                c = hist[p, d]
+                hist[p, d] = total
+                total += c
+            shift = np.uint64(8 * p)
+            for i in range(n):
+                d = (ka[i] >> shift) & np.uint64(255)
+                q = hist[p, d]
+                hist[p, d] = q + 1
+                kb[q] = ka[i]
+                ob[q] = oa[i]
+            ka, kb = kb, ka
+            oa, ob = ob, oa
+        return oa
+
+    return radix_argsort
+
+
 def stable_argsort(values: np.ndarray) -> np.ndarray:
-    """``[n]``: ``np.argsort(values, kind="stable")``, from numpy's vectorised (unstable) sort, 3x faster on
-    these vectors: equal values (a walk's plateaus at 0 and 1) are put back in index order."""
-    order = np.argsort(values)
-    v = values[order]
-    tie = np.flatnonzero(v[1:] == v[:-1])
-    if not len(tie):
-        return order
-    # Runs of equal values: [first, last] positions in the sorted order.
-    starts = tie[np.concatenate([[True], tie[1:] != tie[:-1] + 1])]
-    ends = tie[np.concatenate([tie[1:] != tie[:-1] + 1, [True]])] + 1
-    if len(starts) > 64:
-        return np.argsort(values, kind="stable")
-    for a, b in zip(starts, ends):
-        order[a : b + 1] = np.sort(order[a : b + 1])
-    return order
+    """``[n]``: ``np.argsort(values, kind="stable")`` of finite ``values`` ``[n]``, by a compiled radix
+    sort: as fast as numpy's vectorised unstable sort, where numpy's stable one took 2-4x as long on
+    these vectors (a walk's plateaus at 0 and 1, an eigenvector's runs of equal values)."""
+    if "radix" not in _KERNELS:
+        _KERNELS["radix"] = _radix_kernel()
+    return _KERNELS["radix"](np.ascontiguousarray(values, dtype=np.float64))
 
 
 def sweep_cut(values: np.ndarray, src: np.ndarray, dst: np.ndarray, weight: np.ndarray,
