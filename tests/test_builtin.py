@@ -507,3 +507,19 @@ def test_sweep_cut_is_the_numpy_prefix_sweep_bit_for_bit():
         assert h == h_ref and np.array_equal(side, side_ref), trial
     # No link conducts: nothing to measure, and no split.
     assert sweep_cut(np.arange(4.0), np.array([0, 1]), np.array([1, 2]), np.zeros(2), 1)[0] == np.inf
+
+
+def test_components_number_as_scipy_does():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from sago_core.segmenters.graph3d import components
+
+    rng = np.random.default_rng(7)
+    for trial in range(30):
+        n = int(rng.integers(1, 5000))
+        e = int(rng.integers(0, 2 * n))  # sparse: many components; self-links and repeats included
+        src, dst = rng.integers(0, n, e), rng.integers(0, n, e)
+        count, labels = components(n, src, dst)
+        ref_count, ref = connected_components(coo_matrix((np.ones(e, np.int8), (src, dst)), shape=(n, n)), directed=False)
+        assert count == ref_count and np.array_equal(labels, ref), trial

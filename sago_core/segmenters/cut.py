@@ -106,37 +106,6 @@ def _reached_kernel():
     return reached
 
 
-def _linked_kernel():
-    from numba import njit
-
-    @njit(cache=True, nogil=True)
-    def linked(n, src, dst, start):
-        # Union-find over the links (path halving), then every node whose root a start node shares.
-        parent = np.arange(n)
-        for e in range(len(src)):
-            a, b = src[e], dst[e]
-            while parent[a] != a:
-                parent[a] = parent[parent[a]]
-                a = parent[a]
-            while parent[b] != b:
-                parent[b] = parent[parent[b]]
-                b = parent[b]
-            if a != b:
-                parent[max(a, b)] = min(a, b)
-        for i in range(n):
-            parent[i] = parent[parent[i]]  # parents precede children: one pass in order flattens all
-        hit = np.zeros(n, np.bool_)
-        for i in range(n):
-            if start[i]:
-                hit[parent[i]] = True
-        out = np.empty(n, np.bool_)
-        for i in range(n):
-            out[i] = hit[parent[i]]
-        return out
-
-    return linked
-
-
 _KERNELS: dict = {}
 
 
@@ -288,11 +257,13 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
 
 
 def _reached(n: int, src: np.ndarray, dst: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """``[n]`` bool: the nodes linked (``src``/``dst``) to a ``start`` (``[n]`` bool) node (one compiled
-    union-find over the links: scipy's components through a sparse matrix took 27 ms of the biker's click)."""
-    if "linked" not in _KERNELS:
-        _KERNELS["linked"] = _linked_kernel()
-    return _KERNELS["linked"](n, np.asarray(src, np.int64), np.asarray(dst, np.int64), np.ascontiguousarray(start, dtype=np.bool_))
+    """``[n]`` bool: the nodes linked (``src``/``dst``) to a ``start`` (``[n]`` bool) node."""
+    from .graph3d import components
+
+    count, labels = components(n, src, dst)
+    hit = np.zeros(count, dtype=bool)
+    hit[labels[start]] = True
+    return hit[labels]
 
 
 def fold_of(turn: np.ndarray) -> np.ndarray:

@@ -337,16 +337,12 @@ def link_turns(
     ``(n_a - n_b) . unit(p_a - p_b)``: about -1.4 at a right-angle concave fold, positive at a convex one."""
     dims = check_shape(points, ["G", 3], "points")
     check_shape(normals, ["G", 3], "normals", dims)
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     g = len(points)
     src, dst = np.asarray(src, np.int64), np.asarray(dst, np.int64)
     dirs = unit_directions(points, src, dst) if dirs is None else dirs  # ``unit_directions``, if the caller has them
     if smooth is None:  # ``[E]`` bool, ``smooth_links`` when the caller has it already
         smooth = smooth_links(points, normals, flat, src, dst, smooth_deg, dirs)
-    adj = coo_matrix((np.ones(int(smooth.sum()), np.int8), (src[smooth], dst[smooth])), shape=(g, g))
-    _, comp = connected_components(adj, directed=False)
+    _, comp = components(g, src[smooth], dst[smooth])
     count = np.bincount(comp, minlength=comp.max() + 1).astype(np.float64)
     centroid = np.stack([np.bincount(comp, points[:, k], len(count)) for k in range(3)], 1) / count[:, None]
     off = points - centroid[comp]
@@ -405,7 +401,50 @@ def _grow_kernel():
     return grow_kernel
 
 
+def _components_kernel():
+    from numba import njit
+
+    @njit(cache=True, nogil=True)
+    def components(n, src, dst):
+        # Union-find over the links (path halving, the smaller root kept), then labels in the order of
+        # each component's first node: scipy's ``connected_components`` numbering.
+        parent = np.arange(n)
+        for e in range(len(src)):
+            a, b = src[e], dst[e]
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            while parent[b] != b:
+                parent[b] = parent[parent[b]]
+                b = parent[b]
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+        labels = np.empty(n, np.int32)
+        count = 0
+        for i in range(n):
+            root = parent[parent[i]]  # parents precede children: in order, the parent's is already a root
+            parent[i] = root
+            if root == i:
+                labels[i] = count
+                count += 1
+            else:
+                labels[i] = labels[root]
+        return count, labels
+
+    return components
+
+
 _KERNELS: dict = {}
+
+
+def components(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarray]:
+    """``(count, labels)``: the connected components of ``n`` nodes under links ``src``/``dst`` ``[E]``,
+    ``labels`` ``[n]`` int32 numbered as scipy's ``connected_components`` numbers them (in the order of
+    each component's first node), in one compiled union-find (scipy's, through a sparse matrix, took
+    15-27 ms of a 100k-node region)."""
+    if "components" not in _KERNELS:
+        _KERNELS["components"] = _components_kernel()
+    return _KERNELS["components"](int(n), np.asarray(src, np.int64), np.asarray(dst, np.int64))
 
 
 def _ball_kernel():
@@ -800,9 +839,6 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: O
     peer: both sides well cut over the links that do not cross the crease (``peer_cut``), at least
     ``crease_cut_share`` of the links between them at the band, and the seeds' side not most of ``obj``.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     cfg = graph.config
     ids, src, dst, concave = links.ids, links.src, links.dst, links.concave
     m = len(ids)
@@ -815,8 +851,7 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: O
         band = ~concave & (barrier[src] | barrier[dst])
         barrier[src[band]] = barrier[dst[band]] = True
     free = ~concave & ~barrier[src] & ~barrier[dst]
-    adj = coo_matrix((np.ones(int(free.sum()), np.int8), (src[free], dst[free])), shape=(m, m))
-    _, comp = connected_components(adj, directed=False)
+    _, comp = components(m, src[free], dst[free])
     comp[barrier] = -1
     s = links.to_local(seeds)
     s = s[comp[s] >= 0]
