@@ -168,3 +168,28 @@ def test_reached_over_links_is_the_start_nodes_components():
         start = rng.random(n) < 0.01
         _, comp = connected_components(coo_matrix((np.ones(e, np.int8), (src, dst)), shape=(n, n)), directed=False)
         assert np.array_equal(_reached(n, src, dst, start), np.isin(comp, comp[start])), trial
+
+
+def test_symmetric_adjacency_is_scipys_csr():
+    from scipy.sparse import coo_matrix
+
+    from sago_core.segmenters.cut import symmetric_adjacency
+
+    rng = np.random.default_rng(8)
+    for trial in range(24):
+        n = int(rng.integers(1, 3000))
+        e = int(rng.integers(0, 4 * n))
+        src, dst = rng.integers(0, n, e), rng.integers(0, n, e)
+        if trial % 2:  # each link once, none to itself: the compiled path
+            keep = src < dst
+            key = src[keep] * n + dst[keep]
+            _, first = np.unique(key, return_index=True)
+            src, dst = src[keep][first], dst[keep][first]
+            perm = rng.permutation(len(src))
+            src, dst = src[perm], dst[perm]
+        w = rng.random(len(src))
+        got = symmetric_adjacency(n, src, dst, w)
+        ref = coo_matrix((np.concatenate([w, w]), (np.concatenate([src, dst]), np.concatenate([dst, src]))), shape=(n, n)).tocsr()
+        assert got.shape == ref.shape, trial
+        assert np.array_equal(got.indptr, ref.indptr) and np.array_equal(got.indices, ref.indices), trial
+        assert np.array_equal(got.data, ref.data), trial

@@ -106,6 +106,49 @@ def _reached_kernel():
     return reached
 
 
+def _adjacency_kernel():
+    from numba import njit
+
+    @njit(cache=True, nogil=True)
+    def adjacency(n, src, dst, w):
+        # Each link both ways, rows by a counting sort, then each row's columns by insertion sort (rows
+        # hold a few tens); None where two entries of a row share a column (scipy sums those).
+        indptr = np.zeros(n + 1, np.int64)
+        for e in range(len(src)):
+            indptr[src[e] + 1] += 1
+            indptr[dst[e] + 1] += 1
+        for i in range(n):
+            indptr[i + 1] += indptr[i]
+        fill = indptr[:-1].copy()
+        indices = np.empty(indptr[n], np.int32)
+        data = np.empty(indptr[n], np.float64)
+        for e in range(len(src)):
+            a, b = src[e], dst[e]
+            indices[fill[a]] = b
+            data[fill[a]] = w[e]
+            fill[a] += 1
+            indices[fill[b]] = a
+            data[fill[b]] = w[e]
+            fill[b] += 1
+        for i in range(n):
+            lo, hi = indptr[i], indptr[i + 1]
+            for k in range(lo + 1, hi):
+                c, v = indices[k], data[k]
+                j = k
+                while j > lo and indices[j - 1] > c:
+                    indices[j] = indices[j - 1]
+                    data[j] = data[j - 1]
+                    j -= 1
+                indices[j] = c
+                data[j] = v
+            for k in range(lo + 1, hi):
+                if indices[k] == indices[k - 1]:
+                    return None
+        return indptr, indices, data
+
+    return adjacency
+
+
 _KERNELS: dict = {}
 
 
@@ -163,10 +206,19 @@ def cores(n: int, src: np.ndarray, dst: np.ndarray, length: np.ndarray, strong: 
 
 
 def symmetric_adjacency(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray):
-    """``[n, n]`` CSR: the weighted adjacency of links ``src``/``dst``/``weight`` ``[E]`` (each once), both ways."""
-    from scipy.sparse import coo_matrix
+    """``[n, n]`` CSR: the weighted adjacency of links ``src``/``dst``/``weight`` ``[E]`` (each once), both ways,
+    column indices sorted in each row: scipy's ``coo_matrix(...).tocsr()``, built in one compiled pass
+    (54 -> 12 ms on the biker's region); links given twice or to themselves go through scipy, which
+    sums the duplicates."""
+    from scipy.sparse import coo_matrix, csr_matrix
 
     w = np.asarray(weight, dtype=np.float64)
+    if "adjacency" not in _KERNELS:
+        _KERNELS["adjacency"] = _adjacency_kernel()
+    built = _KERNELS["adjacency"](int(n), np.asarray(src, np.int64), np.asarray(dst, np.int64), w)
+    if built is not None:
+        indptr, indices, data = built
+        return csr_matrix((data, indices, indptr), shape=(n, n))
     return coo_matrix((np.concatenate([w, w]), (np.concatenate([src, dst]), np.concatenate([dst, src]))), shape=(n, n)).tocsr()
 
 

@@ -19,6 +19,7 @@ click's side is kept; that side is searched again (three objects in a row).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -239,7 +240,10 @@ def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, conf
 
     min_side = config.min_share * n
     adjacency = symmetric_adjacency(n, src, dst, weight)
-    sweeps = [(*sweep_cut(x, src, dst, weight, min_side), x) for x in low_eigenvectors(adjacency, 4, config.coarse_nodes).T]
+    vectors = low_eigenvectors(adjacency, 4, config.coarse_nodes).T
+    # The sweeps' compiled passes release the GIL: two at a time on two cores.
+    with ThreadPoolExecutor(2) as pool:
+        sweeps = [(*cut, x) for cut, x in zip(pool.map(lambda x: sweep_cut(x, src, dst, weight, min_side), vectors), vectors)]
     if not sweeps:
         return float("inf"), np.ones(n, dtype=bool)
     h, side, x = min(sweeps, key=lambda t: t[0])
