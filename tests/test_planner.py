@@ -211,7 +211,8 @@ from sago_core.plan import segment, warm_up
 from sago_core.prompts import Prompt
 
 def signatures():
-    return {id(d): len(d.signatures) for d in gc.get_objects() if isinstance(d, CPUDispatcher)}
+    # issubclass of the type: isinstance on a dead weakref.proxy among the objects raises ReferenceError
+    return {id(d): len(d.signatures) for d in gc.get_objects() if issubclass(type(d), CPUDispatcher)}
 
 warm_up()
 before = signatures()
