@@ -138,22 +138,6 @@ def test_a_negative_click_outside_the_object_changes_nothing():
     assert _iou(seg.region_of(again[0]), before) > 0.95
 
 
-def test_reached_in_is_the_fixed_nodes_components():
-    from scipy.sparse.csgraph import connected_components
-
-    from sago_core.segmenters.cut import reached_in, symmetric_adjacency
-
-    rng = np.random.default_rng(5)
-    for trial in range(20):
-        n = int(rng.integers(2, 4000))
-        e = int(rng.integers(0, 2 * n))  # sparse: many components
-        src, dst = rng.integers(0, n, e), rng.integers(0, n, e)
-        a = symmetric_adjacency(n, src, dst, rng.random(e))
-        start = rng.random(n) < 0.005
-        _, comp = connected_components(a, directed=False)
-        assert np.array_equal(reached_in(a, start), np.isin(comp, comp[start])), trial
-
-
 def test_reached_over_links_is_the_start_nodes_components():
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components

@@ -81,31 +81,6 @@ def _color_d2_kernel():
     return color_d2
 
 
-def _reached_kernel():
-    from numba import njit
-
-    @njit(cache=True, nogil=True)
-    def reached(indptr, indices, start):
-        # Breadth-first over the CSR graph from every ``start`` node at once.
-        seen = start.copy()
-        queue = np.flatnonzero(start)
-        out = np.empty(len(seen), np.int64)
-        out[: len(queue)] = queue
-        head, tail = 0, len(queue)
-        while head < tail:
-            i = out[head]
-            head += 1
-            for e in range(indptr[i], indptr[i + 1]):
-                j = indices[e]
-                if not seen[j]:
-                    seen[j] = True
-                    out[tail] = j
-                    tail += 1
-        return seen
-
-    return reached
-
-
 def _adjacency_kernel():
     from numba import njit
 
@@ -150,14 +125,6 @@ def _adjacency_kernel():
 
 
 _KERNELS: dict = {}
-
-
-def reached_in(adjacency, start: np.ndarray) -> np.ndarray:
-    """``[n]`` bool: the nodes linked to a ``start`` (``[n]`` bool) node in the CSR ``adjacency``
-    (``[n, n]``, both ways), in one compiled pass (scipy's components took 25 ms of a 100k-node walk)."""
-    if "reached" not in _KERNELS:
-        _KERNELS["reached"] = _reached_kernel()
-    return _KERNELS["reached"](adjacency.indptr, adjacency.indices, np.ascontiguousarray(start, dtype=np.bool_))
 
 
 def color_d2(colors: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -289,7 +256,7 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
         return p
     a = symmetric_adjacency(n, src, dst, weight) if adjacency is None else adjacency
     # Free nodes with no path to a fixed one have no defined probability: they stay 0.
-    free = free[reached_in(a, fixed)[free]]
+    free = free[_reached(n, np.repeat(np.arange(n), np.diff(a.indptr)), a.indices, fixed)[free]]
     if not len(free):
         return p
     if not bg.any():  # nothing pulls the other way: whatever the object reaches is the object
