@@ -401,7 +401,7 @@ def test_serial_and_parallel_numba_paths_agree(k, monkeypatch):
 def test_tile_sort_is_stable_by_key(n, spread):
     """The per-tile sort (insertion or radix, one to several passes) equals a stable argsort, so that
     equal depths keep scene index order."""
-    from sago_core.render.numba_backend import _sort_by_key
+    from sago_core.render.numba_helpers import sort_by_key
 
     rng = np.random.default_rng(n + spread)
     keys = (rng.integers(0, spread, n, dtype=np.int64) + 1000).astype(np.uint32)
@@ -409,7 +409,7 @@ def test_tile_sort_is_stable_by_key(n, spread):
     vals = np.arange(n, dtype=np.int32)
     want = vals[np.argsort(keys, kind="stable")]
     got = vals.copy()
-    _sort_by_key(keys.copy(), got)
+    sort_by_key(keys.copy(), got)
     np.testing.assert_array_equal(got, want)
 
 

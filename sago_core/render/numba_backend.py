@@ -7,7 +7,7 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
 2. ``_bin_count`` / ``_bin_fill`` (parallel over chunks of Gaussians): a counting sort of the (tile,
    Gaussian) pairs into tiles of ``TILE_W`` x ``TILE_H`` pixels; each tile's list comes out in scene index order.
 3. ``_raster`` (parallel over tiles, handed out one at a time): sorts a tile's list by depth, stably
-   (``_sort_by_key``), then walks it front to back. Sorting ~1000 entries per tile in cache beat one
+   (``numba_helpers.sort_by_key``), then walks it front to back. Sorting ~1000 entries per tile in cache beat one
    global sort of all visible Gaussians followed by a stable binning (sort + bin 25 -> 19 ms at 1M),
    and doing it here rather than in a pass of its own costs one parallel region (and 3 s of first
    compile) less. Each Gaussian touches only the pixels of its ellipse inside the tile, row by row (the
@@ -42,7 +42,7 @@ from ..cameras import Camera
 from ..scene.model import GaussianScene
 from ..scene.sh import sh_basis
 from .common import ALPHA_MAX, BOX_SLACK, LOWPASS, NEAR, T_MIN, empty_output, jacobian_limits, scene_cache
-from .numba_helpers import fast_exp, prefetch_row
+from .numba_helpers import fast_exp, prefetch_row, sort_by_key
 from .types import RenderOutput
 
 _sh_basis = njit(cache=True)(sh_basis)
@@ -71,8 +71,6 @@ _FAST_RASTER = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 TILE_W = 32
 TILE_H = 16
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
-_RADIX_BITS = 10  # digit width of the per-tile radix sort (lists of ~1000 entries)
-_INSERTION_MAX = 24  # lists up to this length are insertion-sorted
 _AHEAD = 8  # list entries ahead whose row is prefetched (rows are read in depth order: at random)
 SERIAL_MAX = 50_000  # Gaussians up to which a render runs single-threaded
 BUSY_LOAD = 1.5  # load average per core above which every render runs single-threaded
@@ -228,67 +226,6 @@ def _bin_fill(ok, tiles, counts, tiles_x, lists):
                         counts[ch, t] += 1
 
 
-@njit(cache=True, nogil=True)
-def _sort_by_key(keys, vals):
-    """Sorts ``vals`` ``[n]`` in place by ``keys`` ``[n]`` (uint32, overwritten), stably: insertion sort
-    for short lists, else an LSD radix sort in as few passes of at most ``_RADIX_BITS`` bits as the
-    key range needs, all histograms counted in one sweep."""
-    n = keys.shape[0]
-    if n <= _INSERTION_MAX:
-        for s in range(1, n):
-            k = keys[s]
-            v = vals[s]
-            j = s
-            while j > 0 and keys[j - 1] > k:
-                keys[j] = keys[j - 1]
-                vals[j] = vals[j - 1]
-                j -= 1
-            keys[j] = k
-            vals[j] = v
-        return
-    lo = keys[0]
-    hi = keys[0]
-    for s in range(n):
-        lo = min(lo, keys[s])
-        hi = max(hi, keys[s])
-    span = hi - lo
-    width = 0
-    while width < 32 and (span >> np.uint32(width)) > 0:
-        width += 1
-    passes = (width + _RADIX_BITS - 1) // _RADIX_BITS
-    if passes == 0:
-        return
-    digit = (width + passes - 1) // passes
-    nbins = 1 << digit
-    mask = np.uint32(nbins - 1)
-    hist = np.zeros((passes, nbins), np.int32)
-    for s in range(n):
-        k = keys[s] - lo
-        keys[s] = k
-        for p in range(passes):
-            hist[p, (k >> np.uint32(p * digit)) & mask] += 1
-    ka, va = keys, vals
-    kb = np.empty(n, np.uint32)
-    vb = np.empty(n, vals.dtype)
-    for p in range(passes):
-        tot = 0
-        for d in range(nbins):
-            cnt = hist[p, d]
-            hist[p, d] = tot
-            tot += cnt
-        shift = np.uint32(p * digit)
-        for s in range(n):
-            d = (ka[s] >> shift) & mask
-            q = hist[p, d]
-            hist[p, d] = q + 1
-            kb[q] = ka[s]
-            vb[q] = va[s]
-        ka, kb = kb, ka
-        va, vb = vb, va
-    if passes % 2 == 1:  # the result ended in the scratch arrays
-        vals[:] = va
-
-
 @njit(parallel=True, cache=True, nogil=True, fastmath=_FAST_RASTER)
 def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_index):
     irows = rows.view(np.int32)
@@ -307,7 +244,7 @@ def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_ind
         keys = np.empty(seg.shape[0], np.uint32)
         for s in range(seg.shape[0]):
             keys[s] = bits[seg[s]]
-        _sort_by_key(keys, seg)
+        sort_by_key(keys, seg)
         x0 = (t % tiles_x) * TILE_W
         y0 = (t // tiles_x) * TILE_H
         x1 = min(x0 + TILE_W, width)

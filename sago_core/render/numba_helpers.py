@@ -1,5 +1,6 @@
-"""Small numba building blocks for the CPU renderer that numba does not offer: a cache prefetch hint and
-an inlined float32 exp.
+"""Small numba building blocks that numba does not offer: a cache prefetch hint, an inlined float32 exp
+(the CPU renderer's) and a stable radix sort by unsigned keys (the renderer's per-tile depth sort, the
+split's sweeps).
 
 Why they exist (measured on the 1M-Gaussian 512x512 ``sago bench render`` scene, 2 cores):
 
@@ -82,3 +83,68 @@ def fast_exp(x):
     p = p * f + np.float32(1.0)
     p = p * f + np.float32(1.0)
     return p * _pow2i(n)
+
+
+_RADIX_BITS = 10  # digit width of the radix sort (a tile's list holds ~1000 entries)
+_INSERTION_MAX = 24  # lists up to this length are insertion-sorted
+
+
+@njit(cache=True, nogil=True)
+def sort_by_key(keys, vals):
+    """Sorts ``vals`` ``[n]`` in place by ``keys`` ``[n]`` (an unsigned integer type, overwritten), stably:
+    insertion sort for short lists, else an LSD radix sort in as few passes of at most ``_RADIX_BITS``
+    bits as the key range needs, all histograms counted in one sweep."""
+    n = keys.shape[0]
+    if n <= _INSERTION_MAX:
+        for s in range(1, n):
+            k = keys[s]
+            v = vals[s]
+            j = s
+            while j > 0 and keys[j - 1] > k:
+                keys[j] = keys[j - 1]
+                vals[j] = vals[j - 1]
+                j -= 1
+            keys[j] = k
+            vals[j] = v
+        return
+    lo = keys[0]
+    hi = keys[0]
+    for s in range(n):
+        lo = min(lo, keys[s])
+        hi = max(hi, keys[s])
+    span = hi - lo
+    width = 0
+    while width < 8 * keys.itemsize and (span >> np.uint32(width)) > 0:
+        width += 1
+    passes = (width + _RADIX_BITS - 1) // _RADIX_BITS
+    if passes == 0:
+        return
+    digit = (width + passes - 1) // passes
+    nbins = 1 << digit
+    mask = np.uint32(nbins - 1)
+    hist = np.zeros((passes, nbins), np.int32)
+    for s in range(n):
+        k = keys[s] - lo
+        keys[s] = k
+        for p in range(passes):
+            hist[p, (k >> np.uint32(p * digit)) & mask] += 1
+    ka, va = keys, vals
+    kb = np.empty_like(keys)
+    vb = np.empty_like(vals)
+    for p in range(passes):
+        tot = 0
+        for d in range(nbins):
+            cnt = hist[p, d]
+            hist[p, d] = tot
+            tot += cnt
+        shift = np.uint32(p * digit)
+        for s in range(n):
+            d = (ka[s] >> shift) & mask
+            q = hist[p, d]
+            hist[p, d] = q + 1
+            kb[q] = ka[s]
+            vb[q] = va[s]
+        ka, kb = kb, ka
+        va, vb = vb, va
+    if passes % 2 == 1:  # the result ended in the scratch arrays
+        vals[:] = va

@@ -164,58 +164,38 @@ def lazy_walk(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.n
     return _KERNELS["lazy_walk"](indptr, indices, data, x, steps)
 
 
-def _radix_kernel():
+def _argsort_kernel():
     from numba import njit
 
+    from ..render.numba_helpers import sort_by_key
+
     @njit(cache=True, nogil=True)
-    def radix_argsort(values):
-        # LSD radix sort (stable) of the float64s mapped to order-keeping uint64 keys, 8 bits a pass;
-        # a pass whose digit is the same for every key is skipped.
+    def stable_argsort(values):
+        # The float64s as order-keeping uint64 keys, then the radix sort by key, which is stable.
         n = values.shape[0]
         cell = np.empty(1, np.float64)
         bits = cell.view(np.uint64)
         top = np.uint64(1) << np.uint64(63)
         keys = np.empty(n, np.uint64)
-        hist = np.zeros((8, 256), np.int64)
         for i in range(n):
             cell[0] = values[i] + 0.0  # -0.0 -> 0.0: numpy counts them equal
             u = bits[0]
-            k = ~u if u & top else u | top
-            keys[i] = k
-            for p in range(8):
-                hist[p, (k >> np.uint64(8 * p)) & np.uint64(255)] += 1
+            keys[i] = ~u if u & top else u | top
         order = np.arange(n)
-        ka, oa = keys, order
-        kb, ob = np.empty(n, np.uint64), np.empty(n, np.int64)
-        for p in range(8):
-            if hist[p].max() == n:
-                continue
-            total = 0
-            for d in range(256):
-                c = hist[p, d]
-                hist[p, d] = total
-                total += c
-            shift = np.uint64(8 * p)
-            for i in range(n):
-                d = (ka[i] >> shift) & np.uint64(255)
-                q = hist[p, d]
-                hist[p, d] = q + 1
-                kb[q] = ka[i]
-                ob[q] = oa[i]
-            ka, kb = kb, ka
-            oa, ob = ob, oa
-        return oa
+        sort_by_key(keys, order)
+        return order
 
-    return radix_argsort
+    return stable_argsort
 
 
 def stable_argsort(values: np.ndarray) -> np.ndarray:
-    """``[n]``: ``np.argsort(values, kind="stable")`` of finite ``values`` ``[n]``, by a compiled radix
-    sort: as fast as numpy's vectorised unstable sort, where numpy's stable one took 2-4x as long on
-    these vectors (a walk's plateaus at 0 and 1, an eigenvector's runs of equal values)."""
-    if "radix" not in _KERNELS:
-        _KERNELS["radix"] = _radix_kernel()
-    return _KERNELS["radix"](np.ascontiguousarray(values, dtype=np.float64))
+    """``[n]``: ``np.argsort(values, kind="stable")`` of finite ``values`` ``[n]``, by the compiled radix
+    sort (``numba_helpers.sort_by_key``): as fast as numpy's vectorised unstable sort, where numpy's
+    stable one took 2-4x as long on these vectors (a walk's plateaus at 0 and 1, an eigenvector's runs
+    of equal values)."""
+    if "argsort" not in _KERNELS:
+        _KERNELS["argsort"] = _argsort_kernel()
+    return _KERNELS["argsort"](np.ascontiguousarray(values, dtype=np.float64))
 
 
 def sweep_cut(values: np.ndarray, src: np.ndarray, dst: np.ndarray, weight: np.ndarray,
