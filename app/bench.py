@@ -155,6 +155,14 @@ def _sharp_time(page, since: float, b) -> float:
     return round(max(0.0, first - since), 2)
 
 
+def _drag_frames(page, start: float, end: float, b) -> str:
+    """How the picture followed the drag (epoch ``start`` to the release at ``end``): the background
+    images the page decoded meanwhile and the longest time it showed one (from the drag's start)."""
+    times = sorted({round(t, 3) for t, e, _ in b.image_log(page, start) if e == "decoded" and t < end})
+    gaps = np.diff([start, *times, end])
+    return f"{len(times)} images decoded during the {end - start:.2f} s drag, the longest without a new one {gaps.max():.2f} s"
+
+
 def background_frame_without_tint(app, tab) -> np.ndarray:
     from .render_view import background_frame
 
@@ -291,6 +299,7 @@ def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
 
     # Camera move: an orbit drag left of the panel.
     page.mouse.move(300, 400)
+    t_drag = time.time()
     page.mouse.down()
     for x in np.linspace(300, 380, 6):
         page.mouse.move(float(x), 400)
@@ -307,6 +316,7 @@ def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
         sent = [t for t, _, w, _ in tab.view.renders if w == tab.view.renders[-1][2]]
         results["move_server"] = (f"last camera update {b.to_epoch(tab.view.last_move) - t_move:.2f} s after the release, "
                                   f"full-resolution frame sent at {b.to_epoch(sent[-1]) - t_move:.2f} s")
+        results["drag"] = _drag_frames(page, t_drag, t_move, b)
     time.sleep(1.0)
 
     # Click on the content's centre: a new object, drawn tinted.
