@@ -3,9 +3,8 @@ project's renderer and sent as the tab's background image with its depth, so tha
 (the gizmo, markers, drone views, the splats of an object being dragged) composite with it by depth.
 
 One thread per tab runs a small state machine like nerfstudio's viewer (``render_state_machine.py``):
-a camera update renders a preview, the ``MOVE_GAUSSIANS`` most important Gaussians at a reduced
-resolution chosen from the measured render rate, so that a frame takes about ``MOVE_FRAME_S``; once the
-camera rests ``STATIC_S`` every Gaussian at the full tab resolution follows; an edit
+a camera update renders at a reduced resolution chosen from the measured render rate, so that a frame
+takes about ``MOVE_FRAME_S``; once the camera rests ``STATIC_S`` the full tab resolution follows; an edit
 re-renders the frame (at full resolution when that is fast, else reduced first), or re-tints the last one
 when the edit moved no Gaussian (a cut, a selection: the frame keeps its index map). A render in progress
 is not interrupted (the numba kernels cannot be): the next one starts from the newest camera.
@@ -40,11 +39,6 @@ MOVE_FRAME_S = 0.08  # while moving, a frame should render in about this long
 MOVE_INTERVAL_S = 0.15  # ... and frames are sent at most this often: a software-WebGL page takes 0.1-0.2 s
 # to decode and draw each (SwiftShader, 1280x800, measured on 2 loaded cores), more would queue up
 MIN_MOVE_SCALE = 0.2  # ... but at no less than this share of the tab's resolution per side
-MOVE_GAUSSIANS = 300_000  # ... and drawing at most this many Gaussians, the most important (opacity x
-# footprint, as the splat view ranks them): a render's cost grows with the Gaussians drawn more than with
-# its pixels (projection, binning, a row's span per tile). At 1M (guitar x11, 1120x700, 2 cores) the 30 %
-# drawn render in 83 ms instead of 179 and differ from the full frame by 0.9/255 on average; at 10 %
-# (47 ms) the headstocks blur
 FULL_FIRST_S = 0.6  # an edit (or the first frame) renders at full resolution at once when that is expected
 # to take this long or less, or when a reduced frame would not take less than 2/3 of it: a software-WebGL
 # page needs 0.3-0.8 s to receive, decode and draw each frame (2 loaded cores), so a reduced frame first
@@ -112,7 +106,6 @@ class Frame:
             the same content at the same camera is re-tinted (:func:`retinted`), not rendered again.
         alpha, z: ``[H, W]`` float32 the render's opacity and camera z (0 where empty): with ``index``,
             what a click on the frame picks (``Session.pick``'s ``drawn``) without a render.
-        preview: only the most important Gaussians were drawn (a moving camera's frame).
     """
 
     rgb: np.ndarray
@@ -123,7 +116,6 @@ class Frame:
     content: Any = None
     alpha: np.ndarray | None = None
     z: np.ndarray | None = None
-    preview: bool = False
 
 
 def tint_seen(plain: np.ndarray, index: np.ndarray, owners: np.ndarray | None, tint_owner: int | None,
@@ -143,18 +135,17 @@ def tint_seen(plain: np.ndarray, index: np.ndarray, owners: np.ndarray | None, t
 
 def background_frame(scene, camera: Camera, *, subset=None, owners: np.ndarray | None = None, tint_owner: int | None = None,
                      tint: tuple[int, int, int] = (255, 170, 0), tint_strength: float = 0.55, token: Any = None,
-                     content: Any = None, preview: bool = False) -> Frame:
+                     content: Any = None) -> Frame:
     """Renders ``scene`` (or its ``subset``) at ``camera`` as a background :class:`Frame`. Pixels whose
     most-weighted Gaussian belongs to ``tint_owner`` (``owners`` ``[N]`` per Gaussian of ``scene``) are
-    blended toward ``tint`` by ``tint_strength``: the selection, tinted exactly where it is seen.
-    ``preview``: ``subset`` is a budget's most important Gaussians (:attr:`Frame.preview`)."""
+    blended toward ``tint`` by ``tint_strength``: the selection, tinted exactly where it is seen."""
     from sago_core.render import render
 
     out = render(scene, camera, subset=subset, want_index=True, background=(1.0, 1.0, 1.0))
     plain = np.clip(out.rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
     depth = np.minimum(np.where(out.alpha >= SOLID_ALPHA, out.depth, FAR_DEPTH), FAR_DEPTH).astype(np.float32)
     rgb = tint_seen(plain, out.index, owners, tint_owner, tint, tint_strength)
-    return Frame(rgb, depth, token, plain, out.index, content, out.alpha, out.depth, preview)
+    return Frame(rgb, depth, token, plain, out.index, content, out.alpha, out.depth)
 
 
 def retinted(frame: Frame, owners: np.ndarray | None, tint_owner: int | None, tint: tuple[int, int, int],
@@ -208,15 +199,12 @@ class ViewRenderer:
 
     Args:
         client: the tab's viser client (its camera is read, its background set).
-        render_fn: ``(camera, reuse, budget) -> Frame`` at the given camera (the newest scene state);
-            ``reuse`` is the last full-resolution frame when it was drawn at this camera with the content
-            ``content_fn`` gives now (re-tint it: :func:`retinted`), else None; ``budget``: draw at most
-            this many Gaussians, the most important (a preview while the camera moves), None: all.
+        render_fn: ``(camera, reuse) -> Frame`` at the given camera (the newest scene state); ``reuse``
+            is the last full-resolution frame when it was drawn at this camera with the content
+            ``content_fn`` gives now (re-tint it: :func:`retinted`), else None.
         camera_fn: ``() -> Camera | None`` the tab's camera at its full resolution (None: not known yet).
         on_sent: ``(frame, full_resolution) -> None`` after a frame was sent.
-        cost: the scene's :class:`RenderCost` of frames drawing every Gaussian, shared by the tabs
-            (default: this tab's own).
-        preview_cost: the same for previews (``budget`` Gaussians; default: this tab's own).
+        cost: the scene's :class:`RenderCost`, shared by the tabs (default: this tab's own).
         key_fn: ``() -> hashable``: what a frame would draw now (the edit state, the selection...); a
             re-render whose key and camera are those of the last full frame is not rendered again
             (default: every ``rerender()`` renders).
@@ -224,13 +212,11 @@ class ViewRenderer:
             with ``Frame.content`` as keys are); None: frames are never re-tinted.
     """
 
-    def __init__(self, client: Any, render_fn: Callable[[Camera, Frame | None, int | None], Frame],
-                 camera_fn: Callable[[], Camera | None], on_sent: Callable[[Frame, bool], None] | None = None,
-                 cost: RenderCost | None = None, preview_cost: RenderCost | None = None,
+    def __init__(self, client: Any, render_fn: Callable[[Camera, Frame | None], Frame], camera_fn: Callable[[], Camera | None],
+                 on_sent: Callable[[Frame, bool], None] | None = None, cost: RenderCost | None = None,
                  key_fn: Callable[[], Any] | None = None, content_fn: Callable[[], Any] | None = None):
         self.client, self.render_fn, self.camera_fn, self.on_sent = client, render_fn, camera_fn, on_sent
         self.cost = cost if cost is not None else RenderCost()
-        self.preview_cost = preview_cost if preview_cost is not None else RenderCost()
         self.key_fn, self.content_fn = key_fn, content_fn
         self._wake, self._stop = threading.Event(), threading.Event()
         self._lock = threading.Lock()
@@ -278,11 +264,10 @@ class ViewRenderer:
             except Exception:  # the tab may be gone
                 pass
 
-    def _scale_for(self, camera: Camera, seconds: float, cost: RenderCost | None = None) -> float:
-        """The largest scale whose render (of ``cost``'s kind, default every Gaussian) is expected to take
-        ``seconds``, or, where the fixed part of a render is most of that, one that costs at most 30 %
-        more than the fixed part."""
-        fixed, per_px = (cost or self.cost).model()
+    def _scale_for(self, camera: Camera, seconds: float) -> float:
+        """The largest scale whose render is expected to take ``seconds``, or, where the fixed part of a
+        render is most of that, one that costs at most 30 % more than the fixed part."""
+        fixed, per_px = self.cost.model()
         budget = max(seconds, 1.3 * fixed) - fixed
         full = camera.width * camera.height
         return float(np.clip(np.sqrt(max(budget, 0.0) / max(per_px * full, 1e-12)), MIN_MOVE_SCALE, 1.0))
@@ -347,12 +332,12 @@ class ViewRenderer:
             camera = self.camera_fn()
             if camera is None:
                 continue
-            budget = None
-            if moving and self.sent and self._cached(camera) is None:  # the tab's first frame: as an edit's
-                moving = self._wait_for_slot()
-                camera = self.camera_fn() or camera
-            if moving and self.sent and self._cached(camera) is None:
-                scale, budget = min(self._scale_for(camera, MOVE_FRAME_S, self.preview_cost), 1.0), MOVE_GAUSSIANS
+            if moving and self._cached(camera) is None:
+                wait = self._last_send + MOVE_INTERVAL_S - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+                    camera = self.camera_fn() or camera
+                scale = min(self._scale_for(camera, MOVE_FRAME_S), 1.0)
             elif edited and not self._sharp and self._cached(camera) is None and self._reusable(camera) is None:
                 scale = self._first_scale(camera)
             else:
@@ -361,38 +346,23 @@ class ViewRenderer:
                 self._dirty = self._edited = False
                 edit = self._edit
             try:
-                self._render_and_send(camera, scale, edit, budget)
+                self._render_and_send(camera, scale, edit)
             except Exception:  # keep serving later frames
                 log.exception("server-side render failed")
                 time.sleep(0.2)
 
-    def _wait_for_slot(self) -> bool:
-        """Waits for the next preview's send slot (``MOVE_INTERVAL_S`` after the last send); returns False
-        as soon as the camera comes to rest instead, so that the full frame goes at once, not after one
-        more preview."""
-        while True:
-            with self._lock:
-                rest = self._moved_at + STATIC_S - time.monotonic()
-            slot = self._last_send + MOVE_INTERVAL_S - time.perf_counter()
-            if rest <= 0:
-                return False
-            if slot <= 0:
-                return True
-            time.sleep(min(slot, rest))
-
-    def _render_and_send(self, camera: Camera, scale: float, edit: int, budget: int | None = None) -> None:
-        full = scale >= 1.0 and budget is None
+    def _render_and_send(self, camera: Camera, scale: float, edit: int) -> None:
+        full = scale >= 1.0
         t0 = time.perf_counter()
         frame = self._cached(camera) if full else None
         if frame is None:
             cam = scaled(camera, scale)
             key = self._key(edit)
             reuse = self._reusable(camera) if full else None
-            frame = self.render_fn(cam, reuse, budget)
+            frame = self.render_fn(cam, reuse)
             seconds = time.perf_counter() - t0
-            full = scale >= 1.0 and not frame.preview  # a scene within the budget was drawn whole
             if reuse is None or frame.index is not reuse.index:  # a re-tint says nothing of render costs
-                (self.preview_cost if frame.preview else self.cost).add(cam.width * cam.height, seconds)
+                self.cost.add(cam.width * cam.height, seconds)
             if full:
                 self._full = (camera, frame, key)
         else:  # the camera is back where the last full frame was drawn (an echo of the camera, a spurious

@@ -37,8 +37,8 @@ from .nodes import TINT, TINT_STRENGTH, NodesMixin
 from .overlays import FADE_AFTER_S, OverlayMixin
 from .panel import STATIC, PanelMixin
 from .prompts import PromptMixin
-from .render_view import MOVE_GAUSSIANS, Frame, RenderCost, ViewRenderer, background_frame, retinted, same_key
-from .splats import display_subset, is_software_renderer
+from .render_view import Frame, RenderCost, ViewRenderer, background_frame, retinted, same_key
+from .splats import is_software_renderer
 from .view import content_bounds, frame_view, view_direction
 
 ECHO_WAIT_S = 1.0  # after framing a new tab's camera, wait this long at most for the page's own camera
@@ -133,8 +133,6 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
         self._tabs: dict[int, _Tab] = {}
         self._bounds: tuple[int, tuple[np.ndarray, np.ndarray]] | None = None
         self._render_cost = RenderCost(session.pool.n)  # the server-rendered views' render times, all tabs
-        self._preview_cost = RenderCost(min(session.pool.n, MOVE_GAUSSIANS))  # ... of their previews
-        self._preview: tuple[GaussianScene, int, np.ndarray] | None = None  # a scene's most important Gaussians
         self._help = (STATIC / "help.md").read_text()
         self._redraw()
         # Session listeners may run under the session lock: only flag here, draw in our own thread.
@@ -185,7 +183,6 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
                     self._clear_chunks(tab)
                 self._reset_chunks(pool)
                 self._render_cost.reset(pool.n)
-                self._preview_cost.reset(min(pool.n, MOVE_GAUSSIANS))
             keep = {o.id for o in state.objects}
             for key in [k for k in self._buffers if k[0] not in keep]:
                 del self._buffers[key]
@@ -248,8 +245,8 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
                 return None
             return self._client_camera(tab.client)
 
-        return ViewRenderer(tab.client, lambda cam, reuse, budget: self._render_tab(tab, cam, reuse, budget), camera,
-                            lambda f, full: self._frame_sent(tab, f, full), cost=self._render_cost, preview_cost=self._preview_cost,
+        return ViewRenderer(tab.client, lambda cam, reuse: self._render_tab(tab, cam, reuse), camera,
+                            lambda f, full: self._frame_sent(tab, f, full), cost=self._render_cost,
                             key_fn=lambda: self._draw_key(tab), content_fn=lambda: self._drawn_content(tab)[1])
 
     def _draw_key(self, tab: _Tab) -> tuple:
@@ -268,35 +265,22 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
         exclude = tab.dragging if tab.dragging is not None and not tab.drag_committed else None
         return view, (view.scene, exclude, None if exclude is None else view.state), exclude
 
-    def _render_tab(self, tab: _Tab, camera: Camera, reuse: Frame | None = None, budget: int | None = None) -> Frame:
+    def _render_tab(self, tab: _Tab, camera: Camera, reuse: Frame | None = None) -> Frame:
         """The tab's background at ``camera``: the scene as drawn (or as held during a re-run), without
         the object being dragged, the selected object tinted where it is seen; ``reuse`` (a frame of
-        the same content at this camera) re-tinted instead of rendered; with ``budget``, a preview of
-        the scene's ``budget`` most important Gaussians."""
+        the same content at this camera) re-tinted instead of rendered."""
         committed = tab.drag_committed
         view, content, exclude = self._drawn_content(tab)
         selected = self.session.client(tab.client.client_id).selected
         if tab.hold is not None and selected is None:
             selected = tab.hold_selected
         subset = None if exclude is None else np.flatnonzero(view.owners != exclude)
-        preview = budget is not None and view.scene.n > budget
-        if preview:
-            top = self._most_important(view.scene, budget)
-            subset = top if exclude is None else top[view.owners[top] != exclude]
         tint = selected if selected is not None and selected in view.poses and selected != exclude else None
         token = (view.state, exclude, committed)
         if reuse is not None and same_key(reuse.content, content):
             return retinted(reuse, view.owners, tint, TINT, TINT_STRENGTH, token)
         return background_frame(view.scene, camera, subset=subset, owners=view.owners, tint_owner=tint, tint=TINT,
-                                tint_strength=TINT_STRENGTH, token=token, content=content, preview=preview)
-
-    def _most_important(self, scene: GaussianScene, budget: int) -> np.ndarray:
-        """``[budget]`` sorted indices of ``scene``'s most important Gaussians (``splats.display_subset``),
-        kept for the last scene asked (every tab's previews draw the same scene)."""
-        kept = self._preview
-        if kept is None or kept[0] is not scene or kept[1] != budget:
-            kept = self._preview = (scene, budget, display_subset(scene, budget))
-        return kept[2]
+                                tint_strength=TINT_STRENGTH, token=token, content=content)
 
     def _set_renderer(self, tab: _Tab, renderer: str) -> None:
         """The tab told its WebGL renderer: a GPU one gets the splat view if the scene fits."""

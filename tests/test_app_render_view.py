@@ -90,7 +90,7 @@ def test_moves_render_reduced_then_full_resolution_at_rest():
     camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=400, height=200, fov_y_deg=50)
     client = FakeClient()
 
-    def render_fn(cam, reuse, budget=None):
+    def render_fn(cam, reuse):
         time.sleep(0.02 * cam.width * cam.height / (400 * 200))  # slower at full resolution
         return Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32))
 
@@ -102,8 +102,8 @@ def test_moves_render_reduced_then_full_resolution_at_rest():
             time.sleep(0.02)
         assert view.sharp and client.scene.sent[-1] == (200, 400)
         n = len(client.scene.sent)
-        view.preview_cost.reset(0)
-        view.preview_cost.add(400 * 200, 1.0)  # a preview at full resolution "takes" 1 s, all of it per pixel: a move renders reduced
+        view.cost.reset(0)
+        view.cost.add(400 * 200, 1.0)  # full resolution "takes" 1 s, all of it per pixel: a move renders reduced
         for k in range(5):
             cams.append(look_at([0.01 * (k + 1), 0, 0], [0, 0, 1], [0, -1, 0], width=400, height=200, fov_y_deg=50))
             view.move()
@@ -119,74 +119,6 @@ def test_moves_render_reduced_then_full_resolution_at_rest():
     assert client.scene.sent[-1] is None  # stopping clears the tab's background
 
 
-def test_a_moving_camera_gets_previews_and_every_gaussian_once_it_rests():
-    """While the camera moves the frames draw the ``MOVE_GAUSSIANS`` most important Gaussians (timed in
-    their own cost model); a preview at full resolution is still not the sharp frame: at rest every
-    Gaussian is rendered."""
-    from app.render_view import MOVE_GAUSSIANS
-
-    camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=400, height=200, fov_y_deg=50)
-    client, calls, cams = FakeClient(), [], [camera]
-
-    def render_fn(cam, reuse, budget=None):
-        calls.append((cam.width, budget))
-        return Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32), preview=budget is not None)
-
-    view = ViewRenderer(client, render_fn, lambda: cams[-1])
-    try:
-        deadline = time.monotonic() + 10
-        while not view.sharp and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert calls and calls[-1] == (400, None)
-        n = len(calls)
-        full_samples = list(view.cost._samples)
-        for k in range(4):
-            cams.append(look_at([0.01 * (k + 1), 0, 0], [0, 0, 1], [0, -1, 0], width=400, height=200, fov_y_deg=50))
-            view.move()
-            time.sleep(0.05)
-        deadline = time.monotonic() + 10
-        while not view.sharp and time.monotonic() < deadline:
-            time.sleep(0.02)
-        later = calls[n:]
-        assert later[-1] == (400, None), later  # at rest: every Gaussian, full resolution
-        previews = [c for c in later[:-1] if c[1] is not None]
-        assert previews and all(b == MOVE_GAUSSIANS for _, b in previews), later
-        assert any(w == 400 for w, _ in previews), later  # cheap renders: previews at full resolution, still followed
-        assert len(view.preview_cost._samples) == len(previews)  # previews are timed apart from full frames
-        assert len(view.cost._samples) == len(full_samples) + len(later) - len(previews)
-    finally:
-        view.stop()
-
-
-def test_a_preview_that_drew_every_gaussian_is_the_sharp_frame():
-    # A scene within the budget: the render function draws it whole (Frame.preview False), so the
-    # moving camera's last frame at full resolution needs no second render at rest.
-    camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=200, height=100, fov_y_deg=50)
-    client, calls, cams = FakeClient(), [], [camera]
-
-    def render_fn(cam, reuse, budget=None):
-        calls.append(budget)
-        return Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32))
-
-    view = ViewRenderer(client, render_fn, lambda: cams[-1])
-    try:
-        deadline = time.monotonic() + 10
-        while not view.sharp and time.monotonic() < deadline:
-            time.sleep(0.02)
-        n = len(calls)
-        for k in range(8):
-            cams.append(look_at([0.01 * (k + 1), 0, 0], [0, 0, 1], [0, -1, 0], width=200, height=100, fov_y_deg=50))
-            view.move()
-            time.sleep(0.05)
-        deadline = time.monotonic() + 10
-        while not view.sharp and time.monotonic() < deadline:
-            time.sleep(0.02)
-        time.sleep(0.3)
-        assert view.sharp and calls[n:] and all(b is not None for b in calls[n:]), calls[n:]  # previews only
-    finally:
-        view.stop()
-
-
 def test_render_cost_fits_a_fixed_part_and_picks_full_resolution_when_reduced_saves_little():
     from app.render_view import RenderCost
 
@@ -199,7 +131,7 @@ def test_render_cost_fits_a_fixed_part_and_picks_full_resolution_when_reduced_sa
     assert 0.35 < a < 0.5 and 0.1 < b * 1280 * 800 < 0.25
     camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=1280, height=800, fov_y_deg=50)
     client = FakeClient()
-    view = ViewRenderer(client, lambda cam, reuse, budget: Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32)),
+    view = ViewRenderer(client, lambda cam, reuse: Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32)),
                         lambda: None, cost=cost)
     try:
         assert view._first_scale(camera) == 1.0  # a reduced frame would take 0.4 s of the full one's 0.6
@@ -216,7 +148,7 @@ def test_a_camera_back_at_the_last_full_frame_is_not_rendered_again():
     client = FakeClient()
     calls = []
 
-    def render_fn(cam, reuse, budget=None):
+    def render_fn(cam, reuse):
         calls.append((cam.width, cam.height))
         return Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32))
 
@@ -245,7 +177,7 @@ def test_an_edit_of_the_same_content_reuses_the_last_full_frame():
     cams, content, calls = [camera], ["pool"], []
     client = FakeClient()
 
-    def render_fn(cam, reuse, budget=None):
+    def render_fn(cam, reuse):
         calls.append(reuse)
         h, w = cam.height, cam.width
         return Frame(np.zeros((h, w, 3), np.uint8), np.ones((h, w), np.float32), None, np.zeros((h, w, 3), np.uint8),
