@@ -138,6 +138,14 @@ def test_a_negative_click_outside_the_object_changes_nothing():
     assert _iou(seg.region_of(again[0]), before) > 0.95
 
 
+def _random_links(rng, max_nodes: int, links_per_node: int):
+    """``(n, src, dst)``: up to ``max_nodes`` nodes and up to ``links_per_node`` links per node between
+    random nodes (duplicates and self-links among them)."""
+    n = int(rng.integers(1, max_nodes))
+    e = int(rng.integers(0, links_per_node * n))
+    return n, rng.integers(0, n, e), rng.integers(0, n, e)
+
+
 def test_reached_over_links_is_the_start_nodes_components():
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -146,9 +154,8 @@ def test_reached_over_links_is_the_start_nodes_components():
 
     rng = np.random.default_rng(6)
     for trial in range(20):
-        n = int(rng.integers(1, 4000))
-        e = int(rng.integers(0, 2 * n))
-        src, dst = rng.integers(0, n, e), rng.integers(0, n, e)
+        n, src, dst = _random_links(rng, 4000, 2)
+        e = len(src)
         start = rng.random(n) < 0.01
         _, comp = connected_components(coo_matrix((np.ones(e, np.int8), (src, dst)), shape=(n, n)), directed=False)
         assert np.array_equal(_reached(n, src, dst, start), np.isin(comp, comp[start])), trial
@@ -161,9 +168,7 @@ def test_symmetric_adjacency_is_scipys_csr():
 
     rng = np.random.default_rng(8)
     for trial in range(24):
-        n = int(rng.integers(1, 3000))
-        e = int(rng.integers(0, 4 * n))
-        src, dst = rng.integers(0, n, e), rng.integers(0, n, e)
+        n, src, dst = _random_links(rng, 3000, 4)
         if trial % 2:  # each link once, none to itself: the compiled path
             keep = src < dst
             key = src[keep] * n + dst[keep]
