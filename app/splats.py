@@ -80,12 +80,18 @@ def splat_buffers(scene: GaussianScene, origin: np.ndarray | None = None) -> Spl
     )
 
 
+def _log_footprint(scene: GaussianScene) -> np.ndarray:
+    """``[N]`` log of the product of each Gaussian's two largest standard deviations: the sum of its log
+    scales less the smallest (no sort: 3x faster at 3M)."""
+    ls = scene.log_scales
+    a, b, c = ls[:, 0], ls[:, 1], ls[:, 2]
+    return a + b + c - np.minimum(np.minimum(a, b), c)
+
+
 def importance(scene: GaussianScene) -> np.ndarray:
     """``[N]`` how much each Gaussian is worth drawing: log(opacity x footprint), the footprint being the
     product of the two largest standard deviations (what :func:`display_subset` ranks by)."""
-    ls = scene.log_scales
-    a, b, c = ls[:, 0], ls[:, 1], ls[:, 2]
-    return np.log(np.maximum(scene.opacities, 1e-12)) + (a + b + c - np.minimum(np.minimum(a, b), c))  # no sort: 3x faster
+    return np.log(np.maximum(scene.opacities, 1e-12)) + _log_footprint(scene)
 
 
 def importance_threshold(values: np.ndarray, budget: int) -> float:
@@ -157,8 +163,7 @@ def few_fragments_score(scene: GaussianScene) -> np.ndarray:
     """``[N]`` how much each Gaussian is worth drawing when every fragment costs (software WebGL):
     log(opacity x sqrt(footprint)), between :func:`importance` (coverage per Gaussian, which favours
     large faint splats) and opacity (coverage per fragment)."""
-    ls = np.sort(scene.log_scales, axis=1)
-    return np.log(np.maximum(scene.opacities, 1e-12)) + 0.5 * (ls[:, 1] + ls[:, 2])
+    return np.log(np.maximum(scene.opacities, 1e-12)) + 0.5 * _log_footprint(scene)
 
 
 SOFTWARE_RENDERERS = ("swiftshader", "llvmpipe", "softpipe", "software")  # as viser's own check
