@@ -98,6 +98,24 @@ class EditState:
         return dataclasses.replace(self, objects=tuple(o for o in self.objects if o.id != object_id))
 
 
+@dataclass(frozen=True, eq=False)
+class History:
+    """Everything a project keeps of a session (``Session.snapshot`` / ``Session.restore``).
+
+    Attributes:
+        pool: the session's pool: the scene's ``base`` Gaussians first, then the ones baked by edits.
+        base: how many of the pool's first rows are the scene file's Gaussians.
+        state: the current state.
+        undo: ``(label, state)`` oldest first; ``redo``: the next redo last.
+    """
+
+    pool: GaussianScene
+    base: int
+    state: EditState
+    undo: tuple[tuple[str, EditState], ...] = ()
+    redo: tuple[tuple[str, EditState], ...] = ()
+
+
 @dataclass(frozen=True)
 class SegmentSettings:
     """Per-client options of the segmentation panel.
@@ -344,7 +362,7 @@ class Session:
     def _reset(self, scene: GaussianScene, version: int, up: np.ndarray | None) -> None:
         """The one place a scene is (re)loaded: fresh pool, state and history, then the planner's
         per-scene preparation in the background."""
-        self._pool, self.up = scene, up
+        self._pool, self.up, self._base = scene, up, scene.n
         self._state = EditState(background=np.arange(scene.n, dtype=np.int64), scene_version=version)
         self._undo: list[tuple[str, EditState]] = []
         self._redo: list[tuple[str, EditState]] = []
@@ -367,6 +385,34 @@ class Session:
         """Labels of the undo stack (oldest first) and of the redo stack (next redo last)."""
         with self._lock:
             return [label for label, _ in self._undo], [label for label, _ in self._redo]
+
+    def snapshot(self) -> History:
+        """The pool, the state and the undo/redo stacks at one instant (what a project saves)."""
+        with self._lock:
+            return History(self._pool, self._base, self._state, tuple(self._undo), tuple(self._redo))
+
+    def restore(self, history: History, up: np.ndarray | None = None) -> None:
+        """Replaces the scene, the state and the history with ``history`` (an opened project): as a
+        ``load``, every job is cancelled and every tab redraws."""
+        if history.pool.n == 0:
+            raise EditError("the project's scene has no Gaussians")
+        with self._lock:  # one change, one notification: a listener never sees the fresh state between
+            for client in self._clients.values():
+                if client.job is not None:
+                    client.job.cancel.set()
+                client.selected = None
+            version = self._state.scene_version + 1
+            self._reset(history.pool, version=version, up=self.up if up is None else up)
+
+            def stamped(state: EditState) -> EditState:
+                return dataclasses.replace(state, scene_version=version)
+
+            self._base = history.base
+            self._state = stamped(history.state)
+            self._undo = [(label, stamped(s)) for label, s in history.undo]
+            self._redo = [(label, stamped(s)) for label, s in history.redo]
+            self._view_cache = None
+        self._notify()
 
     def subscribe(self, listener: Callable[[EditState], None]) -> None:
         """``listener(state)`` after every change, in the thread that made it. It may run under the
@@ -712,6 +758,13 @@ class Session:
             except Exception:
                 log.exception("on_done of job %d failed", job.id)
             job.done.set()
+
+    def commit_cut(self, view: SceneView, selected: np.ndarray, camera: Camera, prompt: Prompt) -> int:
+        """A segmentation of ``view.scene`` (a ``view()`` of this session) made outside it (``sago segment
+        --project``): ``selected`` ``[M]`` positions into that scene become a new object, committed as a
+        finished job's would be. Returns its id."""
+        job = SegmentJob(0, -1, camera, prompt, SegmentSettings(), None, None)
+        return self._commit_segmentation(job, view, np.asarray(selected, dtype=np.int64))
 
     def _commit_segmentation(self, job: SegmentJob, view: SceneView, selected: np.ndarray) -> int:
         """Turns selected positions of ``view.scene`` into an object (or refines the target) against the

@@ -2,12 +2,15 @@
 
     sago segment SCENE --camera CAM.json (--click U,V [--click U,V ...] | --box X0,Y0,X1,Y1 | --text PHRASE)
         [--negative U,V ...] [--segmenter builtin|sam2|sam|efficientsam] [--models DIR]
-        [--expand 3] [--mff center|splat] [--up X,Y,Z] [--repeat N] --out OBJECT.ply [--report REPORT.json]
+        [--expand 3] [--mff center|splat] [--up X,Y,Z] [--repeat N] (--out OBJECT.ply | --project P [--name NAME])
+        [--report REPORT.json]
 
 Pixels follow the camera convention (continuous, (0, 0) the top-left corner of the image). ``--repeat N``
 runs the same prompt N times in one process, on the same scene object with the same segmenter instance,
 so runs after the first reuse any per-scene preparation; each run's wall time is printed and reported
-(``repeat_ms``), the first one including that preparation.
+(``repeat_ms``), the first one including that preparation. ``--project P`` adds the cut as an object of
+the project P (made when absent, see ``sago project``): the prompt cuts the project's scene as edited,
+as a click in the app would.
 """
 
 from __future__ import annotations
@@ -50,7 +53,9 @@ def register(sub) -> None:
     p.add_argument("--expand", type=int, default=3, help="mask expansion e in pixels (default 3)")
     p.add_argument("--mff", default="center", choices=("center", "splat"))
     p.add_argument("--up", metavar="X,Y,Z", help="world up axis (default: estimated)")
-    p.add_argument("--out", required=True, help="output scene with the selected Gaussians (format from the extension)")
+    p.add_argument("--out", help="output scene with the selected Gaussians (format from the extension)")
+    p.add_argument("--project", metavar="P", help="add the cut object to the project P (a NAME.sago folder, made when absent)")
+    p.add_argument("--name", help="with --project: the new object's name (default: object N)")
     p.add_argument("--report", help="also write a JSON report here (selected indices, steps, timings)")
     p.add_argument("--repeat", type=int, default=1, metavar="N",
                    help="run the same prompt N times (same scene and segmenter: later runs reuse per-scene preparation)")
@@ -81,6 +86,10 @@ def run(args) -> int:
         raise SagoError(f"--expand: must be >= 0, got {args.expand}")
     if args.repeat < 1:
         raise SagoError(f"--repeat: must be >= 1, got {args.repeat}")
+    if args.out is None and args.project is None:
+        raise SagoError("segment: needs --out OBJECT.ply or --project P (or both)")
+    if args.name is not None and args.project is None:
+        raise SagoError("--name: only with --project")
     if (args.segmenter != "builtin" or args.text) and not args.models:
         raise SagoError(f"--{'text' if args.text else 'segmenter ' + args.segmenter} needs --models DIR")
     camera = Camera.load(args.camera)
@@ -89,7 +98,14 @@ def run(args) -> int:
         raise SagoError("--up: must not be the zero vector")
     clicks = [parse_numbers(c, 2, "--click") for c in args.click or []]
     negs = [parse_numbers(c, 2, "--negative") for c in args.negative]
-    scene = load_scene(args.scene)
+    if args.project:  # the project's scene as edited (the file itself when nothing was moved or deleted)
+        from .project_cmds import open_for_cut
+
+        session, writer = open_for_cut(args.project, args.scene)
+        view = session.view()
+        scene = view.scene
+    else:
+        scene = load_scene(args.scene)
     check_memory(scene.n, str(args.scene))  # before the scene graph, the part that needs the most
     box = parse_numbers(args.box, 4, "--box") if args.box else None
     if args.text:
@@ -107,7 +123,8 @@ def run(args) -> int:
     if len(result.selected) == 0:
         raise SagoError("segment: no Gaussian was selected; try another prompt")
     selected_file = scene.indices[result.selected]
-    save_scene(scene.subset(result.selected), args.out)
+    if args.out:
+        save_scene(scene.subset(result.selected), args.out)
     report = {
         "scene": str(args.scene),
         "selected_indices": [int(i) for i in selected_file],
@@ -134,9 +151,18 @@ def run(args) -> int:
         try:
             atomic_write_bytes(args.report, (json.dumps(report, indent=1) + "\n").encode())
         except OSError as e:
-            Path(args.out).unlink(missing_ok=True)  # no result without the report asked for
+            if args.out:
+                Path(args.out).unlink(missing_ok=True)  # no result without the report asked for
             raise SagoError(f"{args.report}: cannot write ({e.strerror or e})") from None
-    print(f"selected {len(result.selected)} of {result.n_input} Gaussians in {result.timings_ms['total']:.0f} ms -> {args.out}")
+    if args.project:  # last: nothing is added when anything before failed
+        from .project_cmds import save_cut
+
+        oid = session.commit_cut(view, result.selected, camera, prompt)
+        if args.name:
+            session.rename(oid, args.name)
+        folder = save_cut(session, writer, args.project, args.scene)
+        print(f"{session.state.object(oid).name}: added to {folder}")
+    print(f"selected {len(result.selected)} of {result.n_input} Gaussians in {result.timings_ms['total']:.0f} ms -> {args.out or args.project}")
     if args.repeat > 1:
         print("repeat_ms: " + ", ".join(f"{t:.0f}" for t in repeat_ms))
     return 0
