@@ -524,11 +524,13 @@ def _inner_links(graph: SceneGraph, ids: np.ndarray, obj: np.ndarray, loc: np.nd
 
 @dataclass(frozen=True)
 class Support:
-    """A support face below an object: the plane ``normal . x = level`` (normal pointing up); the object
-    is what lies above it."""
+    """A support below an object: the plane ``normal . x = level`` (normal pointing up), the top of its
+    layer; the object is what lies above it. ``depth``: how far the layer reaches below ``level`` (a
+    pedestal's face: a few splat spacings; a lawn: its grass, in which the object's foot stands)."""
 
     normal: np.ndarray
     level: float
+    depth: float = 0.0
 
 
 def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: float = 60.0) -> np.ndarray:
@@ -584,7 +586,7 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
         found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.5)
     if found is None:
         return None
-    face, reach = found
+    face, reach, layered = found
     # The face is fitted where the object stands on it: within twice the object's own reach around the
     # seeds' vertical (a lawn or a floor curves away from there).
     radius = 2.0 * reach + 2 * cell
@@ -600,7 +602,32 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     # The face's splat centres scatter about its surface; what rests on it starts above the scatter.
     mid = float(np.median(offsets))
     sigma = 1.4826 * float(np.median(np.abs(offsets - mid)))
+    if layered:
+        # A layer (grass, gravel) is thicker than the slab it was found in: its spread is measured
+        # around the object, where the ground shows, widening from the slab's until it holds.
+        hd = _horizontal_distance(graph.points[ids], axis, direction)
+        ring = graph.points[ids[(hd > reach + cell) & (hd <= radius)]].astype(np.float64) @ direction
+        mid, sigma = layer_spread(ring, mid, max(sigma, 0.5 * cell))
+        # An object stands in a layer, its foot among the grass: that depth is searched for it.
+        return Support(direction, mid + 2.0 * sigma, 4.0 * sigma)
     return Support(direction, mid + 2.0 * sigma)
+
+
+def layer_spread(offsets: np.ndarray, mid: float, sigma: float, iterations: int = 20) -> tuple[float, float]:
+    """``(median, robust sigma)`` of the ``offsets`` ``[M]`` of a layer's splats along up, from a first
+    guess: each step takes those within 3 sigma of the median (a layer's bulk, not what stands on it
+    or the floaters far under it), until the window holds."""
+    for _ in range(iterations):
+        win = offsets[np.abs(offsets - mid) <= 3.0 * sigma]
+        if len(win) < 16:
+            break
+        new_mid = float(np.median(win))
+        new_sigma = max(1.4826 * float(np.median(np.abs(win - new_mid))), 1e-12)
+        done = abs(new_sigma - sigma) <= 0.01 * sigma and abs(new_mid - mid) <= 0.01 * sigma
+        mid, sigma = new_mid, new_sigma
+        if done:
+            break
+    return mid, sigma
 
 
 def _sweep_kernel():
@@ -722,6 +749,7 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     if face_at is None:
         return None
     # A ledge just above a larger face is a plinth standing on it: the larger face is the support.
+    first = face_at
     above = float(np.median(cells[:face_at]))
     height = float((p @ up).max()) - (seed_h - face_at * cell)
     for k in range(face_at + 1, min(n_slabs, face_at + 1 + int(cfg.plinth_ratio * height / cell))):
@@ -730,11 +758,12 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     near = np.abs(sl - face_at) <= 1
     face = order[facing_up & near]
     # Ground under grass has few flat splats facing up: fit its plane to all its splats then.
-    if len(face) < max(3, cfg.face_up_share * cells[face_at]):
+    layered = len(face) < max(3, cfg.face_up_share * cells[face_at])
+    if layered:
         face = order[near & (sl == face_at)]
     # The object's reach: how far its cross-sections above the face spread from the seeds' vertical.
-    reach = float(_horizontal_distance(graph.points[order[sl < face_at]], axis, up).max(initial=cell))
-    return face, reach
+    reach = float(_horizontal_distance(graph.points[order[sl < first]], axis, up).max(initial=cell))
+    return face, reach, layered
 
 
 def _horizontal_distance(points: np.ndarray, axis_point: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -763,8 +792,8 @@ def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, Support | None]:
     """``[G]`` bool: the part of ``region`` (``[G]`` bool) above the support face below the ``seeds``
-    (node ids, see ``find_support``) that stays connected to them, with the support; ``region`` itself
-    and None when no face is found."""
+    (node ids, see ``find_support``) that stays connected to them, with its foot in the support's layer
+    (``foot_in_layer``), and the support; ``region`` itself and None when no face is found."""
     check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
     # Cells resolve both the object and what it stands on: the finer of the median spacing around the
@@ -776,10 +805,65 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     sup = find_support(graph, region, seeds, up, cell)
     if sup is None:
         return region, None
-    above = np.zeros_like(region)
-    above[ids] = graph.points[ids].astype(np.float64) @ sup.normal > sup.level
-    cut = grow(graph, seeds, above)
-    return (cut, sup) if cut.any() else (region, None)
+    height = np.full(graph.n_nodes, -np.inf)
+    height[ids] = graph.points[ids].astype(np.float64) @ sup.normal - sup.level
+    cut = grow(graph, seeds, height > 0)
+    if not cut.any():
+        return region, None
+    return cut | foot_in_layer(graph, cut, region, height, sup, cell), sup
+
+
+def foot_in_layer(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height: np.ndarray, sup: Support,
+                  cell: float, color_sigma: float = 0.2) -> np.ndarray:
+    """``[G]`` bool: the nodes of the support's layer (``height`` ``[G]`` above ``sup.level`` in
+    ``(-sup.depth, 0]``) under the object ``obj`` (``[G]`` bool, above the layer) that belong to it: an
+    object standing in grass or gravel has its foot inside the layer. Each layer node in the object's
+    shadow (its cells of side ``cell`` seen from above) goes to the object or to the ground by a random
+    walk (``cut.random_walk``, links conducting by colour likeness at ``color_sigma``, as the cut's) between
+    the object above and the ground around and below it: what spreads beyond the shadow is ground."""
+    from .cut import CutConfig, link_weights, random_walk
+
+    out = np.zeros_like(obj)
+    layer = region & (height <= 0) & (height > -sup.depth)
+    if sup.depth <= 0 or not layer.any():
+        return out
+    a = np.cross(sup.normal, [1.0, 0.0, 0.0])
+    if np.linalg.norm(a) < 0.1:
+        a = np.cross(sup.normal, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(sup.normal, a)
+
+    def cell_keys(nodes: np.ndarray, du: int = 0, dv: int = 0) -> np.ndarray:
+        q = graph.points[nodes].astype(np.float64)
+        u = np.floor(q @ a / cell).astype(np.int64) + du
+        v = np.floor(q @ b / cell).astype(np.int64) + dv
+        return u * (1 << 31) + v
+
+    shadow = np.unique(cell_keys(np.flatnonzero(obj)))
+    below = np.flatnonzero(region & ~obj & (height <= 0))
+    in_shadow = np.isin(cell_keys(below), shadow)
+    beside = np.zeros(len(below), dtype=bool)  # the ring of cells around the shadow: the ground there
+    for du in (-1, 0, 1):
+        for dv in (-1, 0, 1):
+            beside |= np.isin(cell_keys(below, du, dv), shadow)
+    free = below[in_shadow & layer[below]]
+    if not len(free):
+        return out
+    foot = np.zeros(graph.n_nodes, dtype=bool)
+    foot[free] = True
+    # The object's nodes that link into the layer under it pull for it; the ground around pulls back.
+    rows = np.concatenate([np.arange(graph.indptr[f], graph.indptr[f + 1]) for f in free])
+    nbr = graph.indices[rows]
+    mask = np.zeros(graph.n_nodes, dtype=bool)
+    mask[free] = mask[below[beside]] = mask[nbr[obj[nbr]]] = True
+    nodes = np.flatnonzero(mask)
+    loc = np.full(graph.n_nodes, -1, np.int64)
+    loc[nodes] = np.arange(len(nodes))
+    src, dst = _inner_links(graph, nodes, mask, loc)
+    weight = link_weights(graph.colors[nodes], np.zeros(len(src)), src, dst, CutConfig(color_sigma=color_sigma))
+    p = random_walk(len(nodes), src, dst, weight, obj[nodes], ~obj[nodes] & ~foot[nodes])
+    out[nodes[(p > 0.5) & foot[nodes]]] = True
+    return out
 
 
 @dataclass(eq=False)
