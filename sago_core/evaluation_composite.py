@@ -29,7 +29,7 @@ import functools
 import math
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -411,7 +411,9 @@ class Composite:
     """One built arrangement. ``parts[0]`` names the support, ``parts[k]`` object ``k``; ``labels`` [N]
     int16 is each Gaussian's part, ``file_index`` [N] its row in that part's source file; ``poses[k-1]``
     moved object ``k`` from its capture; ``touching`` lists (k, l, gap / smaller size) for the objects
-    in contact and how (``"beside"``, ``"on"``, ``"leans on"``)."""
+    in contact and how (``"beside"``, ``"on"``, ``"leans on"``, ``"against"``; ``"apart from"``: a
+    near neighbour not touching). ``kind`` is the arrangement's kind (:data:`KINDS`); on generated ground
+    ``layer`` is the ground and ``h`` the unit its statistics are in."""
 
     name: str
     scene: GaussianScene
@@ -423,6 +425,9 @@ class Composite:
     support: Support
     touching: list[tuple[int, int, float, str]] = field(default_factory=list)
     build_s: float = 0.0
+    kind: str = "pedestal"
+    layer: object = None          # the generated ground (scene.ground.GroundLayer), when there is one
+    h: float = math.nan           # the small-object height the ground is measured in (world units)
 
     @property
     def objects(self) -> list[str]:
@@ -608,13 +613,429 @@ def build_composites(n: int = len(ARRANGEMENTS), seed: int = 0, lib: Library | N
     their number), yaws and sizes drawn from ``seed``."""
     lib = lib or load_library()
     rng = np.random.default_rng(seed)
+    return [build_composite(spec, rng, lib) for spec in _pedestal_specs(n)]
+
+
+def _pedestal_specs(n: int) -> list[ArrangementSpec]:
+    """:data:`ARRANGEMENTS` in order, repeated (named ``#2`` ...) past their number up to ``n``."""
     out = []
     for i in range(n):
         spec = ARRANGEMENTS[i % len(ARRANGEMENTS)]
         if i >= len(ARRANGEMENTS):
             spec = ArrangementSpec(f"{spec.name} #{i // len(ARRANGEMENTS) + 1}", spec.support, spec.objects, spec.layout, spec.keep_statue)
-        out.append(build_composite(spec, rng, lib))
+        out.append(spec)
     return out
+
+
+# -- objects on ground: paving, natural ground, plants, thin planar, small on large -----------------------------------
+
+KINDS = ("pedestal", "paving", "natural ground", "plants", "thin planar", "small on large")
+GROUND_H = 1.0            # world length of h on generated ground (the scenes are built at this scale)
+PAVING_H = 0.25           # h on the seal capture's plaza: its objects 0.33-0.5 units tall, the slab 0.43
+OBJECT_HEIGHT = (1.3, 2.0)  # a dev object's height on the ground, in h: a little taller than a plant clump
+GROUND_SIDE = (10.0, 16.0)  # generated ground's side, in h: 5+ object sizes, wider for long rows
+GROUND_PER_H2 = 2400.0    # generated Gaussians per h^2 (150-300k a scene; the lawn has 16,000: see ground.py)
+GROUND_N = (150_000, 300_000)
+APART = 0.3               # gap of an "apart" layout, as a share of the smaller object's size
+SMALL_ON_LARGE = (0.2, 0.3)  # a small object's size on a pedestal, as a share of the statue's size
+STATUE_ON_GROUND = (2.6, 3.2)  # a statue on its pedestal standing on the ground: its height in h
+
+
+@dataclass(frozen=True)
+class GroundSpec:
+    """One arrangement on the ground. ``ground``: ``"paving"`` (the seal capture's real plaza floor,
+    its pedestal and slab kept as background), a generated material of ``scene.ground.MATERIALS``, or
+    ``"pedestal:<statue>"`` (that statue's pedestal with its statue kept as object 1). ``objects``: dev
+    objects, ``"plant"`` (a generated clump), ``"sign"`` (a board on two posts), ``"sign+plant"`` (a
+    sign with a clump between its posts: two objects), ``"<statue> on its pedestal"`` (the whole statue
+    capture: its pedestal and its statue, two objects). ``layout``: ``"row"`` side by side, each
+    touching the one before; ``"apart"`` the same APART sizes apart; ``"against"`` (small on large)
+    each small object on the pedestal's top against the statue's base."""
+
+    name: str
+    kind: str
+    ground: str
+    objects: tuple[str, ...]
+    layout: str = "row"
+
+
+def _g(name, kind, ground, objects, layout="row") -> GroundSpec:
+    return GroundSpec(name, kind, ground, tuple(objects), layout)
+
+
+GROUND_ARRANGEMENTS: tuple[GroundSpec, ...] = (
+    # real paving around the seal's pedestal
+    _g("seal on the paving", "paving", "paving", ["seal"]),
+    _g("bust on the paving", "paving", "paving", ["massa"]),
+    _g("kneeling angel on the paving", "paving", "paving", ["angel_kneeling"]),
+    _g("narcissus on the paving", "paving", "paving", ["narcissus"]),
+    _g("biker on the paving", "paving", "paving", ["biker"]),
+    _g("two seals on the paving", "paving", "paving", ["seal", "seal"]),
+    _g("seal and bust on the paving", "paving", "paving", ["seal", "massa"]),
+    _g("three statues on the paving", "paving", "paving", ["massa", "angel_candlestick", "narcissus"]),
+    _g("two kneeling angels on the paving", "paving", "paving", ["angel_kneeling", "angel_kneeling"]),
+    _g("biker and seal on the paving", "paving", "paving", ["biker", "seal"]),
+    _g("guitar and bust on the paving", "paving", "paving", ["guitar", "massa"]),
+    _g("seal and angel apart on the paving", "paving", "paving", ["seal", "angel_candlestick"], "apart"),
+    # generated natural ground
+    _g("seal on grass", "natural ground", "grass", ["seal"]),
+    _g("bust on grass", "natural ground", "grass", ["massa"]),
+    _g("candlestick angel on grass", "natural ground", "grass", ["angel_candlestick"]),
+    _g("biker on grass", "natural ground", "grass", ["biker"]),
+    _g("three statues in a row on grass", "natural ground", "grass", ["narcissus", "massa", "angel_kneeling"]),
+    _g("two seals on grass", "natural ground", "grass", ["seal", "seal"]),
+    _g("guitar and biker on grass", "natural ground", "grass", ["guitar", "biker"]),
+    _g("bust on gravel", "natural ground", "gravel", ["massa"]),
+    _g("two angels on gravel", "natural ground", "gravel", ["angel_kneeling", "angel_candlestick"]),
+    _g("seal on gravel", "natural ground", "gravel", ["seal"]),
+    _g("narcissus on soil", "natural ground", "soil", ["narcissus"]),
+    _g("seal and bust on soil", "natural ground", "soil", ["seal", "massa"]),
+    _g("seal on a rug", "natural ground", "rug", ["seal"]),
+    _g("two busts on a rug", "natural ground", "rug", ["massa", "massa"]),
+    _g("guitar on a rug", "natural ground", "rug", ["guitar"]),
+    # plants
+    _g("a clump on grass", "plants", "grass", ["plant"]),
+    _g("a clump beside a seal", "plants", "grass", ["seal", "plant"]),
+    _g("a clump between two busts", "plants", "grass", ["massa", "plant", "massa"]),
+    _g("a clump beside an angel on soil", "plants", "soil", ["angel_kneeling", "plant"]),
+    _g("a clump apart from the biker", "plants", "grass", ["biker", "plant"], "apart"),
+    _g("two clumps", "plants", "grass", ["plant", "plant"]),
+    _g("a clump between seal and narcissus on gravel", "plants", "gravel", ["seal", "plant", "narcissus"]),
+    # thin planar: signs on two posts
+    _g("a sign on grass", "thin planar", "grass", ["sign"]),
+    _g("a sign with a clump on grass", "thin planar", "grass", ["sign+plant"]),
+    _g("a sign with a clump on soil", "thin planar", "soil", ["sign+plant"]),
+    _g("a sign beside a bust on grass", "thin planar", "grass", ["sign", "massa"]),
+    _g("a sign on gravel", "thin planar", "gravel", ["sign"]),
+    # small on large
+    _g("seal against narcissus", "small on large", "pedestal:narcissus", ["seal"], "against"),
+    _g("bust against the kneeling angel", "small on large", "pedestal:angel_kneeling", ["massa"], "against"),
+    _g("seal against the bust", "small on large", "pedestal:massa", ["seal"], "against"),
+    _g("seal against the candlestick angel", "small on large", "pedestal:angel_candlestick", ["seal"], "against"),
+    _g("kneeling angel against narcissus", "small on large", "pedestal:narcissus", ["angel_kneeling"], "against"),
+    _g("narcissus on its pedestal on grass", "small on large", "grass", ["narcissus on its pedestal"]),
+    _g("kneeling angel on its pedestal on paving", "small on large", "paving", ["angel_kneeling on its pedestal"]),
+    _g("seal against the bust on its pedestal on grass", "small on large", "grass", ["massa on its pedestal", "seal"], "against"),
+)
+
+
+@dataclass(eq=False)
+class _Ground:
+    """Where objects of a ground arrangement stand: the support (label 0), the world length of h, the
+    world y of the median surface and of the layer's top at xz [M, 2], the share range of an object's height set into it and the
+    deepest an object's bottom may go below the top (the layer's bottom), the site and row direction."""
+
+    support: Support
+    h: float
+    surface: Callable[[np.ndarray], np.ndarray]
+    top: Callable[[np.ndarray], np.ndarray]
+    bury: tuple[float, float]
+    max_depth: float
+    site: np.ndarray
+    u: np.ndarray
+    layer: object = None     # the GroundLayer of a generated ground
+
+
+def _generated_source(name: str, scene: GaussianScene) -> SourceObject:
+    """A generated part as a source object, anchored at its origin (where it meets the ground)."""
+    solid = scene.opacities >= SOLID_OPACITY
+    lo, hi = _solid_box(scene.means[solid].astype(np.float64))
+    return SourceObject(name, scene, solid, np.zeros(3), float(np.linalg.norm(hi - lo)), Path(f"generated/{name}"))
+
+
+def _height(obj: SourceObject) -> float:
+    y = obj.scene.means[obj.solid, 1].astype(np.float64)
+    return float(np.percentile(y, 99) - np.percentile(y, 1))
+
+
+@functools.lru_cache(maxsize=2)
+def _paving_floor(lib_id: int, lib: Library) -> tuple:
+    """The seal capture's plaza floor: (kd-tree of the floor's solid centres' xz, their y, the xz of
+    what stands above it (the pedestal), the floor's centre [2] and radius). The floor is the densest
+    thin layer of the capture minus the seal below the slab; the pedestal what rises above it."""
+    from scipy.spatial import cKDTree
+
+    cap, ref = lib.captures["seal"], lib.references["seal"]
+    rest = np.ones(cap.n, dtype=bool)
+    rest[ref] = False
+    pts = cap.means[rest & (cap.opacities >= SOLID_OPACITY)].astype(np.float64)
+    slab = lib.supports["seal"]
+    below = pts[pts[:, 1] > slab.top_y + 0.1 * lib.objects["seal"].size]
+    hist, edges = np.histogram(below[:, 1], bins=100)
+    floor_y = float((edges[np.argmax(hist)] + edges[np.argmax(hist) + 1]) / 2)
+    thick = 0.05 * lib.objects["seal"].size          # the floor layer's half thickness: 0.07 units
+    floor = below[np.abs(below[:, 1] - floor_y) < thick]
+    above = pts[(pts[:, 1] < floor_y - thick) & (pts[:, 1] > slab.top_y - 0.05)]
+    centre = np.median(floor[:, [0, 2]], axis=0)
+    radius = float(np.percentile(np.linalg.norm(floor[:, [0, 2]] - centre, axis=1), 90))
+    return cKDTree(floor[:, [0, 2]]), floor[:, 1], above[:, [0, 2]], centre, radius
+
+
+def _paving_ground(lib: Library, rng: np.random.Generator, need: float) -> _Ground:
+    """The seal capture (the seal removed) as ground: a site on its floor at least ``need`` from the
+    pedestal and the floor's rim where possible (the most room, among the best tenth at random), the
+    row along the pedestal's tangent there; the floor's top is the local median height of its centres."""
+    from scipy.spatial import cKDTree
+
+    tree, ys, above, centre, radius = _paving_floor(id(lib), lib)
+    g = np.stack(np.meshgrid(np.linspace(-radius, radius, 41), np.linspace(-radius, radius, 41)), -1).reshape(-1, 2) + centre
+    rim = radius - np.linalg.norm(g - centre, axis=1)
+    ped = cKDTree(above).query(g, k=1)[0]
+    room = np.minimum(rim, ped)
+    best = np.flatnonzero(room >= np.percentile(room, 97))
+    site2 = g[int(rng.choice(best))]
+    away = site2 - np.median(above, axis=0)
+    away /= np.linalg.norm(away)
+
+    def top(xz: np.ndarray) -> np.ndarray:
+        nb = tree.query_ball_point(np.asarray(xz, dtype=np.float64), r=0.4 * PAVING_H)
+        return np.array([float(np.median(ys[i])) if len(i) else float(np.median(ys)) for i in nb])
+
+    y0 = float(top(site2[None])[0])
+    u = np.array([-away[1], 0.0, away[0]])            # along the ring around the pedestal
+    slab = lib.supports["seal"]
+    support = Support("seal capture's paving (with its pedestal, the seal removed)", slab.scene, y0,
+                      np.array([site2[0], y0, site2[1]]), np.array([u, [away[0], 0.0, away[1]]]),
+                      np.array([need, need]))
+    return _Ground(support, PAVING_H, top, top, (0.0, 0.0), 0.0, support.center, u)
+
+
+def _generated_ground(material: str, side: float, rng: np.random.Generator) -> _Ground:
+    from .scene.ground import make_ground
+
+    n = int(np.clip(GROUND_PER_H2 * side**2, *GROUND_N))
+    layer = make_ground(material, side, n, rng, h=GROUND_H)
+    mat = layer.material
+
+    def top(xz: np.ndarray) -> np.ndarray:
+        return layer.surface(xz) - mat.p95 * GROUND_H
+
+    u = yaw_rotation(float(rng.uniform(0, 360))) @ np.array([1.0, 0.0, 0.0])
+    support = Support(f"{material} ground", layer.scene, 0.0, np.zeros(3), np.array([u, np.cross(UP, u)]),
+                      np.array([side / 2, side / 2]))
+    return _Ground(support, GROUND_H, layer.surface, top, mat.bury, (mat.p95 - mat.p5) * GROUND_H, np.zeros(3), u, layer)
+
+
+def _ground_parts(spec: GroundSpec, lib: Library, rng: np.random.Generator, h: float) -> list[list[_Placed]]:
+    """The spec's objects as groups of placed parts (posed about the origin, yawed, scaled; each group
+    moves as one: a sign and its clump, a pedestal and its statue), positions still to set."""
+    from .scene.ground import make_plant, make_sign
+
+    groups = []
+    for name in spec.objects:
+        yaw = yaw_rotation(float(rng.uniform(0, 360)))
+        if name == "plant":
+            src = _generated_source("plant", make_plant(rng, h * float(rng.uniform(0.9, 1.1))))
+            groups.append([_Placed(src, yaw, 1.0, np.zeros(3), "generated")])
+        elif name in ("sign", "sign+plant"):
+            sign, gap = make_sign(rng, h)
+            group = [_Placed(_generated_source("sign", sign), yaw, 1.0, np.zeros(3), "generated")]
+            if name == "sign+plant":
+                # under the board, between the posts (their gap fits a clump 0.5 h wide), a little in front
+                clump = _generated_source("plant", make_plant(rng, 0.85 * h))
+                group.append(_Placed(clump, yaw, 1.0, yaw @ np.array([0.0, 0.0, 0.12 * h]), "between the posts"))
+            groups.append(group)
+        elif name.endswith(" on its pedestal"):
+            statue = name.removesuffix(" on its pedestal")
+            ped = _statue_support(lib, statue)
+            whole = GaussianScene.concatenate([ped.scene, lib.objects[statue].scene])
+            lo, hi = np.percentile(whole.means[whole.opacities >= SOLID_OPACITY, 1], [1, 99])
+            s = float(rng.uniform(*STATUE_ON_GROUND)) * h / float(hi - lo)
+            ped_src = SourceObject.from_scene(f"{statue} pedestal", ped.scene, lib.objects[statue].source)
+            st = lib.objects[statue]
+            group = [_Placed(ped_src, yaw, s, np.zeros(3), "pedestal"),
+                     _Placed(st, yaw, s, s * (yaw @ (st.anchor - ped_src.anchor)), "on its pedestal")]
+            groups.append(group)
+        else:
+            obj = lib.objects[name]
+            s = float(rng.uniform(*OBJECT_HEIGHT)) * h / _height(obj)
+            groups.append([_Placed(obj, yaw, s, np.zeros(3))])
+    return groups
+
+
+def _shift(group: list[_Placed], d: np.ndarray) -> None:
+    for p in group:
+        p.position = p.position + d
+
+
+def _group_points(group: list[_Placed]) -> np.ndarray:
+    return np.concatenate([p.solid_points() for p in group])
+
+
+def _bury_depth(ground: _Ground, p: _Placed, rng: np.random.Generator) -> float:
+    """How far below the layer's top the bottom of ``p`` goes: a share of its height, at most the
+    layer's thickness (generated parts reach into the ground by themselves: none)."""
+    if p.note == "generated":
+        return math.nan
+    height = _height(p.obj) * p.scale
+    return min(float(rng.uniform(*ground.bury)) * height, ground.max_depth)
+
+
+def _stand(ground: _Ground, group: list[_Placed], xz: np.ndarray, rng: np.random.Generator) -> None:
+    """Moves ``group`` so its first part's anchor is over ``xz`` [3] and it stands in the ground: a dev
+    object's bottom :func:`_bury_depth` below the layer's top, a generated part's origin on the median
+    surface (its posts and stems reach into the layer)."""
+    first = group[0]
+    _shift(group, np.array([xz[0], 0.0, xz[2]]) - np.array([first.position[0], 0.0, first.position[2]]))
+    at = first.position[[0, 2]][None]
+    depth = _bury_depth(ground, first, rng)
+    if math.isnan(depth):
+        y = float(ground.surface(at)[0])
+    else:
+        y = float(ground.top(at)[0]) + depth - _bottom_offset(first.obj, first.rotation, first.scale)
+    _shift(group, np.array([0.0, y - first.position[1], 0.0]))
+
+
+def _extent(group: list[_Placed]) -> float:
+    """The widest horizontal extent of a group's solid centres (1-99 %), any direction."""
+    p = _group_points(group)[:, [0, 2]]
+    return float(np.linalg.norm(np.percentile(p, 99, axis=0) - np.percentile(p, 1, axis=0)))
+
+
+def _row(ground: _Ground, groups: list[list[_Placed]], rng: np.random.Generator, apart: bool) -> list[tuple[int, int, float, str]]:
+    """Stands ``groups`` in a row along ``ground.u`` centred near its site, each slid along the row
+    until it touches the ones before (TOUCH_GAP of the smaller size) or, ``apart``, APART sizes from
+    them. Returns the touching records (k, l, gap / smaller size, how) with 1-based part numbers."""
+    u = ground.u
+    spans = []
+    for g in groups:
+        proj = (_group_points(g) - g[0].position) @ u
+        spans.append((float(np.percentile(proj, 1)), float(np.percentile(proj, 99))))
+    margin = 0.1 * ground.h                  # they start apart, then slide together
+    total = sum(hi - lo for lo, hi in spans) + margin * (len(groups) - 1)
+    x = -total / 2 - spans[0][0]
+    first_k = np.cumsum([1] + [len(g) for g in groups])
+    touching = []
+    for i, (g, (lo, hi)) in enumerate(zip(groups, spans)):
+        if i:
+            x += spans[i - 1][1] + margin - lo
+        _stand(ground, g, ground.site + x * u, rng)
+        if not i:
+            continue
+        fixed = [p for gg in groups[:i] for p in gg]
+        mine = _group_points(g)
+        size = min(_extent(g), min(_extent([p]) for p in fixed))
+        travel, _gap = _slide(_group_points(fixed), mine, -u, TOUCH_GAP * size, 20.0 * ground.h, size)
+        _shift(g, -travel * u)
+        if apart:
+            _shift(g, APART * size * u)
+        mine = _group_points(g)
+        gaps = [(_min_dist(q.solid_points(), mine) / size, j) for j, q in enumerate(fixed)]
+        gap, j = min(gaps)
+        touching.append((j + 1, int(first_k[i]), gap, "apart from" if apart else "beside"))
+    return touching
+
+
+def _face_of(support: Support, pose: Pose) -> Support:
+    """``support``'s top face moved by ``pose`` (a yaw, a scale, a shift)."""
+    r = pose.rotation
+    c = pose.apply(support.center[None])[0]
+    return Support(support.name, support.scene, float(c[1]), c, support.axes @ r.T, support.half * pose.scale)
+
+
+def _against(face: Support, statue: _Placed, smalls: list[_Placed], first_k: int, statue_k: int) -> list[tuple[int, int, float, str]]:
+    """Each of ``smalls`` on ``face`` (a pedestal's top) on the side of ``statue`` with the most room,
+    slid against the statue's base (TOUCH_GAP of its size). ``first_k``: the first small's part number."""
+    axes, half = face.axes, face.half
+    slo, shi = _footprint(statue.obj, statue.rotation, statue.scale, axes)
+    rel0 = (statue.position - face.center) @ axes.T
+    rooms = [(half[a] - (rel0[a] + shi[a]), a, 1.0) for a in (0, 1)] + [(half[a] + (rel0[a] + slo[a]), a, -1.0) for a in (0, 1)]
+    _room, a, sign = max(rooms)
+    u = axes[a] * sign
+    out = []
+    for i, p in enumerate(smalls):
+        lo, hi = _footprint(p.obj, p.rotation, p.scale, np.array([u, axes[1 - a] * 1.0]))
+        x = statue.position + u * ((shi[a] if sign > 0 else -slo[a]) - lo[0] + 0.05 * p.size)
+        p.position = np.array([x[0], face.top_y - _bottom_offset(p.obj, p.rotation, p.scale), x[2]])
+        gap = _touch([statue], p, -u, min(p.size, statue.size))
+        out.append((statue_k, first_k + i, gap / min(p.size, statue.size), "against"))
+    return out
+
+
+def build_ground_composite(spec: GroundSpec, rng: np.random.Generator, lib: Library | None = None) -> Composite:
+    """Builds ``spec`` (yaws, sizes, the ground and its site drawn from ``rng``); see :class:`GroundSpec`."""
+    t0 = time.perf_counter()
+    lib = lib or load_library()
+    touching: list[tuple[int, int, float, str]] = []
+    layer = None
+    if spec.ground.startswith("pedestal:"):
+        support = _statue_support(lib, spec.ground.removeprefix("pedestal:"))
+        h = support.statue.size
+        statue = _Placed(support.statue, np.eye(3), 1.0, support.statue.anchor.copy(), "in place")
+        smalls = []
+        for name in spec.objects:
+            o = lib.objects[name]
+            s = float(rng.uniform(*SMALL_ON_LARGE)) * statue.size / o.size
+            smalls.append(_Placed(o, yaw_rotation(float(rng.uniform(0, 360))), s, np.zeros(3)))
+        touching = _against(support, statue, smalls, 2, 1)
+        placed = [statue] + smalls
+    else:
+        h = PAVING_H if spec.ground == "paving" else GROUND_H
+        groups = _ground_parts(spec, lib, rng, h)
+        extent = sum(_extent(g) for g in groups)
+        if spec.ground == "paving":
+            ground = _paving_ground(lib, rng, extent / 2 + 0.5 * h)
+        else:
+            side = float(np.clip(3.0 * extent / h, *GROUND_SIDE)) * h
+            ground = _generated_ground(spec.ground, side, rng)
+            layer = ground.layer
+        support = ground.support
+        if spec.layout == "against":
+            # the first group is a statue on its pedestal standing on the ground; the rest go on its top
+            base, smalls = groups[0], [p for g in groups[1:] for p in g]
+            _row(ground, [base], rng, apart=False)
+            ped_support = _statue_support(lib, base[1].obj.name)
+            face = _face_of(ped_support, base[0].pose)
+            for p in smalls:
+                p.scale = float(rng.uniform(*SMALL_ON_LARGE)) * base[1].size / p.obj.size
+            touching = _against(face, base[1], smalls, len(base) + 1, 2)
+            placed = base + smalls
+        else:
+            touching = _row(ground, groups, rng, apart=spec.layout == "apart")
+            placed = [p for g in groups for p in g]
+    parts = [support.scene] + [transform_scene(p.obj.scene, p.pose) for p in placed]
+    scene = GaussianScene.concatenate(parts)
+    labels = np.concatenate([np.full(s.n, k, dtype=np.int16) for k, s in enumerate(parts)])
+    file_index = np.concatenate([s.indices for s in parts])
+    names_out = [support.name] + [p.obj.name for p in placed]
+    return Composite(spec.name, scene, labels, file_index, names_out, [p.pose for p in placed],
+                     [p.obj for p in placed], support, touching, time.perf_counter() - t0, kind=spec.kind,
+                     layer=layer, h=h)
+
+
+def _kinds(kinds: Sequence[str] | None) -> tuple[str, ...]:
+    if kinds is None:
+        return KINDS
+    bad = [k for k in kinds if k not in KINDS]
+    if bad or not kinds:
+        raise SagoError(f"composite kinds: expected some of {', '.join(KINDS)}, got {', '.join(kinds) or 'none'}")
+    return tuple(kinds)
+
+
+def iter_composites(kinds: Sequence[str] | None = None, only: Sequence[str] | None = None, seed: int = 0,
+                    n: int = len(ARRANGEMENTS), lib: Library | None = None) -> Iterator[Composite]:
+    """The arrangements of ``kinds`` (default: all of :data:`KINDS`), or those named in ``only``, built
+    one at a time: first ``n`` pedestal ones as :func:`build_composites` builds them (one random
+    stream from ``seed``, so the earlier ones are built too when ``only`` picks a later one), then the
+    ground ones, each from its own stream (``seed``, its index), so adding one changes no other."""
+    kinds = _kinds(kinds)
+    lib = lib or load_library()
+    pedestal = _pedestal_specs(n) if "pedestal" in kinds else []
+    ground = [(i, g) for i, g in enumerate(GROUND_ARRANGEMENTS) if g.kind in kinds]
+    if only is not None:
+        known = {s.name for s in pedestal} | {g.name for _i, g in ground}
+        missing = [name for name in only if name not in known]
+        if missing:
+            raise SagoError(f"composite: no arrangement of kinds {', '.join(kinds)} is named {', '.join(missing)}")
+    wanted = [i for i, s in enumerate(pedestal) if only is None or s.name in only]
+    rng = np.random.default_rng(seed)
+    for i, spec in enumerate(pedestal[: max(wanted) + 1] if wanted else []):
+        comp = build_composite(spec, rng, lib)
+        if i in wanted:
+            yield comp
+    for i, spec in ground:
+        if only is None or spec.name in only:
+            yield build_ground_composite(spec, np.random.default_rng([seed, i]), lib)
 
 
 # -- views and prompts -----------------------------------------------------------------------------------------------
@@ -715,6 +1136,7 @@ class CompositeResult:
     latency_ms: float = float("nan")
     error: str | None = None
     note: str = ""
+    kind: str = "pedestal"
 
 
 def _error_text(e: BaseException) -> str:
@@ -739,12 +1161,13 @@ def evaluate_composite(comp: Composite, prompts: Sequence[str] = ("click", "box"
             rv = ReferenceViews(comp.scene, ref, tv.views, backend=backend)
         except Exception as e:  # noqa: BLE001 - a target that cannot be set up is a row
             for kind in prompts:
-                rows.append(CompositeResult(comp.name, label, k, kind, n_reference=len(ref), error=_error_text(e)))
+                rows.append(CompositeResult(comp.name, label, k, kind, n_reference=len(ref), error=_error_text(e),
+                                            kind=comp.kind))
                 if progress:
                     progress(rows[-1])
             continue
         for kind in prompts:
-            row = CompositeResult(comp.name, label, k, kind, n_reference=len(ref))
+            row = CompositeResult(comp.name, label, k, kind, n_reference=len(ref), kind=comp.kind)
             try:
                 t0 = time.perf_counter()
                 res = segment(comp.scene, tv.camera, tv.prompt(kind), config, backend=backend)
@@ -762,38 +1185,89 @@ def evaluate_composite(comp: Composite, prompts: Sequence[str] = ("click", "box"
 
 def run_composite_benchmark(n: int = len(ARRANGEMENTS), seed: int = 0, prompts: Sequence[str] = ("click", "box"), *,
                             config=None, backend="auto", targets_path=None, data_dir=None,
+                            kinds: Sequence[str] | None = None, only: Sequence[str] | None = None,
                             progress: Callable[[CompositeResult], None] | None = None) -> list[CompositeResult]:
-    """Builds ``n`` composites from ``seed`` and scores every object in each with each prompt kind
-    (renderer kernels compiled first, so no latency includes the compile)."""
+    """Builds the composites of :func:`iter_composites` (``n`` pedestal ones, then the ground ones of
+    ``kinds``, or those named in ``only``) from ``seed`` and scores every object in each with each
+    prompt kind (renderer kernels compiled first, so no latency includes the compile)."""
     from .render import warm_up
 
     warm_up(backend)
     lib = load_library(targets_path, data_dir)
-    rng = np.random.default_rng(seed)
     rows: list[CompositeResult] = []
-    for i in range(n):
-        spec = ARRANGEMENTS[i % len(ARRANGEMENTS)]
-        if i >= len(ARRANGEMENTS):
-            spec = ArrangementSpec(f"{spec.name} #{i // len(ARRANGEMENTS) + 1}", spec.support, spec.objects, spec.layout, spec.keep_statue)
-        comp = build_composite(spec, rng, lib)      # one composite in memory at a time
+    for comp in iter_composites(kinds, only, seed, n, lib):      # one composite in memory at a time
         for r in evaluate_composite(comp, prompts, config=config, backend=backend, progress=progress):
             r.note = comp.describe()
             rows.append(r)
     return rows
 
 
+def run_composite_noc(n: int = len(ARRANGEMENTS), seed: int = 0, *, config=None, backend="auto", targets_path=None,
+                      data_dir=None, kinds: Sequence[str] | None = None, only: Sequence[str] | None = None,
+                      progress: Callable[[str, object], None] | None = None, **kw) -> list[tuple[str, object]]:
+    """The simulated user of ``sago eval --real --noc`` (``evaluation_real.run_noc``, ``kw`` goes to it)
+    on every target of the composites of :func:`iter_composites`, in each target's prompt view. Returns
+    (kind, NocResult) pairs; a target is named ``arrangement: object``."""
+    from .evaluation_real import NocResult, RealTarget, run_noc
+    from .render import warm_up
+
+    warm_up(backend)
+    lib = load_library(targets_path, data_dir)
+    out = []
+    for comp in iter_composites(kinds, only, seed, n, lib):
+        for k in range(1, len(comp.parts)):
+            label = f"{comp.name}: {comp.parts[k]}" + (f" #{k}" if comp.parts.count(comp.parts[k]) > 1 else "")
+            try:
+                tv = target_views(comp, k, backend=backend)
+            except SagoError as e:
+                r = NocResult(label, error=_error_text(e))
+            else:
+                target = RealTarget(label, comp.sources[k - 1].source, Path(f"{comp.name}/{k}"), tv.camera, tv.click,
+                                    tv.box, tv.views, text=comp.describe())
+                r = run_noc(target, config, backend=backend, loaded=(comp.scene, comp.reference(k)), **kw)
+            out.append((comp.kind, r))
+            if progress is not None:
+                progress(comp.kind, r)
+    return out
+
+
+def format_composite_noc(results: Sequence[tuple[str, object]]) -> str:
+    """``evaluation_real.format_noc_tables`` over every target, then the mean and max NoC per kind."""
+    from .evaluation_real import format_noc_tables
+
+    if not results:
+        return "(no results)\n"
+    text = format_noc_tables([r for _k, r in results])
+    pct = f"{results[0][1].threshold * 100:g}"
+    lines = ["", f"### NoC@{pct} per kind of scene", "", f"| kind | targets | mean NoC@{pct} | max NoC@{pct} | mean IoU@1 |",
+             "|---|---|---|---|---|"]
+    for kind in [k for k in KINDS if any(kk == k for kk, _r in results)]:
+        rs = [r for kk, r in results if kk == kind]
+        ok = [r for r in rs if not r.error]
+        n = f"{len(ok)}/{len(rs)}"
+        if not ok:
+            lines.append(f"| {kind} | {n} | - | - | - |")
+            continue
+        worst = max(ok, key=lambda r: r.noc)
+        first = [r.ious[0] for r in ok if r.ious]
+        lines.append(f"| {kind} | {n} | {np.mean([r.noc for r in ok]):.2f} | {worst.noc} ({worst.target}) | "
+                     f"{np.mean(first) if first else float('nan'):.3f} |")
+    return text + "\n".join(lines) + "\n"
+
+
 def format_composite_table(rows: Sequence[CompositeResult]) -> str:
-    """Markdown: one row per (arrangement, target) with the click and box view IoU, selected /
-    reference counts and latency, then the mean and worst per prompt kind."""
+    """Markdown: one row per (arrangement, target) with its kind of scene, the click and box view IoU,
+    selected / reference counts and latency; then the mean and worst per prompt kind, and per kind of
+    scene the mean and worst target of each prompt kind (all kinds together last)."""
     if not rows:
         return "(no results)\n"
     kinds = list(dict.fromkeys(r.prompt for r in rows))
     by: dict[tuple[str, int], dict[str, CompositeResult]] = {}
     for r in rows:
         by.setdefault((r.arrangement, r.k), {})[r.prompt] = r
-    head = "| arrangement | target |" + "".join(f" {k} IoU | {k} selected / reference | {k} ms |" for k in kinds)
+    head = "| kind | arrangement | target |" + "".join(f" {k} IoU | {k} selected / reference | {k} ms |" for k in kinds)
     lines = ["### Composite scenes: touching objects from real captures (view IoU, six views)", "", head,
-             "|---|---|" + "---|---|---|" * len(kinds)]
+             "|---|---|---|" + "---|---|---|" * len(kinds)]
     for (arr, _k), d in by.items():
         first = next(iter(d.values()))
         cells = ""
@@ -805,7 +1279,7 @@ def format_composite_table(rows: Sequence[CompositeResult]) -> str:
                 cells += f" error: {r.error.replace('|', '/')} | | |"
             else:
                 cells += f" {r.iou:.3f} | {r.n_selected} / {r.n_reference} | {r.latency_ms:.0f} |"
-        lines.append(f"| {arr} | {first.target} |{cells}")
+        lines.append(f"| {first.kind} | {arr} | {first.target} |{cells}")
     lines += ["", "| prompt | targets | mean | worst | median ms |", "|---|---|---|---|---|"]
     notes = list(dict.fromkeys(r.note for r in rows if r.note))
     for kind in kinds:
@@ -818,10 +1292,32 @@ def format_composite_table(rows: Sequence[CompositeResult]) -> str:
         w = min(ok, key=lambda r: r.iou)
         lines.append(f"| {kind} | {n} | {np.mean([r.iou for r in ok]):.3f} | {w.iou:.3f} ({w.arrangement}: {w.target}) | "
                      f"{statistics.median(r.latency_ms for r in ok):.0f} |")
+    lines += _per_kind(rows, kinds)
     if notes:
         lines += ["", "### Arrangements (what touches what; gap = nearest centre distance / smaller object's size)", ""]
         lines += [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
+
+
+def _per_kind(rows: Sequence[CompositeResult], prompts: Sequence[str]) -> list[str]:
+    """The per-kind table of :func:`format_composite_table`: targets, and per prompt kind the mean and
+    the worst target, for each kind of scene present and for all of them."""
+    present = [k for k in KINDS if any(r.kind == k for r in rows)] + sorted({r.kind for r in rows} - set(KINDS))
+    head = "| kind of scene | targets |" + "".join(f" {p} mean | {p} worst |" for p in prompts)
+    lines = ["", "### Per kind of scene", "", head, "|---|---|" + "---|---|" * len(prompts)]
+    for kind, rs in [(k, [r for r in rows if r.kind == k]) for k in present] + [("all", list(rows))]:
+        cells = ""
+        for p in prompts:
+            ok = [r for r in rs if r.prompt == p and not r.error]
+            if not ok:
+                cells += " - | - |"
+                continue
+            w = min(ok, key=lambda r: r.iou)
+            cells += f" {np.mean([r.iou for r in ok]):.3f} | {w.iou:.3f} ({w.arrangement}: {w.target}) |"
+        n = len({(r.arrangement, r.k) for r in rs})
+        name = f"**{kind}**" if kind == "all" else kind
+        lines.append(f"| {name} | {n} |{cells}")
+    return lines
 
 
 def save_preview(comp: Composite, path: str | Path, yaws: Sequence[float] = (30.0, 210.0), size: int = 512, *,

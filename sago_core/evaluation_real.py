@@ -698,20 +698,27 @@ def run_noc(
     min_region: int = NOC_MIN_REGION,
     backend="auto",
     on_step: Callable[[NocStep], None] | None = None,
+    loaded: tuple[object, np.ndarray] | None = None,
 ) -> NocResult:
     """The README's interaction protocol on ``target``'s prompt view (see the module docstring): click 1
     is ``target.click``, each later one :func:`next_click` on the masks of the current selection, all
     clicks accumulated into one :class:`Prompt` run through ``segment()`` with ``config`` (default
     ``SegmentConfig()``, the target's ``up`` filled in). Always makes ``max_clicks`` clicks unless no
     error region is left (so the IoU after each click is known); ``noc`` comes from :func:`noc_at`.
-    Never raises for a broken target or prompt: the result's ``error`` says what failed."""
+    Never raises for a broken target or prompt: the result's ``error`` says what failed. ``loaded``:
+    the scene and the reference's positions already in memory (a composite scene), instead of loading
+    ``target.source`` and ``target.reference``."""
     from .plan import segment
     from .render import render
 
     t_start = time.perf_counter()
     out = NocResult(target.name, threshold=threshold, max_clicks=max_clicks)
     try:
-        scene, ref_pos, ref = _load_target(target, backend)
+        if loaded is None:
+            scene, ref_pos, ref = _load_target(target, backend)
+        else:
+            scene, ref_pos = loaded
+            ref = ReferenceViews(scene, ref_pos, target.views, backend=backend)
         out.n_reference = int(len(ref_pos))
         cam = target.camera
         cfg = _config_for(target, config or SegmentConfig())

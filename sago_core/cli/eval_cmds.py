@@ -6,10 +6,15 @@
     sago eval --real [--targets TARGETS.json] [--data DIR] [--only NAME,...] [--ablations]
               [--prompts click,box] [--prompt-views one|all] [--no-candidates] [--out TABLE.md] [--json RESULTS.json]
     sago eval --real --noc [--targets TARGETS.json] [--data DIR] [--only NAME,...] [--out TABLE.md] [--json RESULTS.json]
+    sago eval --real --composite [--noc] [--kinds KIND,...] [--only ARRANGEMENT,...] [--prompts click,box]
+              [--preview DIR] [--out TABLE.md] [--json RESULTS.json]
 
 ``--prompt-views all`` (the default) scores every target from its prompt view and from each of its six
 ``prompts``; ``one`` from the prompt view only (quick runs). ``--noc`` runs the simulated-user interaction
-(NoC@90, the targets' README) instead of the one-prompt scores.
+(NoC@90, the targets' README) instead of the one-prompt scores. With ``--composite``, ``--kinds`` picks
+kinds of scene (pedestal, paving, natural ground, plants, thin planar, small on large; default all),
+``--only`` arrangements by name, ``--noc`` runs the simulated user on every composite target (NoC per
+kind), and ``--preview DIR`` writes a PNG of each arrangement from three sides instead of scoring.
 """
 
 from __future__ import annotations
@@ -29,7 +34,8 @@ def register(sub) -> None:
     p.add_argument("--ablations", action="store_true", help="also the ablation rows (no NBV, ring, splat, e, sigma, ...)")
     p.add_argument("--prompts", help="prompt kinds to run: click, box or both (default: click,box)")
     p.add_argument("--variants", help="comma-separated substrings: keep only the rows whose name contains one")
-    p.add_argument("--kinds", help="comma-separated target kinds (occluded, touching, thin, ...): keep only those cases")
+    p.add_argument("--kinds", help="comma-separated target kinds (occluded, touching, thin, ...): keep only those cases; "
+                   "with --real --composite, kinds of scene (pedestal, paving, natural ground, plants, thin planar, small on large)")
     r = p.add_argument_group("real captures (--real)")
     r.add_argument("--real", action="store_true", help="the real-capture benchmark (shared/bench/real/targets.json) instead")
     r.add_argument("--targets", metavar="PATH", help="targets file (default: bench/real/targets.json beside the shared data folder)")
@@ -42,7 +48,10 @@ def register(sub) -> None:
     r.add_argument("--noc", action="store_true", help="the interaction benchmark instead: a simulated user clicks in the "
                    "prompt view until the six-view IoU reaches 0.90 (NoC@90, at most 5 clicks)")
     r.add_argument("--composite", action="store_true", help="touching objects from the real captures instead: their "
-                   "references moved onto a pedestal or slab, side by side, stacked or leaning (sago_core.evaluation_composite)")
+                   "references moved onto a pedestal or slab, side by side, stacked or leaning, or onto real paving and "
+                   "generated ground with plants and signs (sago_core.evaluation_composite); --kinds picks kinds of scene")
+    r.add_argument("--preview", metavar="DIR", help="with --composite: write a PNG of each selected arrangement from "
+                   "three sides to DIR instead of scoring")
     p.add_argument("--out", help="also write the tables (markdown) here")
     p.add_argument("--json", help="also write every result as JSON here")
     p.set_defaults(func=run)
@@ -68,7 +77,7 @@ def run(args) -> int:
     from ..fileio import atomic_write_bytes
     from ..scene.synthetic import benchmark_targets
 
-    for flag in ("targets", "data", "only", "prompt_views", "no_candidates", "noc"):
+    for flag in ("targets", "data", "only", "prompt_views", "no_candidates", "noc", "preview"):
         if getattr(args, flag):
             raise SagoError(f"--{flag.replace('_', '-')}: only with --real")
     prompts = _prompts(args)
@@ -109,10 +118,12 @@ def run_real(args) -> int:
         view_label,
     )
 
-    if args.quick or args.kinds:
-        raise SagoError(f"--{'quick' if args.quick else 'kinds'}: not with --real (use --only NAME,...)")
     if getattr(args, "composite", False):
         return _run_composite(args)
+    if args.quick or args.kinds:
+        raise SagoError(f"--{'quick' if args.quick else 'kinds'}: not with --real (use --only NAME,...)")
+    if args.preview:
+        raise SagoError("--preview: only with --composite")
     if args.noc:
         for flag in ("ablations", "variants", "prompts", "prompt_views", "no_candidates"):
             if getattr(args, flag):
@@ -175,12 +186,46 @@ def _run_noc(args, targets) -> int:
 
 
 def _run_composite(args) -> int:
-    from ..evaluation_composite import format_composite_table, run_composite_benchmark
+    from ..evaluation_composite import (
+        format_composite_noc,
+        format_composite_table,
+        iter_composites,
+        load_library,
+        run_composite_benchmark,
+        run_composite_noc,
+        save_preview,
+    )
+
+    if args.quick or args.ablations or args.variants or args.prompt_views or args.no_candidates:
+        raise SagoError("--composite: takes --kinds, --only, --prompts, --noc, --preview, --out and --json only")
+    kinds = _names(args.kinds) if args.kinds else None
+    only = _names(args.only) if args.only else None
+    if args.preview:
+        from pathlib import Path
+
+        lib = load_library(args.targets, args.data)
+        for comp in iter_composites(kinds, only, lib=lib):
+            path = save_preview(comp, Path(args.preview) / (comp.name.replace(" ", "_").replace("'", "") + ".png"),
+                                yaws=(30.0, 150.0, 270.0), size=400)
+            print(f"{comp.kind:>15}  {comp.name:<48} {comp.scene.n:8d} Gaussians  built in {comp.build_s:.1f} s  {path}")
+        return 0
+    if args.noc:
+        if args.prompts:
+            raise SagoError("--prompts: not with --noc (it clicks)")
+
+        def noc_progress(kind, r) -> None:
+            ious = " ".join(f"{x:.3f}" for x in r.ious)
+            msg = f"error: {r.error}" if r.error and not r.ious else f"NoC@{r.threshold * 100:g} {r.noc}  IoU after each click {ious}"
+            print(f"{kind:>15} {r.target:>56}  {msg}", file=sys.stderr, flush=True)
+
+        results = run_composite_noc(targets_path=args.targets, data_dir=args.data, kinds=kinds, only=only, progress=noc_progress)
+        return _emit(args, format_composite_noc(results), [r for _k, r in results])
 
     def progress(r) -> None:
         msg = f"error: {r.error}" if r.error else f"view IoU {r.iou:.3f}  {r.n_selected}/{r.n_reference}  {r.latency_ms:6.0f} ms"
         print(f"{r.arrangement:>34} {r.target:>20} {r.prompt:>5}  {msg}", file=sys.stderr, flush=True)
 
-    rows = run_composite_benchmark(prompts=_prompts(args), targets_path=args.targets, data_dir=args.data, progress=progress)
+    rows = run_composite_benchmark(prompts=_prompts(args), targets_path=args.targets, data_dir=args.data, kinds=kinds,
+                                   only=only, progress=progress)
     text = format_composite_table(rows)
     return _emit(args, text, rows)

@@ -1,0 +1,286 @@
+"""Objects on ground for ``sago eval --real --composite`` (issue 20): the generated ground's statistics
+are the ones claimed (sago_core.scene.ground), every ground arrangement keeps exact provenance, objects
+stand in the ground (their bottoms buried, away from the paving's pedestal), the 22 pedestal
+arrangements build as before, and the tables report per kind. The tests on arrangements skip without the
+shared data; the ground's own statistics need none."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sago_core.evaluation_real import default_targets_path, shared_data_dir
+from sago_core.scene import ground
+
+needs_data = pytest.mark.skipif(not (shared_data_dir().is_dir() and default_targets_path().is_file()),
+                                reason="needs the shared real captures (shared/data, shared/bench/real)")
+
+
+def _heights(layer):
+    s = layer.scene
+    return -(s.means[:, 1].astype(np.float64) - layer.surface(s.means[:, [0, 2]])) / layer.h
+
+
+@pytest.fixture(scope="module")
+def grass():
+    return ground.make_ground("grass", 10.0, 150_000, np.random.default_rng(3), h=0.5)
+
+
+def test_grass_matches_the_captured_lawn(grass):
+    v = _heights(grass)
+    p5, p50, p95 = np.percentile(v, [5, 50, 95])
+    assert abs(p5 + 0.12) < 0.01 and abs(p50) < 0.01 and abs(p95 - 0.17) < 0.01, (p5, p50, p95)
+    below = v < -0.1
+    assert abs(below.mean() - 0.07) < 0.005
+    np.testing.assert_array_equal(below, grass.floater)            # the floaters are what lies below
+    assert abs(float(np.median(grass.scene.opacities[grass.floater])) - 0.9) < 0.03
+    sc = grass.scene.scales
+    aniso = sc.max(1) / sc.min(1)
+    assert abs(np.median(aniso) - 14) < 1.0 and abs(np.percentile(aniso, 95) - 48) < 4.0
+    std = grass.scene.base_colors.std(0)
+    assert np.all(np.abs(std - 0.35) < 0.04), std
+    mean = grass.scene.base_colors.mean(0)
+    assert mean[1] > mean[0] > mean[2]                              # green-yellow
+    # roughness: opaque heights' std within 0.1 h cells (the lawn: 0.05 h)
+    o = grass.scene.opacities > 0.5
+    cell = np.floor(grass.scene.means[o][:, [0, 2]] / (0.1 * grass.h)).astype(np.int64)
+    _u, inv, cnt = np.unique(cell[:, 0] * 1_000_003 + cell[:, 1], return_inverse=True, return_counts=True)
+    m1, m2 = np.bincount(inv, v[o]), np.bincount(inv, v[o] ** 2)
+    ok = cnt >= 5
+    rough = np.sqrt(np.maximum(m2[ok] / cnt[ok] - (m1[ok] / cnt[ok]) ** 2, 0))
+    assert 0.04 < np.median(rough) < 0.07
+    # a denser-than-capped lawn would have the capture's 0.009 h longest axis; this one grows by the density ratio
+    assert abs(np.median(sc.max(1)) / grass.h / (0.009 * grass.scale_up) - 1) < 0.1
+
+
+@pytest.mark.parametrize("name", sorted(ground.MATERIALS))
+def test_every_material_has_its_declared_statistics(name):
+    mat = ground.MATERIALS[name]
+    layer = ground.make_ground(name, 8.0, 60_000, np.random.default_rng(5))
+    v = _heights(layer)
+    stones = int(round(mat.stones * layer.scene.n))
+    p5, p95 = np.percentile(v, [5, 95])
+    tol = 0.01 + (mat.p95 - mat.p5) * mat.stones * 2     # stones sit on the surface, a little off the quantiles
+    assert abs(p5 - mat.p5) < tol and abs(p95 - mat.p95) < tol, (p5, p95)
+    assert abs(np.mean(v < -mat.floater_depth) - mat.floaters) < 0.005
+    sc = layer.scene.scales
+    aniso = sc.max(1) / sc.min(1)
+    assert abs(np.median(aniso) / mat.anisotropy[0] - 1) < 0.1 + stones / layer.scene.n
+    assert v.max() <= mat.top + 1e-6
+
+
+def test_ground_is_seeded():
+    a = ground.make_ground("gravel", 4.0, 5000, np.random.default_rng(1))
+    b = ground.make_ground("gravel", 4.0, 5000, np.random.default_rng(1))
+    np.testing.assert_array_equal(a.scene.means, b.scene.means)
+    np.testing.assert_array_equal(a.scene.sh, b.scene.sh)
+    p, q = ground.make_plant(np.random.default_rng(2)), ground.make_plant(np.random.default_rng(2))
+    np.testing.assert_array_equal(p.means, q.means)
+
+
+def test_plant_is_thin_and_elongated_and_sign_is_planar_on_buried_posts():
+    p = ground.make_plant(np.random.default_rng(4), h=2.0)
+    sc = p.scales
+    assert np.median(sc.max(1) / sc.min(1)) > 5
+    assert 3000 < p.n < 12000
+    height = -p.means[:, 1].min()
+    assert 1.6 < height < 2.2                                       # h tall
+    assert p.means[:, 1].max() > 0                                  # its base is in the ground
+    yellow = (p.base_colors[:, 0] > 0.8) & (p.base_colors[:, 2] < 0.4)
+    assert 0.02 < yellow.mean() < 0.3                               # some flowers
+    sign, gap = ground.make_sign(np.random.default_rng(4))
+    assert sign.means[:, 1].max() > 0.2                             # posts 0.25 h in the ground
+    board = (sign.means[:, 1] < -0.95) & (np.abs(sign.means[:, 0]) < 0.5)    # the posts stand at x = +-0.6 h
+    assert np.ptp(sign.means[board, 2]) < 0.05                      # a thin board ...
+    assert np.ptp(sign.means[sign.means[:, 1] < -0.95, 0]) > 1.3    # ... 1.4 h wide
+    assert 0.5 < gap < 1.2
+
+
+# -- arrangements on the ground (shared data) --------------------------------------------------------------------------
+
+SAMPLE = ("seal on the paving", "three statues on the paving", "three statues in a row on grass", "seal on a rug",
+          "a clump between two busts", "a sign with a clump on grass", "seal against narcissus",
+          "seal against the bust on its pedestal on grass")
+
+
+@pytest.fixture(scope="module")
+def ec():
+    from sago_core import evaluation_composite
+
+    return evaluation_composite
+
+
+@pytest.fixture(scope="module")
+def lib(ec):
+    return ec.load_library()
+
+
+@pytest.fixture(scope="module")
+def comps(ec, lib):
+    return {c.name: c for c in ec.iter_composites(only=SAMPLE, lib=lib)}
+
+
+@needs_data
+def test_the_arrangements_cover_every_kind(ec):
+    names = [g.name for g in ec.GROUND_ARRANGEMENTS]
+    assert len(names) == len(set(names)) >= 40
+    assert {g.kind for g in ec.GROUND_ARRANGEMENTS} == set(ec.KINDS) - {"pedestal"}
+    assert not set(names) & {a.name for a in ec.ARRANGEMENTS}
+    for g in ec.GROUND_ARRANGEMENTS:
+        assert g.ground in ("paving", *ground.MATERIALS) or g.ground.startswith("pedestal:"), g
+
+
+@needs_data
+def test_provenance_is_exact(comps, ec, lib):
+    from sago_core.scene.transform import transform_scene
+
+    assert set(comps) == set(SAMPLE)
+    for comp in comps.values():
+        parts = [comp.support.scene] + [s.scene for s in comp.sources]
+        assert comp.scene.n == sum(p.n for p in parts) == len(comp.labels) == len(comp.file_index)
+        np.testing.assert_array_equal(np.bincount(comp.labels), [p.n for p in parts])
+        bg = comp.reference(0)
+        np.testing.assert_array_equal(comp.scene.means[bg], comp.support.scene.means)
+        np.testing.assert_array_equal(comp.file_index[bg], comp.support.scene.indices)
+        if comp.layer is not None:
+            assert comp.support.scene is comp.layer.scene
+        for k, (src, pose) in enumerate(zip(comp.sources, comp.poses), start=1):
+            ref = comp.reference(k)
+            moved = transform_scene(src.scene, pose)
+            np.testing.assert_allclose(comp.scene.means[ref], moved.means, atol=1e-5)
+            np.testing.assert_allclose(comp.scene.log_scales[ref], src.scene.log_scales + np.log(pose.scale), atol=1e-5)
+            np.testing.assert_array_equal(comp.file_index[ref], src.scene.indices)
+            if not str(src.source).startswith("generated"):
+                assert src.scene.n == len(ref) > 0
+    # the same seed builds the same scene
+    again = next(ec.iter_composites(only=["a sign with a clump on grass"], lib=lib))
+    np.testing.assert_array_equal(again.scene.means, comps["a sign with a clump on grass"].scene.means)
+
+
+def _solid(comp, k):
+    return comp.scene.means[comp.solid(k)].astype(np.float64)
+
+
+@needs_data
+def test_objects_are_buried_in_generated_ground_and_it_spreads_around_them(comps, ec):
+    for comp in comps.values():
+        if comp.layer is None:
+            continue
+        layer, mat = comp.layer, comp.layer.material
+        objs = np.concatenate([_solid(comp, k) for k in range(1, len(comp.parts))])
+        extent = np.ptp(np.percentile(objs[:, [0, 2]], [1, 99], axis=0), axis=0).max()
+        assert layer.side >= max(10 * comp.h, 2.5 * extent) - 1e-6, comp.name
+        assert ec.GROUND_N[0] <= layer.scene.n <= ec.GROUND_N[1]
+        has_pedestal = any(p.endswith(" pedestal") for p in comp.parts[1:])
+        for k in range(1, len(comp.parts)):
+            if str(comp.sources[k - 1].source).startswith("generated") or (has_pedestal and not comp.parts[k].endswith(" pedestal")):
+                continue                         # generated parts reach in by themselves; others stand on the pedestal
+            p = _solid(comp, k)
+            bottom = np.percentile(p[:, 1], 99.9)
+            lo, hi = np.percentile(p[:, 1], [1, 99])
+            at = np.median(p[:, [0, 2]], axis=0)[None]
+            top = float(layer.surface(at)[0]) - mat.p95 * comp.h
+            share = (bottom - top) / (hi - lo)
+            deepest = (mat.p95 - mat.p5) * comp.h / (hi - lo)
+            # the anchor's column, not the whole footprint: allow for the undulation under it
+            assert mat.bury[0] - 0.03 < share < min(mat.bury[1], deepest) + 0.03, (comp.name, comp.parts[k], share)
+
+
+@needs_data
+def test_objects_touch_and_stand_on_the_paving_away_from_the_pedestal(comps, ec):
+    from scipy.spatial import cKDTree
+
+    for comp in comps.values():
+        for a, b, gap, how in comp.touching:
+            assert (0 < gap < 0.01) if how != "apart from" else (0.1 < gap < 0.6), (comp.name, a, b, gap, how)
+    paving = comps["three statues on the paving"]
+    _tree, ys, above, _c, _r = ec._paving_floor(id(ec.load_library()), ec.load_library())
+    for k in range(1, len(paving.parts)):
+        p = _solid(paving, k)
+        size = float(np.linalg.norm(np.ptp(np.percentile(p, [1, 99], axis=0), axis=0)))
+        bottom = np.percentile(p[:, 1], 99.9)
+        assert abs(bottom - np.median(ys)) < 0.05 * size, (k, bottom)
+        assert cKDTree(above).query(p[:, [0, 2]], k=1)[0].min() > 0.02 * size     # not on or in the pedestal
+
+
+@needs_data
+def test_small_object_rests_on_the_pedestal_against_the_statue(comps):
+    comp = comps["seal against narcissus"]
+    statue, seal = _solid(comp, 1), _solid(comp, 2)
+    size = lambda p: float(np.linalg.norm(np.ptp(np.percentile(p, [1, 99], axis=0), axis=0)))  # noqa: E731
+    assert 0.15 < size(seal) / size(statue) < 0.35
+    assert abs(np.percentile(seal[:, 1], 99.9) - comp.support.top_y) < 0.01 * size(seal)
+    comp = comps["seal against the bust on its pedestal on grass"]
+    assert comp.parts[1:] == ["massa pedestal", "massa", "seal"]
+    assert comp.touching and comp.touching[0][:2] == (2, 3)
+
+
+@needs_data
+def test_the_22_pedestal_arrangements_build_as_before(ec, lib):
+    built = ec.build_composites(seed=0, lib=lib)
+    # counts per arrangement before the ground kinds were added
+    assert [c.scene.n for c in built] == [148526, 95497, 157823, 117650, 263458, 140433, 96805, 157823, 117259, 319346,
+                                          137648, 72714, 189428, 99531, 128938, 187539, 254412, 251627, 175696, 119588,
+                                          233742, 75197]
+    assert all(c.kind == "pedestal" for c in built)
+    picked = list(ec.iter_composites(kinds=["pedestal"], only=["two busts", "three statues"], lib=lib))
+    assert [c.name for c in picked] == ["two busts", "three statues"]
+    for c in picked:
+        ref = next(b for b in built if b.name == c.name)
+        np.testing.assert_array_equal(c.scene.means, ref.scene.means)
+        assert c.touching == ref.touching
+
+
+@needs_data
+def test_unknown_kind_or_name_is_an_error(ec, lib):
+    from sago_core.errors import SagoError
+
+    with pytest.raises(SagoError, match="kinds"):
+        list(ec.iter_composites(kinds=["lawn"], lib=lib))
+    with pytest.raises(SagoError, match="named"):
+        list(ec.iter_composites(kinds=["paving"], only=["seal on grass"], lib=lib))
+
+
+def test_table_reports_mean_and_worst_per_kind():
+    from sago_core.evaluation_composite import CompositeResult, format_composite_table
+
+    rows = [CompositeResult("two angels", "angel", 1, "click", 0.95, kind="pedestal"),
+            CompositeResult("two angels", "angel", 1, "box", 0.97, kind="pedestal"),
+            CompositeResult("seal on grass", "seal", 1, "click", 0.30, kind="natural ground"),
+            CompositeResult("seal on grass", "seal", 1, "box", 0.80, kind="natural ground"),
+            CompositeResult("bust on grass", "massa", 1, "click", 0.50, kind="natural ground"),
+            CompositeResult("bust on grass", "massa", 1, "box", 0.90, kind="natural ground"),
+            CompositeResult("a sign on grass", "sign", 1, "click", error="SagoError: x", kind="thin planar")]
+    text = format_composite_table(rows)
+    assert "### Per kind of scene" in text
+    lines = {ln.split("|")[1].strip(): ln for ln in text.splitlines() if ln.startswith("| ")}
+    assert "| 1 | 0.950 | 0.950 (two angels: angel) | 0.970 |" in lines["pedestal"]
+    assert "| 2 | 0.400 | 0.300 (seal on grass: seal) | 0.850 | 0.800 (seal on grass: seal) |" in lines["natural ground"]
+    assert "| thin planar | 1 | - | - | - | - |" in text
+    assert lines["**all**"].split("|")[3].strip() == f"{np.mean([0.95, 0.30, 0.50]):.3f}"
+
+
+def test_noc_table_per_kind():
+    from sago_core.evaluation_composite import format_composite_noc
+    from sago_core.evaluation_real import NocResult
+
+    res = [("paving", NocResult("a: seal", ious=[0.5, 0.95], noc=2)), ("paving", NocResult("b: bust", ious=[0.93], noc=1)),
+           ("plants", NocResult("c: plant", ious=[0.2] * 5, noc=6))]
+    text = format_composite_noc(res)
+    assert "| paving | 2/2 | 1.50 | 2 (a: seal) | 0.715 |" in text
+    assert "| plants | 1/1 | 6.00 | 6 (c: plant) | 0.200 |" in text
+    assert math.isclose(float(text.split("| 3/3 | ")[1].split(" |")[0]), 3.0)
+
+
+@needs_data
+@pytest.mark.slow
+def test_noc_runs_on_a_composite_target(ec):
+    from sago_core.plan import SegmentConfig
+
+    res = ec.run_composite_noc(kinds=["small on large"], only=["seal against the bust"],
+                               config=SegmentConfig(planner="none"), max_clicks=2)
+    assert [k for k, _r in res] == ["small on large"] * 2
+    for _k, r in res:
+        assert r.error is None and 1 <= len(r.ious) <= 2 and r.n_reference > 0
