@@ -92,6 +92,8 @@ class PanelMixin:
             g["undo"] = gui.add_button("Undo", icon="arrow-back-up")
             g["redo"] = gui.add_button("Redo", icon="arrow-forward-up")
             g["history"] = gui.add_markdown("")
+        with gui.add_folder("Clean up", expand_by_default=False):
+            self._build_clean(tab)
         with gui.add_folder("Export"):
             from sago_core.scene.io import FORMATS
 
@@ -131,6 +133,8 @@ class PanelMixin:
         g["redo"].on_click(user(lambda: self._history(tab, s.redo)))
         g["download_object"].on_click(user(lambda: self._on_selected(tab, lambda oid: self._download(tab, oid))))
         g["download_scene"].on_click(user(lambda: self._download(tab, None)))
+        g["floaters"].on_click(user(lambda: self._select_floaters(tab)))
+        g["delete_floaters"].on_click(user(lambda: self._delete_floaters(tab)))
 
     def _refresh_panel(self, tab: Any) -> None:
         """Object list, selection, history and counts of one tab from the session (draw lock held)."""
@@ -162,6 +166,8 @@ class PanelMixin:
     def _select(self, tab: Any, object_id: int | None) -> None:
         self.session.select(tab.client.client_id, object_id)
         with self._draw_lock:
+            if object_id is not None:  # a selection replaces the floaters' tint
+                self._clear_floaters(tab)
             self._sync_tab(tab, self.session.state)
             self._refresh_panel(tab)
         if tab.view is not None:  # the tint is drawn by the server

@@ -32,6 +32,7 @@ from sago_core.errors import SagoError
 from sago_core.scene.model import GaussianScene
 from sago_core.session import EditState, SceneView, Session
 
+from .clean import CleanMixin, floaters_tinted
 from .files import FilesMixin
 from .nodes import TINT, TINT_STRENGTH, NodesMixin
 from .overlays import FADE_AFTER_S, OverlayMixin
@@ -112,9 +113,11 @@ class _Tab:
     job_done_seen: bool = False  # the tab's latest segmentation has run its on_done
     camera_ready_at: float = 0.0  # server view: no frame before this (monotonic): the framed camera is not back yet
     framed_at: float = 0.0
+    floaters: Any = None  # clean.FloaterPreview: the floaters this tab previews
+    floater_points: Any = None
 
 
-class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
+class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, CleanMixin):
     """A running viser server over ``session``. ``stop()`` ends it."""
 
     def __init__(self, session: Session, options: AppOptions = AppOptions()):
@@ -196,6 +199,7 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
                         tab.view.rerender()
                 self._sync_chunks(tab, state)
                 self._sync_tab(tab, state)
+                self._sync_floaters(tab, state)
             self._drawn = state
             for tab in list(self._tabs.values()):
                 self._refresh_panel(tab)
@@ -254,7 +258,7 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
         a commit, the selection after it) give one frame."""
         state = tab.hold.state if tab.hold is not None else self.session.state
         return (state, tab.dragging, tab.drag_committed, self.session.client(tab.client.client_id).selected,
-                tab.hold_selected if tab.hold is not None else None)
+                tab.hold_selected if tab.hold is not None else None, tab.floaters)
 
     def _drawn_content(self, tab: _Tab) -> tuple[SceneView, tuple, int | None]:
         """``(view, content, exclude)``: the scene a frame of the tab draws now (as held during a re-run),
@@ -278,9 +282,12 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin):
         tint = selected if selected is not None and selected in view.poses and selected != exclude else None
         token = (view.state, exclude, committed)
         if reuse is not None and same_key(reuse.content, content):
-            return retinted(reuse, view.owners, tint, TINT, TINT_STRENGTH, token)
-        return background_frame(view.scene, camera, subset=subset, owners=view.owners, tint_owner=tint, tint=TINT,
-                                tint_strength=TINT_STRENGTH, token=token, content=content)
+            frame = retinted(reuse, view.owners, tint, TINT, TINT_STRENGTH, token)
+        else:
+            frame = background_frame(view.scene, camera, subset=subset, owners=view.owners, tint_owner=tint, tint=TINT,
+                                     tint_strength=TINT_STRENGTH, token=token, content=content)
+        floaters = self._floater_mask(tab, view)
+        return frame if floaters is None else floaters_tinted(frame, floaters)
 
     def _set_renderer(self, tab: _Tab, renderer: str) -> None:
         """The tab told its WebGL renderer: a GPU one gets the splat view if the scene fits."""

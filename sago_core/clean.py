@@ -15,8 +15,9 @@ all Gaussians of the median distance to their 4 nearest neighbours), so the cons
   deviation above ``blob_factor`` x S, and no Gaussian of at least that opacity within that standard
   deviation of its centre (haze hanging in the air; splat-transform's ``--filter-floaters`` drops the
   Gaussians that add little to solid voxels).
-* ``ground``: Gaussians under the ground. When the densest slab of opaque centres across the up axis
-  (``2 S`` thick) holds at least ``ground_share`` of them it is the ground; what lies more than
+* ``ground``: Gaussians under the ground. The lowest slab of opaque centres across the up axis (``2 S``
+  thick) that holds at least ``ground_share`` of them is the ground, unless more than
+  ``max_below_share`` of them lie under it (then it is a table over a floor); what lies more than
   ``ground_margin`` x S below it goes (training leaves splats under a floor, seen through it at grazing
   angles). Object captures with no floor (a statue on a pedestal, a guitar) have no such slab.
 
@@ -63,6 +64,8 @@ class FloaterConfig:
             slab, its pedestal's top, a few percent).
         ground_margin: a Gaussian is under the ground when its centre lies more than this x S below the
             ground slab (10: a ground's own splats spread a few spacings about its surface).
+        max_below_share: a slab with more than this share of the opaque Gaussians under it is no ground
+            (0.02: the seal has 0.3 % under its plaza; a table in a room has its legs and the floor).
         opaque: Gaussians at least this opaque make the ground histogram (0.3, as the up-axis guess).
     """
 
@@ -74,13 +77,15 @@ class FloaterConfig:
     blob_factor: float = 5.0
     ground_share: float = 0.2
     ground_margin: float = 10.0
+    max_below_share: float = 0.02
     opaque: float = 0.3
     kinds: tuple[FloaterKind, ...] = KINDS
 
     def __post_init__(self) -> None:
         if self.knn < 4:
             raise ValueError(f"FloaterConfig.knn: need at least 4 neighbours (the local spacing reads 4), got {self.knn}")
-        for name in ("link_factor", "cluster_share", "gap_factor", "faint_opacity", "blob_factor", "ground_share", "ground_margin"):
+        for name in ("link_factor", "cluster_share", "gap_factor", "faint_opacity", "blob_factor", "ground_share", "ground_margin",
+                     "max_below_share"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FloaterConfig.{name}: must be positive, got {getattr(self, name)}")
         unknown = set(self.kinds) - set(KINDS)
@@ -228,12 +233,17 @@ def _under_ground(points: np.ndarray, opac: np.ndarray, up: np.ndarray, s: float
     if len(edges) < 2:
         return np.zeros(0, np.int64), "the scene is flat", None
     counts, _ = np.histogram(ho, edges)
-    best = int(np.argmax(counts))
-    share = counts[best] / len(ho)
-    if share < cfg.ground_share:
-        return np.zeros(0, np.int64), (f"no ground: the densest slab across the up axis holds {share:.1%} of the "
-                                       f"opaque Gaussians (a ground holds {cfg.ground_share:.0%} or more)"), None
-    ground = float(edges[best])  # the slab's lower face
+    dense = np.flatnonzero(counts >= cfg.ground_share * len(ho))
+    if len(dense) == 0:
+        return np.zeros(0, np.int64), (f"no ground: the densest slab across the up axis holds {counts.max() / len(ho):.1%} "
+                                       f"of the opaque Gaussians (a ground holds {cfg.ground_share:.0%} or more)"), None
+    lowest = int(dense[0])
+    share = counts[lowest] / len(ho)
+    ground = float(edges[lowest])  # the slab's lower face
+    below = float(np.mean(ho < ground - cfg.ground_margin * s))
+    if below > cfg.max_below_share:
+        return np.zeros(0, np.int64), (f"no ground: {below:.1%} of the opaque Gaussians lie under the densest low slab "
+                                       f"(a ground has at most {cfg.max_below_share:.0%} under it)"), None
     rows = np.flatnonzero(h < ground - cfg.ground_margin * s)
     return rows.astype(np.int64), (f"{len(rows)} Gaussians lie more than {cfg.ground_margin:g} spacings below the "
                                    f"ground (a slab holding {share:.0%} of the opaque Gaussians)"), ground

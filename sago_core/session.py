@@ -566,6 +566,17 @@ class Session:
             obj = self._state.object(object_id)
             self._commit(f"delete {obj.name}", self._state.without(object_id))
 
+    def delete_background(self, rows: np.ndarray, label: str) -> int:
+        """Removes the background's pool ``rows`` ``[M]`` from the scene in one undoable edit (a
+        clean-up's floaters); rows no longer in the background are skipped. Returns how many went."""
+        with self._lock:
+            state = self._state
+            gone = np.intersect1d(state.background, np.asarray(rows, dtype=np.int64), assume_unique=True)
+            if len(gone) == 0:
+                raise EditError("none of those Gaussians is in the background any more")
+            self._commit(label, dataclasses.replace(state, background=_minus(state.background, gone)))
+            return len(gone)
+
     def duplicate(self, object_id: int, offset: np.ndarray | None = None) -> int:
         """A copy of the object (same Gaussians) moved by ``offset`` ``[3]`` (world) so that it can be
         seen beside the original; returns its id. Default offset: 1.2 object widths along a horizontal

@@ -74,6 +74,29 @@ def test_no_ground_without_a_dense_slab_and_kinds_can_be_left_out():
     assert set(only.kinds) == {"ground"} and set(np.flatnonzero(only.mask)) == set(rows["under"])
 
 
+@pytest.mark.parametrize("preset, n_floaters", [("demo", 8), ("tabletop", 40)])
+def test_generated_scenes_lose_every_floater_and_nothing_of_their_objects(preset, n_floaters):
+    from sago_core.scene.synthetic import make_scene
+
+    demo = make_scene(preset)  # its floaters are the last rows, labelled background
+    report = find_floaters(demo.scene, up=demo.up)
+    assert report.mask[-n_floaters:].all()
+    assert not (report.mask & (demo.labels > 0)).any()
+    # The tabletop stands in a room: its table is no ground over the floor, nothing goes as "ground".
+    assert len(report.kinds["ground"]) == 0
+
+
+def test_the_ground_is_the_lowest_dense_slab_and_a_table_over_a_floor_is_none():
+    scene, rows = scene_with_floaters()
+    floor = scene.subset(rows["ground"])
+    floor.means[:, 2] -= 0.5
+    room = find_floaters(GaussianScene.concatenate([scene, floor]), up=UP)
+    assert len(room.kinds["ground"]) == 0 and abs(room.ground_height + 0.5) < 3 * STEP  # all is above the floor
+    sparse = floor.subset(np.arange(0, floor.n, 4))  # a floor seen little: no dense slab of its own
+    table = find_floaters(GaussianScene.concatenate([scene, sparse]), up=UP)
+    assert len(table.kinds["ground"]) == 0 and table.ground_height is None and "lie under" in table.reasons["ground"]
+
+
 def test_tiny_and_degenerate_scenes():
     one = _gaussians(np.zeros((3, 3)))
     assert not find_floaters(one, up=UP).mask.any()
@@ -130,3 +153,18 @@ def test_real_captures_lose_at_most_half_a_percent_of_any_reference(name):
     reference = np.load(BENCH / target["reference"])
     share = floater_share(find_floaters(scene), reference)
     assert share <= MAX_REFERENCE_SHARE, f"{name}: {share:.3%} of the reference would go"
+
+
+def test_session_removes_background_floaters_in_one_undoable_edit():
+    from sago_core.session import EditError, Session
+
+    scene, rows = scene_with_floaters()
+    session = Session(scene, prepare=False)
+    floaters = np.flatnonzero(find_floaters(scene, up=UP).mask)
+    assert session.delete_background(floaters, "delete floaters") == len(floaters)
+    assert session.view().scene.n == scene.n - len(floaters)
+    assert session.history()[0][-1] == "delete floaters"
+    with pytest.raises(EditError, match="background"):
+        session.delete_background(floaters, "again")  # already gone
+    session.undo()
+    assert session.view().scene.n == scene.n
