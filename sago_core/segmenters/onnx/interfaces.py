@@ -85,30 +85,32 @@ _HF_FEATS = [
 ]
 
 FAMILIES: tuple[FamilySpec, ...] = (
+    # Spatial dims in letters: exports at other resolutions than 1024 fit too (S the image side,
+    # E = S / 16 the embedding's); video.export_resolution checks that the four graphs agree.
     FamilySpec(
         "sam2-video",
-        "SAM2 video modules (pagarcia/sam2-onnx-cpp)",
+        "SAM2 video modules (pagarcia/sam2-onnx-cpp layout; `sago models sam2` writes them)",
         (
             RoleSpec("image_encoder", (_g(
-                [_t("input", (1, 3, 1024, 1024))],
-                [_t("image_embeddings", (1, 256, 64, 64)), _t("high_res_features1", (1, 32, 256, 256)),
-                 _t("high_res_features2", (1, 64, 128, 128)), _t("current_vision_feat", (1, 256, 64, 64)),
-                 _t("vision_pos_embed", (4096, 1, 256))],
+                [_t("input", (1, 3, "S", "S"))],
+                [_t("image_embeddings", (1, 256, "E", "E")), _t("high_res_features1", (1, 32, "4E", "4E")),
+                 _t("high_res_features2", (1, 64, "2E", "2E")), _t("current_vision_feat", (1, 256, "E", "E")),
+                 _t("vision_pos_embed", ("EE", 1, 256))],
             ),)),
             RoleSpec("image_decoder", (_g(
-                [_t("point_coords", ("N", "P", 2)), _t("point_labels", ("N", "P")), _t("image_embed", (1, 256, 64, 64)),
-                 _t("high_res_feats_0", (1, 32, 256, 256)), _t("high_res_feats_1", (1, 64, 128, 128))],
-                [_t("obj_ptr", ("N", 256)), _t("mask_for_mem", ("N", "M", 1024, 1024)), _t("pred_mask", ("N", "M", 256, 256))],
+                [_t("point_coords", ("N", "P", 2)), _t("point_labels", ("N", "P")), _t("image_embed", (1, 256, "E", "E")),
+                 _t("high_res_feats_0", (1, 32, "4E", "4E")), _t("high_res_feats_1", (1, 64, "2E", "2E"))],
+                [_t("obj_ptr", ("N", 256)), _t("mask_for_mem", ("N", "M", "S", "S")), _t("pred_mask", ("N", "M", "4E", "4E"))],
             ),)),
             RoleSpec("memory_attention", (_g(
-                [_t("current_vision_feat", (1, 256, 64, 64)), _t("current_vision_pos_embed", (4096, 1, 256)),
-                 _t("memory_0", ("K", 256)), _t("memory_1", ("F", 64, 64, 64)), _t("memory_pos_embed", ("T", 1, 64))],
-                [_t("fused_feat", (1, 256, 64, 64))],
+                [_t("current_vision_feat", (1, 256, "E", "E")), _t("current_vision_pos_embed", ("EE", 1, 256)),
+                 _t("memory_0", ("K", 256)), _t("memory_1", ("F", 64, "E", "E")), _t("memory_pos_embed", ("T", 1, 64))],
+                [_t("fused_feat", (1, 256, "E", "E"))],
             ),)),
             RoleSpec("memory_encoder", (_g(
-                [_t("mask_for_mem", (1, 1, 1024, 1024)), _t("pix_feat", (1, 256, 64, 64))],
-                [_t("maskmem_features", (1, 64, 64, 64)), _t("maskmem_pos_enc", (4096, 1, 64)),
-                 _t("temporal_code", ("S", 1, 1, 64))],
+                [_t("mask_for_mem", (1, 1, "S", "S")), _t("pix_feat", (1, 256, "E", "E"))],
+                [_t("maskmem_features", (1, 64, "E", "E")), _t("maskmem_pos_enc", ("EE", 1, 64)),
+                 _t("temporal_code", ("num_maskmem", 1, 1, 64))],
             ),)),
         ),
     ),

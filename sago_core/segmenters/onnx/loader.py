@@ -23,6 +23,7 @@ from .interfaces import (
     family_spec,
     match_roles,
 )
+from .manifest import check_files
 
 TOKENIZER_FILE = "tokenizer.json"
 
@@ -195,6 +196,8 @@ def load_models(models: str | Path | Mapping[str, str | Path], family: str | Non
         graphs, _ = open_graphs(models, providers)
         return pick_family(graphs, family, candidates, ", ".join(str(Path(p).name) for p in models.values()))
     files = model_files(models)
+    if Path(models).is_dir():
+        check_files(Path(models))  # a truncated or missing graph, named before ONNX Runtime's own message
     plain = [f for f in files if not _VARIANT.search(f.stem)]
     graphs = [open_graph(p, providers) for p in plain]
     if len(plain) < len(files):

@@ -139,12 +139,14 @@ def prior_to_logits(prior: np.ndarray, frame: Frame) -> np.ndarray:
 
 
 def low_res_to_view(logits: np.ndarray, frame: Frame) -> np.ndarray:
-    """``[M, 256, 256]`` low-res logits to ``[M, H, W]`` logits at the view's resolution.
+    """``[M, s, s]`` low-res logits (``s = frame.size / 4``: 256 at 1024 px) to ``[M, H, W]`` logits at
+    the view's resolution.
 
     Upsampled to the model frame, cropped to the content (SAM1's padding), then resized to the view;
     logits are interpolated, not thresholded masks, so edges stay smooth.
     """
-    check_shape(logits, ["M", LOW_RES, LOW_RES], "low-res logits")
+    low = frame.size // 4
+    check_shape(logits, ["M", low, low], "low-res logits")
     out = np.empty((len(logits), frame.height, frame.width), np.float32)
     for i, m in enumerate(np.asarray(logits, np.float32)):
         if frame.content_h != frame.size or frame.content_w != frame.size:
