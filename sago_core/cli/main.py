@@ -8,12 +8,14 @@ import sys
 
 from ..errors import SagoError
 
-# Each module owns its subcommands: scene (info, render, convert), bench, segment, eval, project, clean, serve.
+# Each module owns its subcommands: scene (info, render, convert), bench, segment, eval, models, project, clean,
+# serve.
 _COMMAND_MODULES = (
     "sago_core.cli.scene_cmds",
     "sago_core.cli.bench_cmds",
     "sago_core.cli.segment_cmds",
     "sago_core.cli.eval_cmds",
+    "sago_core.cli.models_cmds",
     "sago_core.cli.project_cmds",
     "sago_core.cli.clean_cmds",
     "app.cli",
