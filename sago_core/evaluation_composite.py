@@ -19,8 +19,29 @@ scene shows most of the target), a click at the most interior pixel of the pixel
 what the full scene shows, and a box (the reference's alpha > 0.5 silhouette's bounding box plus 3 px).
 Scored like ``sago eval --real``: the mean over the six views of the IoU of the alpha > 0.5 masks.
 
-Front doors: :func:`build_composites`, :func:`target_views`, :func:`run_composite_benchmark`,
-:func:`format_composite_table`.
+Objects on the ground (:data:`GROUND_ARRANGEMENTS`, issue 20; each has a ``kind`` of :data:`KINDS`, the
+22 above are ``"pedestal"``): dev objects stand, alone, touching in a row (the same slide, along the
+row) or apart, on
+- **paving**: the seal capture's real plaza floor (with shadows, cracks and its fuzzy rim), the seal
+  removed and its pedestal kept as background; a site on the floor ring with the most room from the
+  pedestal and the rim, the row along the ring; objects 1.3-2 x PAVING_H tall, their bottoms on the
+  floor's local median height;
+- **natural ground**: generated grass, gravel, soil with stones or a rug (``scene/ground.py``: the grass
+  matched to the held-out lawn's statistics; the others plausible analogues; 150-300k Gaussians, not
+  the lawn's 16,000 per h^2: see that module), 10-16 h wide, at least 3x the objects' extent; each
+  object's bottom is set into the layer by a share of its height (grass 10-20 %, at most the layer's
+  thickness), objects 1.3-2 h tall;
+- **plants**: a generated clump (h tall) beside an object, between two, or two clumps, the clump a
+  target too;
+- **thin planar**: a generated sign (a board on two posts buried 0.25 h), with a clump between its
+  posts in some; sign and clump are targets;
+- **small on large**: a small object (0.2-0.3 of the statue's size) on a statue's pedestal against the
+  statue's base; and a whole statue capture standing on the ground, its pedestal a target under it.
+Generated parts are seeded: every ground arrangement draws from its own stream (the seed and its index).
+
+Front doors: :func:`build_composites`, :func:`build_ground_composite`, :func:`iter_composites`,
+:func:`target_views`, :func:`run_composite_benchmark`, :func:`run_composite_noc`,
+:func:`format_composite_table`, :func:`format_composite_noc`, :func:`save_preview`.
 """
 
 from __future__ import annotations
@@ -42,19 +63,26 @@ from .scene.transform import Pose, transform_scene
 
 __all__ = [
     "ARRANGEMENTS",
+    "GROUND_ARRANGEMENTS",
+    "KINDS",
     "ArrangementSpec",
     "Composite",
     "CompositeResult",
+    "GroundSpec",
     "SourceObject",
     "Support",
     "TargetViews",
     "build_composite",
     "build_composites",
+    "build_ground_composite",
     "evaluate_composite",
+    "format_composite_noc",
     "format_composite_table",
+    "iter_composites",
     "load_library",
     "nearest_gap",
     "run_composite_benchmark",
+    "run_composite_noc",
     "save_preview",
     "target_views",
 ]
@@ -749,7 +777,7 @@ def _height(obj: SourceObject) -> float:
 
 
 @functools.lru_cache(maxsize=2)
-def _paving_floor(lib_id: int, lib: Library) -> tuple:
+def _paving_floor(lib: Library) -> tuple:
     """The seal capture's plaza floor: (kd-tree of the floor's solid centres' xz, their y, the xz of
     what stands above it (the pedestal), the floor's centre [2] and radius). The floor is the densest
     thin layer of the capture minus the seal below the slab; the pedestal what rises above it."""
@@ -777,7 +805,7 @@ def _paving_ground(lib: Library, rng: np.random.Generator, need: float) -> _Grou
     row along the pedestal's tangent there; the floor's top is the local median height of its centres."""
     from scipy.spatial import cKDTree
 
-    tree, ys, above, centre, radius = _paving_floor(id(lib), lib)
+    tree, ys, above, centre, radius = _paving_floor(lib)
     g = np.stack(np.meshgrid(np.linspace(-radius, radius, 41), np.linspace(-radius, radius, 41)), -1).reshape(-1, 2) + centre
     rim = radius - np.linalg.norm(g - centre, axis=1)
     ped = cKDTree(above).query(g, k=1)[0]

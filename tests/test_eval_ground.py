@@ -196,7 +196,7 @@ def test_objects_touch_and_stand_on_the_paving_away_from_the_pedestal(comps, ec)
         for a, b, gap, how in comp.touching:
             assert (0 < gap < 0.01) if how != "apart from" else (0.1 < gap < 0.6), (comp.name, a, b, gap, how)
     paving = comps["three statues on the paving"]
-    _tree, ys, above, _c, _r = ec._paving_floor(id(ec.load_library()), ec.load_library())
+    _tree, ys, above, _c, _r = ec._paving_floor(ec.load_library())
     for k in range(1, len(paving.parts)):
         p = _solid(paving, k)
         size = float(np.linalg.norm(np.ptp(np.percentile(p, [1, 99], axis=0), axis=0)))
