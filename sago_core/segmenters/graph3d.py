@@ -560,6 +560,21 @@ def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: 
     return up if near >= 2.0 * (1.0 - math.cos(math.radians(cone))) else start
 
 
+def layer_normal(points: np.ndarray, up: np.ndarray, thin: float = 0.2) -> np.ndarray | None:
+    """``[3]`` the normal of ``points`` ``[M, 3]`` (on ``up``'s side) when they form a layer: their
+    spread along their thinnest principal axis is under ``thin`` x that along the middle one (a lawn
+    within a view's reach is a wide disc a few percent as thick) and it lies within 45 degrees of the
+    rough ``up`` ``[3]``; None otherwise."""
+    p = points[:: max(1, len(points) // _MAX_SAMPLES)].astype(np.float64)
+    if len(p) < 16:
+        return None
+    _, sv, vt = np.linalg.svd(p - p.mean(0), full_matrices=False)
+    normal = vt[2] if vt[2] @ up >= 0 else -vt[2]
+    if sv[2] >= thin * sv[1] or normal @ up < math.cos(math.radians(45.0)) * np.linalg.norm(up):
+        return None
+    return normal
+
+
 def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray, cell: float) -> Support | None:
     """The support face below the ``seeds`` (node ids) in ``region`` (``[G]`` bool), looking
     along ``up`` ``[3]`` with slabs and grid cells of side ``cell``; None when there is none.
@@ -577,7 +592,11 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     if len(ids) < 16 or not cell > 0:
         return None
     cfg = graph.config
-    direction = refine_up(graph.normals[ids], graph.flat[ids], up)
+    # A region that is mostly ground (a lawn around an object) has its up in its shape, not in a
+    # cluster of flat normals (grass has none; the object's own flat parts would tilt it).
+    direction = layer_normal(graph.points[ids], up)
+    if direction is None:
+        direction = refine_up(graph.normals[ids], graph.flat[ids], up)
     axis = np.median(graph.points[seeds].astype(np.float64), axis=0)
     # The slab grid's phase is arbitrary, and a face straddling two slabs of one grid may fail the
     # tests: a face found on either of two grids half a slab apart is a face.
@@ -632,6 +651,11 @@ def layer_spread(offsets: np.ndarray, mid: float, sigma: float, iterations: int 
 
 def _sweep_kernel():
     from numba import njit
+
+    # ``find`` a module global, not a closure variable of ``sweep``: numba keys a closure's disk cache by
+    # its pickled variables, and a pickled dispatcher differs in every process, so ``sweep`` recompiled
+    # (1-2 s) at every start.
+    global find
 
     @njit(cache=True, nogil=True)
     def find(parent, a):
