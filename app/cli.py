@@ -22,6 +22,9 @@ def register(sub) -> None:
     p.add_argument("--server-view", choices=("auto", "on", "off"), default="auto", help="the server renders each tab's view and streams it "
                    "(auto: for browsers that render WebGL in software and scenes over --max-splats; a checkbox switches it per tab)")
     p.add_argument("--max-upload-mb", type=int, default=1024, help="largest scene file accepted from the browser")
+    p.add_argument("--project", type=Path, metavar="PATH", help="the project the session is saved into after every edit, and "
+                   "reopened from (default: SCENE.sago beside SCENE; made when absent; see docs/project.md)")
+    p.add_argument("--no-project", action="store_true", help="keep no project (nothing is saved unless Save as is used)")
     p.set_defaults(func=run)
 
 
@@ -56,7 +59,10 @@ def build_app(args: argparse.Namespace):
 
         seg = load_segmenter(args.models)
         segmenters[seg.name] = seg
-    session = Session(scene, segmenters=segmenters, up=up)
+    writer, history = _open_project(getattr(args, "project", None), args.scene, scene)
+    session = Session(scene if history is None else history.pool, segmenters=segmenters, up=up)
+    if history is not None:
+        session.restore(history)
     options = AppOptions(
         host=args.host,
         port=args.port,
@@ -67,7 +73,32 @@ def build_app(args: argparse.Namespace):
         initial_view=view,
         frame=True,
     )
-    return SagoApp(session, options)
+    return SagoApp(session, options, project=writer, scene_path=None if args.scene is None else Path(args.scene).resolve())
+
+
+def _open_project(path: Path | None, scene_path: Path | None, scene):
+    """``(writer, history)``: the project ``path`` of ``scene`` (read from ``scene_path``, which must be
+    the project's scene file by SHA-256, or refused; None: the demo, whose project holds its own copy)
+    opened, or made when absent (history None: nothing to restore); ``(None, None)`` without a path.
+    The writer holds the project's lock."""
+    from sago_core import project as pj
+
+    if path is None:
+        return None, None
+    if not path.exists():
+        return pj.ProjectWriter.create(path, scene_path, pj.fresh_history(scene)), None
+    writer = pj.ProjectWriter.open(path)
+    try:
+        info, doc = pj.read_manifest(path)
+        info = pj.check_scene(info, scene_path)
+        if scene_path is None:
+            from sago_core.scene.io import load_scene
+
+            scene = load_scene(info.scene.path)
+        return writer, pj.read_history(info, doc, scene)
+    except BaseException:
+        writer.close()
+        raise
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,7 +109,14 @@ def run(args: argparse.Namespace) -> int:
     # The renderer's first compile after an install took 14-16 s here: done while the user looks around,
     # and said, so that a silent first click is not a mystery.
     threading.Thread(target=warm_up_and_tell, name="sago-warm-up", daemon=True).start()
+    if args.project is None and args.scene is not None and not args.no_project:
+        from sago_core.project import default_project_path
+
+        args.project = default_project_path(args.scene)
     app = build_app(args)
+    writer = app.projects.autosave.writer
+    if writer is not None:
+        print(f"sago: project {writer.folder}: {len(app.session.state.objects)} objects, saved after every edit", flush=True)
     print(f"sago: serving {args.scene or 'the demo scene'} at {app.url}  (Ctrl-C to stop)", flush=True)
     serve_forever(app)
     return 0

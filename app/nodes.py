@@ -21,6 +21,7 @@ import numpy as np
 from sago_core.scene.model import GaussianScene
 from sago_core.session import EditState, SceneObject, object_extent, pose_to_gizmo
 
+from .project_panel import HUE_STRENGTH, object_hue
 from .splats import few_fragments_score, importance, importance_threshold, splat_buffers, tinted
 
 TINT, TINT_STRENGTH = (255, 170, 0), 0.55  # SuperSplat-like amber over the selected object's own colours
@@ -233,6 +234,8 @@ class NodesMixin:
         """The object's splats below its node (tinted below the gizmo)."""
         b, obj = node.buffers, node.obj
         rgbs = tinted(b.rgbs, TINT, TINT_STRENGTH) if node.tinted else b.rgbs
+        if tab.colour_by_object and not node.tinted:
+            rgbs = tinted(b.rgbs, object_hue(obj.id), HUE_STRENGTH)
         node.splats = tab.client.scene.add_gaussian_splats(
             f"/objects/{obj.id}/splats", b.centers, b.covariances, rgbs, b.opacities, scale=obj.pose.scale / b.k, visible=visible
         )

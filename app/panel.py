@@ -64,6 +64,9 @@ class PanelMixin:
             # The browser's WebGL renderer, filled in and hidden by the page itself (_RENDERER_JS).
             g["renderer"] = gui.add_text("WebGL renderer", "")
             g["probe"] = gui.add_html(_renderer_probe(g["renderer"]._impl.uuid))
+            self.projects.build_colour_toggle(tab)
+        with gui.add_folder("Project"):
+            self.projects.build(tab)
         with gui.add_folder("Segment"):
             gui.add_markdown(self._help)
             if len(self.session.segmenters) > 1:

@@ -37,6 +37,7 @@ from .files import FilesMixin
 from .nodes import TINT, TINT_STRENGTH, NodesMixin
 from .overlays import FADE_AFTER_S, OverlayMixin
 from .panel import STATIC, PanelMixin
+from .project_panel import ProjectPanel
 from .prompts import PromptMixin
 from .render_view import Frame, RenderCost, ViewRenderer, background_frame, retinted, same_key
 from .splats import is_software_renderer
@@ -113,6 +114,7 @@ class _Tab:
     job_done_seen: bool = False  # the tab's latest segmentation has run its on_done
     camera_ready_at: float = 0.0  # server view: no frame before this (monotonic): the framed camera is not back yet
     framed_at: float = 0.0
+    colour_by_object: bool = False  # the tab's Colour by object view
     floaters: Any = None  # clean.FloaterPreview: the floaters this tab previews
     floater_points: Any = None
 
@@ -120,7 +122,7 @@ class _Tab:
 class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, CleanMixin):
     """A running viser server over ``session``. ``stop()`` ends it."""
 
-    def __init__(self, session: Session, options: AppOptions = AppOptions()):
+    def __init__(self, session: Session, options: AppOptions = AppOptions(), *, project: Any = None, scene_path: Any = None):
         import viser
 
         self.session, self.options = session, options
@@ -133,6 +135,7 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, Cle
         self._drawn: EditState | None = None
         self._grid = None
         self._init_nodes()
+        self.projects = ProjectPanel(self, project, scene_path)  # saves the session into ``project`` (a ProjectWriter)
         self._tabs: dict[int, _Tab] = {}
         self._bounds: tuple[int, tuple[np.ndarray, np.ndarray]] | None = None
         self._render_cost = RenderCost(session.pool.n)  # the server-rendered views' render times, all tabs
@@ -155,6 +158,7 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, Cle
         return f"http://{self.options.host}:{self.server.get_port()}"
 
     def stop(self) -> None:
+        self.projects.stop()  # the last edit on disk first
         self._stopping.set()
         self._dirty.set()
         self._redrawer.join(timeout=10)
@@ -249,9 +253,9 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, Cle
                 return None
             return self._client_camera(tab.client)
 
-        return ViewRenderer(tab.client, lambda cam, reuse: self._render_tab(tab, cam, reuse), camera,
+        return ViewRenderer(tab.client, lambda cam, reuse: self.projects.hued_frame(tab, self._render_tab(tab, cam, reuse)), camera,
                             lambda f, full: self._frame_sent(tab, f, full), cost=self._render_cost,
-                            key_fn=lambda: self._draw_key(tab), content_fn=lambda: self._drawn_content(tab)[1])
+                            key_fn=lambda: (self._draw_key(tab), tab.colour_by_object), content_fn=lambda: self._drawn_content(tab)[1])
 
     def _draw_key(self, tab: _Tab) -> tuple:
         """What ``_render_tab`` would draw now: two re-render requests for one edit (the redraw after

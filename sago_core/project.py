@@ -289,12 +289,9 @@ def read_history(info: ProjectInfo, doc: dict, scene: GaussianScene) -> History:
     return History(pool, scene.n, _state(doc["state"], reader, "state"), steps("undo"), steps("redo"))
 
 
-def open_project(path: str | Path, scene_path: str | Path | None = None) -> tuple[ProjectInfo, History]:
-    """Reads a project and its scene: the file it names, or ``scene_path`` (which must be that same
-    file by SHA-256). A scene that changed since the project was made is refused in one line."""
-    from .scene.io import load_scene
-
-    info, doc = read_manifest(path)
+def check_scene(info: ProjectInfo, scene_path: str | Path | None = None) -> ProjectInfo:
+    """``info`` naming the scene file to read: the one it names, or ``scene_path``, which must be that
+    same file by SHA-256. A scene that changed since the project was made is refused in one line."""
     file = Path(scene_path).resolve() if scene_path is not None else info.scene.path
     try:
         digest = file_sha256(file)
@@ -303,10 +300,16 @@ def open_project(path: str | Path, scene_path: str | Path | None = None) -> tupl
     if digest != info.scene.sha256:
         raise ProjectError(f"{info.path}: its scene {file} has changed since the project was saved (SHA-256 {digest[:12]}..., "
                            f"the project's {info.scene.sha256[:12]}...); open the original file, or start a new project with --project")
-    scene = load_scene(file)
-    if file != info.scene.path:
-        info = dataclasses.replace(info, scene=dataclasses.replace(info.scene, path=file))
-    return info, read_history(info, doc, scene)
+    return info if file == info.scene.path else dataclasses.replace(info, scene=dataclasses.replace(info.scene, path=file))
+
+
+def open_project(path: str | Path, scene_path: str | Path | None = None) -> tuple[ProjectInfo, History]:
+    """Reads a project and its scene (``check_scene``: the file it names, or ``scene_path``)."""
+    from .scene.io import load_scene
+
+    info, doc = read_manifest(path)
+    info = check_scene(info, scene_path)
+    return info, read_history(info, doc, load_scene(info.scene.path))
 
 
 # -- writing --------------------------------------------------------------------------------------------

@@ -359,15 +359,15 @@ class Session:
         self._reset(scene, version=0, up=up)
 
     # -- state -----------------------------------------------------------------------------------------
-    def _reset(self, scene: GaussianScene, version: int, up: np.ndarray | None) -> None:
+    def _reset(self, scene: GaussianScene, version: int, up: np.ndarray | None, prepare: bool = True) -> None:
         """The one place a scene is (re)loaded: fresh pool, state and history, then the planner's
-        per-scene preparation in the background."""
+        per-scene preparation in the background (unless ``prepare`` is False: the pool is already)."""
         self._pool, self.up, self._base = scene, up, scene.n
         self._state = EditState(background=np.arange(scene.n, dtype=np.int64), scene_version=version)
         self._undo: list[tuple[str, EditState]] = []
         self._redo: list[tuple[str, EditState]] = []
         self._view_cache: SceneView | None = None
-        if self._prepare:
+        if self._prepare and prepare:
             self.preparing = threading.Thread(target=_prepare_scene, args=(scene,), name="sago-prepare", daemon=True)
             self.preparing.start()
 
@@ -402,7 +402,7 @@ class Session:
                     client.job.cancel.set()
                 client.selected = None
             version = self._state.scene_version + 1
-            self._reset(history.pool, version=version, up=self.up if up is None else up)
+            self._reset(history.pool, version=version, up=self.up if up is None else up, prepare=history.pool is not self._pool)
 
             def stamped(state: EditState) -> EditState:
                 return dataclasses.replace(state, scene_version=version)
