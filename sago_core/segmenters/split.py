@@ -167,6 +167,10 @@ def lazy_walk(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.n
 def _argsort_kernel():
     from numba import njit
 
+    # ``sort_by_key`` a module global, not a closure variable: numba keys a closure's disk cache by its
+    # pickled variables, and a pickled dispatcher differs in every process, so this kernel recompiled
+    # (5 s) at every start.
+    global sort_by_key
     from ..render.numba_helpers import sort_by_key
 
     @njit(cache=True, nogil=True)
