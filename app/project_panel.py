@@ -146,6 +146,7 @@ class ProjectPanel:
         folder = self._typed_path(tab, new=True)
         with self._project_lock:
             writer = pj.ProjectWriter.create(folder, self._scene_path(), self.session.snapshot())
+            self.autosave.flush(2.0)  # the edits so far reach the project being left too
             self.autosave.attach(writer)
             self._project_note = ""
         self._show_project()
@@ -189,6 +190,7 @@ class ProjectPanel:
         overlays and drag are cleared (and its camera framed on the scene when it is another)."""
         from sago_core.scene.up import estimate_up
 
+        self.autosave.flush(2.0)  # the edits so far reach the project being left
         self.autosave.detach()
         up = estimate_up(history.pool) if reframe else None
         self.session.restore(history, up=up)

@@ -23,8 +23,11 @@ import pytest
 
 pytest.importorskip("playwright.sync_api")
 
-from _app_browser import CHROMIUM, PANEL_X, VIEWPORT, close_notifications, drag, erode, shot, silhouette, wait_for  # noqa: E402
+from _app_browser import (  # noqa: E402
+    CHROMIUM, PANEL_X, VIEWPORT, close_notifications, color_distance, drag, erode, scene_area, shot, silhouette, until_pixels, wait_for,
+)
 from app.overlays import FADE_AFTER_S  # noqa: E402
+from app.project_panel import object_hue  # noqa: E402
 from sago_core import project as pj  # noqa: E402
 from sago_core.cameras import Camera  # noqa: E402
 from sago_core.scene.io import save_scene  # noqa: E402
@@ -192,6 +195,19 @@ def test_a_cut_and_a_move_come_back_after_a_kill(browser, tmp_path):
     changed = np.abs(undone_img[only_moved].astype(float) - after[only_moved].astype(float)).mean()
     print(f"PROJECT undo: where only the moved ball was ({only_moved.sum()} px), the pixels changed by {changed:.1f} on average")
     assert changed > 20.0
+
+    # Colour by object, in a fresh tab (nothing selected): the ball takes its own hue.
+    page.reload()
+    tab = settled(server)
+    close_notifications(page)
+    plain = shot(page)
+    inside = erode(silhouette(page_pixels(tab["camera"], ball), shape, 3), 3)
+    inside[:, PANEL_X:] = False
+    hue = object_hue(obj["id"])
+    page.get_by_label("Colour by object").check()
+    _, coloured = until_pixels(page, lambda im: color_distance(im, hue)[inside].mean() < color_distance(plain, hue)[inside].mean() - 40, 30, "the ball in its hue")
+    rest = scene_area(shape) & ~silhouette(page_pixels(tab["camera"], ball), shape, 12)
+    assert np.abs(scene_part(coloured) - scene_part(plain))[rest[:, :PANEL_X]].mean() < 2.0  # the background keeps its colours
     server.kill()
     page.close()
     print(f"PROJECT browser test {time.perf_counter() - t_start:.0f} s")
