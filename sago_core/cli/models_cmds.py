@@ -63,7 +63,8 @@ def run_sam2(args) -> int:
     except ImportError as e:
         where = f"; {checkpoint} is kept, run again after installing" if args.download else ""
         raise ModelError(f"exporting SAM2 needs torch and the sam2 package ({e.name} is missing): {SAM2_INSTALL}{where}") from None
-    summary = export_sam2(out, checkpoint=checkpoint, config=args.config, resolution=args.resolution,
+    config = args.config or args.download  # a downloaded checkpoint's size is known
+    summary = export_sam2(out, checkpoint=checkpoint, config=config, resolution=args.resolution,
                           check=not args.no_check)
     print(f"wrote {summary.folder} ({summary.manifest.model}, {summary.manifest.resolution} px) in {summary.seconds:.0f} s; "
           f"use it with --segmenter sam2 --models {summary.folder}")

@@ -106,7 +106,8 @@ def _get(url: str, part: Path, have: int, timeout: float, chunk: int, log: Calla
             return
         raise ModelError(f"{url}: HTTP {e.code} {e.reason}") from None
     except urllib.error.URLError as e:
-        if isinstance(e.reason, _CUT):
+        # A timeout or a reset is worth another try; a refused connection or an unknown host is not.
+        if isinstance(e.reason, (socket.timeout, TimeoutError, ConnectionResetError)):
             raise e.reason from None
         raise ModelError(f"{url}: cannot reach the server ({e.reason}); check the network and run again") from None
     with resp:

@@ -83,8 +83,8 @@ def build_model(config: str, checkpoint: Path | None, resolution: int | None = N
     from omegaconf import OmegaConf
 
     import sam2  # noqa: F401  (initialises hydra's search path on the package's configs)
-    from sam2.build_sam import _load_checkpoint
 
+    state = _read_checkpoint(checkpoint) if checkpoint is not None else None  # before the model: fail fast
     overrides = list(_VIDEO_OVERRIDES)
     # build_sam2's post-processing: fall back to the best of three masks when the single one is unstable.
     overrides += ["++model.sam_mask_decoder_extra_args.dynamic_multimask_via_stability=true",
@@ -102,16 +102,25 @@ def build_model(config: str, checkpoint: Path | None, resolution: int | None = N
     if "model" not in cfg:
         raise ModelError(f"{config}: not a SAM2 model config (no 'model' section)")
     model = instantiate(cfg.model, _recursive_=True)
-    if checkpoint is not None:
+    if state is not None:
         try:
-            _load_checkpoint(model, str(checkpoint))
-        except RuntimeError as e:  # missing or unexpected keys: another size's checkpoint
-            first = str(e).strip().splitlines()[0][:200]
-            raise ModelError(f"{checkpoint}: does not fit {Path(config).name} ({first})") from None
-        except Exception as e:  # a truncated or foreign file: torch.load's own error types
-            raise ModelError(f"{checkpoint}: not a readable SAM2 checkpoint ({type(e).__name__}: "
-                             f"{str(e).strip().splitlines()[0][:160] if str(e).strip() else 'unreadable'})") from None
+            model.load_state_dict(state)
+        except RuntimeError as e:  # missing, unexpected or misshapen weights: another size's checkpoint
+            lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+            raise ModelError(f"{checkpoint}: does not fit {Path(config).name} ({(lines[1] if len(lines) > 1 else lines[0])[:160]})") from None
     return model.eval()
+
+
+def _read_checkpoint(path: Path) -> dict:
+    """The ``model`` state dict of a SAM2 checkpoint (as ``sam2.build_sam._load_checkpoint`` reads it)."""
+    try:
+        ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    except Exception as e:  # a truncated or foreign file: torch.load's own error types
+        first = str(e).strip().splitlines()[0][:160] if str(e).strip() else "unreadable"
+        raise ModelError(f"{path}: not a readable SAM2 checkpoint ({type(e).__name__}: {first})") from None
+    if not isinstance(ckpt, dict) or not isinstance(ckpt.get("model"), dict):
+        raise ModelError(f"{path}: not a SAM2 checkpoint (no 'model' state dict in it)")
+    return ckpt["model"]
 
 
 # -- the four graphs ---------------------------------------------------------------------------------
@@ -191,7 +200,9 @@ class MemoryAttention(nn.Module):
         curr = current_vision_feat.flatten(2).permute(2, 0, 1) - m.no_mem_embed  # [HW, 1, C], memory-free
         spatial = memory_1.flatten(2).permute(0, 2, 1).reshape(-1, 1, m.mem_dim)  # frames in order
         pointers = memory_0.reshape(-1, 1, m.mem_dim)  # each pointer as C / mem_dim consecutive tokens
-        n_ptr_tokens = (memory_0[:, :1] * 0 + 1).sum() * (m.hidden_dim // m.mem_dim)  # a tensor: K stays free
+        n_ptr_tokens = memory_0.shape[0] * (m.hidden_dim // m.mem_dim)
+        if torch.jit.is_tracing():  # a tensor in the graph, so K stays free (_rope_forward takes either)
+            n_ptr_tokens = (memory_0[:, :1] * 0 + 1).sum() * (m.hidden_dim // m.mem_dim)
         out = m.memory_attention(curr=curr, curr_pos=current_vision_pos_embed, memory=torch.cat([spatial, pointers]),
                                  memory_pos=memory_pos_embed, num_obj_ptr_tokens=n_ptr_tokens)
         return out.permute(1, 2, 0).reshape(b, c, h, w)
