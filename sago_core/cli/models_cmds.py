@@ -17,7 +17,7 @@ from ..errors import ModelError
 
 SIZES = ("tiny", "small", "base-plus", "large")
 SAM2_INSTALL = ("SAM2_BUILD_CUDA=0 pip install --no-deps --no-build-isolation sam2 && "
-                "pip install hydra-core iopath")
+                "pip install hydra-core iopath onnx")
 
 
 def register(sub) -> None:

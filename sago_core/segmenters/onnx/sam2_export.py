@@ -1,6 +1,6 @@
 """SAM2 / SAM2.1 checkpoint -> the four ``sam2-video`` graphs sago reads, checked against PyTorch.
 
-Needs torch and the official ``sam2`` package (imported here, at module import; ``sago models sam2``
+Needs torch, onnx and the official ``sam2`` package (imported here, at module import; ``sago models sam2``
 imports this module only when it runs). The graphs keep pagarcia/sam2-onnx-cpp's names and layouts
 (``interfaces.py``) and follow SAM2's own code (``sam2/modeling/sam2_base.py``) for what they compute:
 
@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import onnx  # noqa: F401  (torch.onnx.export writes through it; missing, the CLI names the install)
 import torch
 import torch.nn.functional as F
 from torch import nn
