@@ -110,9 +110,18 @@ def run(args: argparse.Namespace) -> int:
     # and said, so that a silent first click is not a mystery.
     threading.Thread(target=warm_up_and_tell, name="sago-warm-up", daemon=True).start()
     if args.project is None and args.scene is not None and not args.no_project:
+        import os
+        import sys
+
         from sago_core.project import default_project_path
 
-        args.project = default_project_path(args.scene)
+        beside = default_project_path(args.scene)
+        # A folder with no write bit is read-only by intent, even to root (who could write it).
+        writable = os.access(beside.parent, os.W_OK) and beside.parent.stat().st_mode & 0o222
+        if beside.exists() or writable:
+            args.project = beside
+        else:  # a read-only data folder: serve anyway, and say how to keep the work
+            print(f"sago: warning: {beside.parent} is not writable: no project is kept (--project PATH keeps one elsewhere)", file=sys.stderr)
     app = build_app(args)
     writer = app.projects.autosave.writer
     if writer is not None:
