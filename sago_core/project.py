@@ -124,7 +124,7 @@ class ProjectInfo:
 
     Attributes:
         path: the project folder.
-        name: shown in the app (the folder's name without ``.sago`` unless renamed).
+        name: shown in the app (``project_name`` of its folder when it was made).
         scene: the scene it edits.
         created, saved: ISO 8601 UTC times.
         objects: the current state's objects as JSON dicts (for listings without loading the scene).
@@ -277,16 +277,18 @@ def read_history(info: ProjectInfo, doc: dict, scene: GaussianScene) -> History:
     """The session a manifest describes, over ``scene`` (the file it names, already loaded)."""
     if scene.n != info.scene.gaussians:
         raise ProjectError(f"{info.path / MANIFEST}: its scene had {info.scene.gaussians:,} Gaussians, {info.scene.path} reads as {scene.n:,}")
-    pool = _read_pool(info.path, doc, scene)
-    reader = _Reader(info.path, pool.n)
+    try:
+        pool = _read_pool(info.path, doc, scene)
+        reader = _Reader(info.path, pool.n)
 
-    def steps(key: str) -> tuple[tuple[str, EditState], ...]:
-        entries = doc.get(key, [])
-        if not isinstance(entries, list):
-            raise ProjectError(f"{info.path / MANIFEST}: {key!r} must be a list")
-        return tuple((str(e.get("label", "")), _state(e.get("state"), reader, f"{key} step {i + 1}")) for i, e in enumerate(entries))
+        def steps(key: str) -> tuple[tuple[str, EditState], ...]:
+            return tuple((str(e["label"]), _state(e["state"], reader, f"{key} step {i + 1}")) for i, e in enumerate(doc.get(key, [])))
 
-    return History(pool, scene.n, _state(doc["state"], reader, "state"), steps("undo"), steps("redo"))
+        return History(pool, scene.n, _state(doc["state"], reader, "state"), steps("undo"), steps("redo"))
+    except ProjectError:
+        raise
+    except (AttributeError, KeyError, TypeError, ValueError) as e:  # a field of the wrong shape, wherever it is
+        raise ProjectError(f"{info.path / MANIFEST}: missing or bad field ({type(e).__name__}: {e})") from None
 
 
 def check_scene(info: ProjectInfo, scene_path: str | Path | None = None) -> ProjectInfo:
@@ -412,14 +414,16 @@ class ProjectWriter:
 
     @classmethod
     def open(cls, folder: str | Path) -> "ProjectWriter":
-        """The writer of an existing project (after ``open_project`` read it), taking its lock."""
-        info, doc = read_manifest(folder)
+        """The writer of an existing project, taking its lock (read the project after this: what the
+        last writer left is on disk once the lock is free)."""
+        info, _ = read_manifest(folder)  # not a project: refused before a lock file is made in it
         try:
             locked = _lock(info.path)
             (info.path / "arrays").mkdir(exist_ok=True)
             (info.path / "pool").mkdir(exist_ok=True)
         except OSError as e:
             raise ProjectError(f"{info.path}: cannot write ({e.strerror or e})") from None
+        info, doc = read_manifest(info.path)
         writer = cls(info.path, info.name, info.scene, info.created, locked=locked)
         writer._chunks = list(doc.get("pool", {}).get("chunks", []))
         writer._pool_n = info.scene.gaussians + sum(int(c["count"]) for c in writer._chunks)

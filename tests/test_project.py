@@ -242,3 +242,36 @@ def test_a_writer_killed_at_random_instants_leaves_a_project_that_opens(tmp_path
         printed = [line.split()[1].decode() for line in [first, *proc.stdout.read().splitlines()]]
         assert info.saved >= printed[-1], "a save the writer finished is not in the project"
     assert history.pool.n > history.base and len(history.state.objects) > 0
+
+
+def test_any_field_broken_is_refused_in_one_line(tmp_path):
+    """Each value of project.json replaced, in turn, by one of another type: the project opens (the
+    value did not matter) or is refused with a ProjectError, never another exception."""
+    path = scene_file(tmp_path)
+    folder = tmp_path / "p.sago"
+    pj.ProjectWriter.create(folder, path, edited_session(path).snapshot()).close()
+    good = json.loads((folder / "project.json").read_text())
+
+    def leaves(node, trail=()):
+        yield trail
+        children = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+        for key, child in children:
+            yield from leaves(child, trail + (key,))
+
+    trails = list(leaves(good))
+    rng = np.random.default_rng(3)
+    for i in rng.choice(len(trails), size=min(150, len(trails)), replace=False):
+        trail = trails[i]
+        if not trail:
+            continue
+        for bad in (None, "x", -1, [], {}):
+            doc = json.loads(json.dumps(good))
+            node = doc
+            for key in trail[:-1]:
+                node = node[key]
+            node[trail[-1]] = bad
+            (folder / "project.json").write_text(json.dumps(doc))
+            try:
+                pj.open_project(folder)
+            except pj.ProjectError as e:
+                assert "\n" not in str(e)

@@ -78,7 +78,12 @@ def _list(args) -> int:
     from .. import project as pj
 
     info, doc = pj.read_manifest(args.project)
-    objects = [{"id": o["id"], "name": o["name"], "gaussians": o["gaussians"], "visible": o["visible"], "pose": o["pose"]} for o in info.objects]
+    try:
+        objects = [{"id": int(o["id"]), "name": str(o["name"]), "gaussians": int(o["gaussians"]), "visible": bool(o["visible"]),
+                    "pose": {"wxyz": [float(x) for x in o["pose"]["wxyz"]], "translation": [float(x) for x in o["pose"]["translation"]],
+                             "scale": float(o["pose"]["scale"])}} for o in info.objects]
+    except (KeyError, TypeError, ValueError) as e:
+        raise SagoError(f"{info.path / pj.MANIFEST}: state: bad object entry ({type(e).__name__}: {e})") from None
     summary = {"project": str(info.path), "name": info.name, "scene": str(info.scene.path), "sha256": info.scene.sha256,
                "gaussians": info.scene.gaussians, "saved": info.saved, "undo": len(doc.get("undo", [])), "redo": len(doc.get("redo", [])),
                "objects": objects}
