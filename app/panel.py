@@ -65,8 +65,7 @@ class PanelMixin:
             g["renderer"] = gui.add_text("WebGL renderer", "")
             g["probe"] = gui.add_html(_renderer_probe(g["renderer"]._impl.uuid))
             self.projects.build_colour_toggle(tab)
-        with gui.add_folder("Project"):
-            self.projects.build(tab)
+            self.projects.build_status(tab)
         with gui.add_folder("Segment"):
             gui.add_markdown(self._help)
             if len(self.session.segmenters) > 1:
@@ -103,6 +102,8 @@ class PanelMixin:
             g["format"] = gui.add_dropdown("Format", tuple(FORMATS), initial_value="ply" if "ply" in FORMATS else None)
             g["download_object"] = gui.add_button("Download object", icon="download", hint="the selected object, in this format")
             g["download_scene"] = gui.add_button("Download edited scene", icon="download", hint="every visible object and the background, moves baked in")
+        with gui.add_folder("Project", expand_by_default=False):
+            self.projects.build(tab)
 
         def user(handler):
             """GUI callback wrapper: ignore our own programmatic updates, report errors to the tab."""

@@ -62,7 +62,7 @@ class ProjectPanel:
         self.app, self.session = app, app.session
         self._project_lock = threading.Lock()
         self._scene_file = (self.session.state.scene_version, scene_path)  # valid while that scene is shown
-        self._project_note = "Not saved: *Save as* keeps this session." if writer is None else ""
+        self._project_note = "No project: *Project > Save as* keeps this session." if writer is None else ""
         self.autosave = pj.AutoSave(self.session, on_save=self._project_saved)
         if writer is not None:
             self.autosave.attach(writer)
@@ -76,9 +76,13 @@ class ProjectPanel:
         g["colour"] = tab.client.gui.add_checkbox("Colour by object", False, hint="each object in its own hue")
         g["colour"].on_update(lambda e: e.client is not None and self.app._guarded(tab, lambda: self._set_colour(tab, bool(g["colour"].value))))
 
+    def build_status(self, tab: Any) -> None:
+        """The project's name and last save, or why it is not saved (in the Scene folder, in sight)."""
+        tab.gui["project_info"] = tab.client.gui.add_markdown(self._project_line())
+
     def build(self, tab: Any) -> None:
+        """The Project folder: where, and *New project*, *Open project*, *Save as*."""
         gui, g = tab.client.gui, tab.gui
-        g["project_info"] = gui.add_markdown(self._project_line())
         g["project_path"] = gui.add_text("Project folder", self._suggested_path(), hint="a folder on the server (NAME.sago)")
         g["project_new"] = gui.add_button("New project", icon="file-plus", hint="an empty project on this scene, at the folder above "
                                           "(the current project keeps its objects)")
@@ -93,7 +97,7 @@ class ProjectPanel:
         if writer is None:
             return self._project_note
         saved = f"saved {_local_time(writer.saved)}" if writer.saved else "not saved yet"
-        return f"**{writer.name}**, {saved}  \n`{writer.folder}`" + (f"  \n{self._project_note}" if self._project_note else "")
+        return f"Project **{writer.name}**, {saved}" + (f"  \n{self._project_note}" if self._project_note else "")
 
     def _show_project(self) -> None:
         line = self._project_line()
