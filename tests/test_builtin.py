@@ -523,3 +523,54 @@ def test_components_number_as_scipy_does():
         count, labels = components(n, src, dst)
         ref_count, ref = connected_components(coo_matrix((np.ones(e, np.int8), (src, dst)), shape=(n, n)), directed=False)
         assert count == ref_count and np.array_equal(labels, ref), trial
+
+
+def test_layer_spread_measures_a_layer_from_a_guess_inside_it():
+    # A grass layer (median 0, sigma 1) with a tall object standing on it and floaters far under it:
+    # from the guess of a thin slab, the window widens to the layer's bulk and ignores the rest.
+    rng = np.random.default_rng(3)
+    offsets = np.concatenate([rng.normal(0.0, 1.0, 20000), rng.uniform(5.0, 40.0, 6000), rng.uniform(-30.0, -8.0, 1400)])
+    mid, sigma = graph3d.layer_spread(offsets, 0.3, 0.2)
+    assert abs(mid) < 0.1 and 0.85 < sigma < 1.15
+
+
+def test_layer_normal_is_the_thin_axis_of_a_wide_layer_only():
+    rng = np.random.default_rng(4)
+    t = np.radians(10.0)
+    up = np.array([0.0, -np.cos(t), np.sin(t)])  # a tilted ground, y down
+    a = np.cross(up, [1.0, 0.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(up, a)
+    disc = rng.uniform(-1, 1, (20000, 2)) @ np.stack([a, b]) + rng.normal(0, 0.03, (20000, 1)) * up
+    camera_up = np.array([0.0, -0.94, 0.34])  # a camera's up, tilted by its pitch
+    normal = graph3d.layer_normal(disc, camera_up)
+    assert normal is not None and normal @ up > 0.999
+    blob = rng.normal(0, 1, (5000, 3)) * [0.3, 1.0, 0.3]  # a tall object alone is no layer
+    assert graph3d.layer_normal(blob, camera_up) is None
+
+
+def test_support_cut_takes_an_object_standing_in_grass_without_the_lawn():
+    """A grey post standing in generated grass (``scene.ground``: the held-out lawn's thickness, floaters,
+    elongated blades and wide colour spread), its foot hidden in the layer: the support is the lawn's
+    top, the post keeps its foot, and no lawn comes with it."""
+    from sago_core.scene.ground import make_ground
+
+    rng = np.random.default_rng(11)
+    lawn = make_ground("grass", 6.0, 120_000, rng).scene  # y down, median surface near y = 0
+    k = 6000
+    ang, y = rng.uniform(0, 2 * np.pi, k), rng.uniform(-1.5, 0.05, k)  # from 1.5 h up to just under the surface
+    post_pts = np.column_stack([0.12 * np.cos(ang), y, 0.12 * np.sin(ang)])
+    post_nrm = np.column_stack([np.cos(ang), np.zeros(k), np.sin(ang)])
+    post = _splats(post_pts, post_nrm, np.full((k, 3), 0.45), 0.012)
+    scene = GaussianScene.concatenate([lawn, post])
+    is_post = np.arange(scene.n) >= lawn.n
+    g = graph3d.build_graph(scene)
+    seeds = g.nearest(np.array([0.12, -0.8, 0.0]), 8)
+    whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, -0.8, 0.0]), 2.0))
+    node_post = is_post[g.nodes]
+    assert whole[node_post].mean() > 0.99 and whole[~node_post].sum() > 3 * node_post.sum()  # post and lawn: one region
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, -0.94, 0.34]))
+    assert support is not None and support.normal @ [0.0, -1.0, 0.0] > 0.99
+    buried = node_post & (g.points[:, 1] > -support.level)  # the foot, under the layer's top
+    assert above[node_post].mean() > 0.97 and above[buried].mean() > 0.8
+    assert above[~node_post].sum() < 0.05 * node_post.sum()

@@ -190,7 +190,8 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
                       normals, flat, tree, cfg, faint[close], near[close])
 
 
-_MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
+_MAX_SAMPLES = 20_000
+LAYER_SHARE = 0.1  # a support is a layer when over a tenth of its splats around the object lie above its face  # normals or points that a direction or a plane is estimated from
 
 _GRAPHS: "weakref.WeakKeyDictionary[GaussianScene, SceneGraph]" = weakref.WeakKeyDictionary()
 
@@ -621,11 +622,15 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     # The face's splat centres scatter about its surface; what rests on it starts above the scatter.
     mid = float(np.median(offsets))
     sigma = 1.4826 * float(np.median(np.abs(offsets - mid)))
+    # Around the object, where the support shows, a face has nothing just above its splats; a layer
+    # (grass, gravel) has its upper half there, whatever its splats' shapes.
+    hd = _horizontal_distance(graph.points[ids], axis, direction)
+    ring = graph.points[ids[(hd > reach + cell) & (hd <= radius)]].astype(np.float64) @ direction
+    near_face = ring[np.abs(ring - mid) <= 6 * cell]  # the slabs around the face's (2 cells each)
+    layered = layered or (len(near_face) >= 16 and float(np.mean(near_face > mid + 2.0 * sigma)) > LAYER_SHARE)
     if layered:
-        # A layer (grass, gravel) is thicker than the slab it was found in: its spread is measured
-        # around the object, where the ground shows, widening from the slab's until it holds.
-        hd = _horizontal_distance(graph.points[ids], axis, direction)
-        ring = graph.points[ids[(hd > reach + cell) & (hd <= radius)]].astype(np.float64) @ direction
+        # A layer is thicker than the slab it was found in: its spread is measured in the ring,
+        # widening from the slab's until it holds.
         mid, sigma = layer_spread(ring, mid, max(sigma, 0.5 * cell))
         # An object stands in a layer, its foot among the grass: that depth is searched for it.
         return Support(direction, mid + 2.0 * sigma, 4.0 * sigma)
@@ -781,7 +786,8 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
             face_at = k
     near = np.abs(sl - face_at) <= 1
     face = order[facing_up & near]
-    # Ground under grass has few flat splats facing up: fit its plane to all its splats then.
+    # Ground under grass has few flat splats facing up: fit its plane to all its splats then. It is a
+    # layer, not a face: the object stands in it.
     layered = len(face) < max(3, cfg.face_up_share * cells[face_at])
     if layered:
         face = order[near & (sl == face_at)]
@@ -838,15 +844,13 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
 
 
 def foot_in_layer(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height: np.ndarray, sup: Support,
-                  cell: float, color_sigma: float = 0.2) -> np.ndarray:
+                  cell: float) -> np.ndarray:
     """``[G]`` bool: the nodes of the support's layer (``height`` ``[G]`` above ``sup.level`` in
-    ``(-sup.depth, 0]``) under the object ``obj`` (``[G]`` bool, above the layer) that belong to it: an
-    object standing in grass or gravel has its foot inside the layer. Each layer node in the object's
-    shadow (its cells of side ``cell`` seen from above) goes to the object or to the ground by a random
-    walk (``cut.random_walk``, links conducting by colour likeness at ``color_sigma``, as the cut's) between
-    the object above and the ground around and below it: what spreads beyond the shadow is ground."""
-    from .cut import CutConfig, link_weights, random_walk
-
+    ``(-sup.depth, 0]``) that continue the object ``obj`` (``[G]`` bool, above the layer) down into it:
+    an object standing in grass or gravel has its foot inside the layer, under its cross-section at the
+    layer's top (its cells of side ``cell`` seen from above, within half the layer's depth above its top).
+    What spreads beyond that footprint is ground; the ground's own splats inside it are hidden in the
+    object's foot. (Colour does not tell them apart: a lawn's spreads over a third of the range.)"""
     out = np.zeros_like(obj)
     layer = region & (height <= 0) & (height > -sup.depth)
     if sup.depth <= 0 or not layer.any():
@@ -857,36 +861,15 @@ def foot_in_layer(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height
     a /= np.linalg.norm(a)
     b = np.cross(sup.normal, a)
 
-    def cell_keys(nodes: np.ndarray, du: int = 0, dv: int = 0) -> np.ndarray:
+    def cell_keys(nodes: np.ndarray) -> np.ndarray:
         q = graph.points[nodes].astype(np.float64)
-        u = np.floor(q @ a / cell).astype(np.int64) + du
-        v = np.floor(q @ b / cell).astype(np.int64) + dv
-        return u * (1 << 31) + v
+        return np.floor(q @ a / cell).astype(np.int64) * (1 << 31) + np.floor(q @ b / cell).astype(np.int64)
 
-    shadow = np.unique(cell_keys(np.flatnonzero(obj)))
-    below = np.flatnonzero(region & ~obj & (height <= 0))
-    in_shadow = np.isin(cell_keys(below), shadow)
-    beside = np.zeros(len(below), dtype=bool)  # the ring of cells around the shadow: the ground there
-    for du in (-1, 0, 1):
-        for dv in (-1, 0, 1):
-            beside |= np.isin(cell_keys(below, du, dv), shadow)
-    free = below[in_shadow & layer[below]]
-    if not len(free):
+    low = np.flatnonzero(obj & (height <= 0.5 * sup.depth))
+    if not len(low):
         return out
-    foot = np.zeros(graph.n_nodes, dtype=bool)
-    foot[free] = True
-    # The object's nodes that link into the layer under it pull for it; the ground around pulls back.
-    rows = np.concatenate([np.arange(graph.indptr[f], graph.indptr[f + 1]) for f in free])
-    nbr = graph.indices[rows]
-    mask = np.zeros(graph.n_nodes, dtype=bool)
-    mask[free] = mask[below[beside]] = mask[nbr[obj[nbr]]] = True
-    nodes = np.flatnonzero(mask)
-    loc = np.full(graph.n_nodes, -1, np.int64)
-    loc[nodes] = np.arange(len(nodes))
-    src, dst = _inner_links(graph, nodes, mask, loc)
-    weight = link_weights(graph.colors[nodes], np.zeros(len(src)), src, dst, CutConfig(color_sigma=color_sigma))
-    p = random_walk(len(nodes), src, dst, weight, obj[nodes], ~obj[nodes] & ~foot[nodes])
-    out[nodes[(p > 0.5) & foot[nodes]]] = True
+    cand = np.flatnonzero(layer)
+    out[cand[np.isin(cell_keys(cand), cell_keys(low))]] = True
     return out
 
 
