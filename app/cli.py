@@ -109,6 +109,10 @@ def run(args: argparse.Namespace) -> int:
     # The renderer's first compile after an install took 14-16 s here: done while the user looks around,
     # and said, so that a silent first click is not a mystery.
     threading.Thread(target=warm_up_and_tell, name="sago-warm-up", daemon=True).start()
+    if args.scene is not None and args.scene.suffix == ".sago" and args.scene.is_dir() and args.project is None:
+        from sago_core.project import read_manifest
+
+        args.project, args.scene = args.scene, read_manifest(args.scene)[0].scene.path  # `sago serve P.sago`: the project's scene
     if args.project is None and args.scene is not None and not args.no_project:
         import os
         import sys
