@@ -109,23 +109,7 @@ def run(args: argparse.Namespace) -> int:
     # The renderer's first compile after an install took 14-16 s here: done while the user looks around,
     # and said, so that a silent first click is not a mystery.
     threading.Thread(target=warm_up_and_tell, name="sago-warm-up", daemon=True).start()
-    if args.scene is not None and args.scene.suffix == ".sago" and args.scene.is_dir() and args.project is None:
-        from sago_core.project import read_manifest
-
-        args.project, args.scene = args.scene, read_manifest(args.scene)[0].scene.path  # `sago serve P.sago`: the project's scene
-    if args.project is None and args.scene is not None and not args.no_project:
-        import os
-        import sys
-
-        from sago_core.project import default_project_path
-
-        beside = default_project_path(args.scene)
-        # A folder with no write bit is read-only by intent, even to root (who could write it).
-        writable = os.access(beside.parent, os.W_OK) and beside.parent.stat().st_mode & 0o222
-        if beside.exists() or writable:
-            args.project = beside
-        else:  # a read-only data folder: serve anyway, and say how to keep the work
-            print(f"sago: warning: {beside.parent} is not writable: no project is kept (--project PATH keeps one elsewhere)", file=sys.stderr)
+    args.scene, args.project = project_of(args.scene, args.project, args.no_project)
     app = build_app(args)
     writer = app.projects.autosave.writer
     if writer is not None:
@@ -133,6 +117,28 @@ def run(args: argparse.Namespace) -> int:
     print(f"sago: serving {args.scene or 'the demo scene'} at {app.url}  (Ctrl-C to stop)", flush=True)
     serve_forever(app)
     return 0
+
+
+def project_of(scene: Path | None, project: Path | None, no_project: bool = False) -> tuple[Path | None, Path | None]:
+    """``(scene, project)`` that ``sago serve SCENE [--project P] [--no-project]`` opens: a project
+    given as SCENE opens with the scene it names; without ``--project``, the project beside the scene,
+    unless its folder is read-only (said on stderr: the app serves without one)."""
+    import os
+    import sys
+
+    from sago_core.project import SUFFIX, default_project_path, read_manifest
+
+    if scene is not None and scene.suffix == SUFFIX and scene.is_dir() and project is None:
+        return read_manifest(scene)[0].scene.path, scene
+    if project is not None or scene is None or no_project:
+        return scene, project
+    beside = default_project_path(scene)
+    # A folder with no write bit is read-only by intent, even to root (who could write it).
+    writable = os.access(beside.parent, os.W_OK) and beside.parent.stat().st_mode & 0o222
+    if beside.exists() or writable:
+        return scene, beside
+    print(f"sago: warning: {beside.parent} is not writable: no project is kept (--project PATH keeps one elsewhere)", file=sys.stderr)
+    return scene, None
 
 
 def warm_up_and_tell(out=None) -> float:

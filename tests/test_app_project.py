@@ -136,3 +136,24 @@ def test_colour_by_object_gives_each_object_its_hue():
     hues = np.array([object_hue(i) for i in range(1, 9)], float)
     gaps = np.linalg.norm(hues[:, None] - hues[None], axis=-1)[~np.eye(8, dtype=bool)]
     assert gaps.min() > 40  # eight objects, eight colours apart
+
+
+def test_serve_keeps_its_project_beside_the_scene_unless_the_folder_is_read_only(scene_file, tmp_path, capsys):
+    from app.cli import project_of
+
+    beside = tmp_path / "scene.ply.sago"
+    assert project_of(scene_file, None) == (scene_file, beside)
+    assert project_of(scene_file, None, no_project=True) == (scene_file, None)
+    assert project_of(scene_file, tmp_path / "x.sago") == (scene_file, tmp_path / "x.sago")
+    assert project_of(None, None) == (None, None)  # the demo
+    pj.ProjectWriter.create(beside, scene_file, pj.fresh_history(load_scene(scene_file))).close()
+    assert project_of(beside, None) == (scene_file.resolve(), beside)  # `sago serve scene.ply.sago`
+    locked = tmp_path / "data"
+    locked.mkdir()
+    save_scene(make_scene(n_per=10)[0], locked / "s.ply")
+    locked.chmod(0o555)
+    try:
+        assert project_of(locked / "s.ply", None) == (locked / "s.ply", None)
+        assert "is not writable: no project is kept" in capsys.readouterr().err
+    finally:
+        locked.chmod(0o755)
