@@ -153,6 +153,22 @@ def test_sago_segment_runs_through_the_drones_with_a_bank_each(export, tmp_path,
     assert sorted(len(g) - 1 for g in banks.values()) == sorted(accepted.values())
 
 
+def test_the_apps_sam2_choice_runs_the_same_drones(export, tmp_path):
+    """The app's session with ``sago serve --models DIR``'s segmenter, picked by name as the panel does."""
+    from sago_core.prompts import Prompt
+    from sago_core.scene.io import load_scene
+    from sago_core.session import Session
+
+    target = _room_scene(tmp_path)
+    seg = load_segmenter(export[1])
+    session = Session(load_scene(tmp_path / "room.ply"), segmenters={seg.name: seg})
+    session.update_settings(1, segmenter="sam2")
+    job = session.segment(1, target.prompt_camera, Prompt(points=np.array([target.click]), labels=np.array([1])))
+    assert job.wait(600), "segmentation did not finish"
+    assert job.status == "done", job.error
+    assert {"cw", "ccw"} <= {s.drone for s in job.steps} and len(session.state.object(job.object_id).rows) > 0
+
+
 # -- errors -----------------------------------------------------------------------------------------------
 
 

@@ -407,8 +407,11 @@ def check_export(model: nn.Module, out_dir: Path) -> CheckResult:
             enc = g["image_encoder"].run({"input": img})
             backbone = model.forward_image(torch.from_numpy(img))
             _, feats, pos, sizes = model._prepare_backbone_features(backbone)
-            ref_enc = ImageEncoder(model)(torch.from_numpy(img))
-            for name, ref in zip(_NAMES["image_encoder"][1], ref_enc):
+            fpn = backbone["backbone_fpn"]
+            for name, ref in zip(_NAMES["image_encoder"][1], (backbone["vision_features"], fpn[0], fpn[1],
+                                                              feats[-1] + model.no_mem_embed, pos[-1])):
+                if name == "current_vision_feat":  # [HW, 1, C] -> [1, C, h, w]
+                    ref = ref.permute(1, 2, 0).reshape(enc[name].shape)
                 compare(f"image_encoder.{name}", enc[name], ref)
             point_inputs = {"point_coords": torch.from_numpy(click), "point_labels": torch.ones(1, 1, dtype=torch.int32)}
             out = model.track_step(frame_idx=i, is_init_cond_frame=i == 0, current_vision_feats=feats,
