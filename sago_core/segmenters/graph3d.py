@@ -822,8 +822,9 @@ def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, Support | None]:
     """``[G]`` bool: the part of ``region`` (``[G]`` bool) above the support face below the ``seeds``
-    (node ids, see ``find_support``) that stays connected to them, with its foot in the support's layer
-    (``foot_in_layer``), and the support; ``region`` itself and None when no face is found."""
+    (node ids, see ``find_support``) that stays connected to them, less what spreads beyond its
+    footprint near the support and with its foot in the support's layer (``contact_band``), and the
+    support; ``region`` itself and None when no face is found."""
     check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
     # Cells resolve both the object and what it stands on: the finer of the median spacing around the
@@ -840,36 +841,49 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     cut = grow(graph, seeds, height > 0)
     if not cut.any():
         return region, None
-    return cut | foot_in_layer(graph, cut, region, height, sup, cell), sup
+    cut = grow(graph, seeds, contact_band(graph, cut, region, height, sup, cell))
+    return cut, sup
 
 
-def foot_in_layer(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height: np.ndarray, sup: Support,
-                  cell: float) -> np.ndarray:
-    """``[G]`` bool: the nodes of the support's layer (``height`` ``[G]`` above ``sup.level`` in
-    ``(-sup.depth, 0]``) that continue the object ``obj`` (``[G]`` bool, above the layer) down into it:
-    an object standing in grass or gravel has its foot inside the layer, under its cross-section at the
-    layer's top (its cells of side ``cell`` seen from above, within half the layer's depth above its top).
-    What spreads beyond that footprint is ground; the ground's own splats inside it are hidden in the
-    object's foot. (Colour does not tell them apart: a lawn's spreads over a third of the range.)"""
-    out = np.zeros_like(obj)
-    layer = region & (height <= 0) & (height > -sup.depth)
-    if sup.depth <= 0 or not layer.any():
-        return out
+def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height: np.ndarray, sup: Support,
+                 cell: float) -> np.ndarray:
+    """``[G]`` bool: the object ``obj`` (``[G]`` bool, the region's part above the support) where it
+    meets the support: background is what spreads beyond the object's footprint there.
+
+    The footprint is the object's cross-section (cells of side ``cell`` seen from above) just above the
+    band where it meets the support, ``height`` ``[G]`` (above ``sup.level``) up to ``band`` = 2 cells
+    plus half the layer's depth. In the band, ``obj``'s nodes outside the footprint (one cell wider: a
+    foot that flares) are the support's splats above its fitted plane (an uneven paving, grass tips);
+    below the level, the layer's nodes (``sup.depth``) inside the footprint are the object's foot, standing
+    in grass or gravel, with the ground's own splats hidden in it. (Colour does not tell them apart: a
+    lawn's spreads over a third of the range.)"""
     a = np.cross(sup.normal, [1.0, 0.0, 0.0])
     if np.linalg.norm(a) < 0.1:
         a = np.cross(sup.normal, [0.0, 0.0, 1.0])
     a /= np.linalg.norm(a)
     b = np.cross(sup.normal, a)
 
-    def cell_keys(nodes: np.ndarray) -> np.ndarray:
+    def cell_keys(nodes: np.ndarray, du: int = 0, dv: int = 0) -> np.ndarray:
         q = graph.points[nodes].astype(np.float64)
-        return np.floor(q @ a / cell).astype(np.int64) * (1 << 31) + np.floor(q @ b / cell).astype(np.int64)
+        u = np.floor(q @ a / cell).astype(np.int64) + du
+        v = np.floor(q @ b / cell).astype(np.int64) + dv
+        return u * (1 << 31) + v
 
-    low = np.flatnonzero(obj & (height <= 0.5 * sup.depth))
-    if not len(low):
-        return out
-    cand = np.flatnonzero(layer)
-    out[cand[np.isin(cell_keys(cand), cell_keys(low))]] = True
+    band = 2.0 * cell + 0.5 * sup.depth
+    above = np.flatnonzero(obj & (height > band) & (height <= band + 2.0 * cell))
+    if not len(above):
+        return obj
+    footprint = np.unique(cell_keys(above))
+    out = obj.copy()
+    low = np.flatnonzero(obj & (height <= band))
+    wide = np.zeros(len(low), dtype=bool)
+    for du in (-1, 0, 1):
+        for dv in (-1, 0, 1):
+            wide |= np.isin(cell_keys(low, du, dv), footprint)
+    out[low[~wide]] = False
+    if sup.depth > 0:
+        layer = np.flatnonzero(region & (height <= 0) & (height > -sup.depth))
+        out[layer[np.isin(cell_keys(layer), footprint)]] = True
     return out
 
 
