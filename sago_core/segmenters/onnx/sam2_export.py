@@ -194,6 +194,10 @@ class MemoryAttention(nn.Module):
     def __init__(self, model: nn.Module) -> None:
         super().__init__()
         self.model = model
+        # The export's RoPE tables as buffers: one initialiser in the graph instead of a copy per use.
+        cos, sin = _rope_tables(model.memory_attention.layers[0].self_attn, (model.image_size // 16) ** 2)
+        self.register_buffer("rope_cos", cos)
+        self.register_buffer("rope_sin", sin)
 
     def forward(self, current_vision_feat, current_vision_pos_embed, memory_0, memory_1, memory_pos_embed):
         m = self.model
@@ -254,16 +258,31 @@ def _rope_forward(self, q, k, v, num_k_exclude_rope=0):
     k = self._separate_heads(self.k_proj(k), self.num_heads)
     v = self._separate_heads(self.v_proj(v), self.num_heads)
     n = q.shape[-2]  # HW, fixed by the export resolution
-    side = int(round(math.sqrt(n)))
-    cis = self.compute_cis(end_x=side, end_y=side)
-    cos, sin = cis.real.float(), cis.imag.float()
+    cos, sin = _rope_tables(self, n)
     q = _rotate(q, cos, sin)
-    index = (torch.ones_like(k[0, 0, :, 0]).cumsum(0) - 1).long()  # 0..Lk-1
-    n_rope = torch.ones_like(k[0, 0, :, 0]).sum() - num_k_exclude_rope
-    rotated = _rotate(k, cos[index % n], sin[index % n])
-    k = torch.where((index < n_rope)[:, None], rotated, k)
+    if not self.rope_k_repeat:  # self-attention: the keys are the same pixels as the queries
+        k = _rotate(k, cos, sin)
+    else:
+        index = (torch.ones_like(k[0, 0, :, 0]).cumsum(0) - 1).long()  # 0..Lk-1
+        n_rope = torch.ones_like(k[0, 0, :, 0]).sum() - num_k_exclude_rope
+        rotated = _rotate(k, cos[index % n], sin[index % n])
+        k = torch.where((index < n_rope)[:, None], rotated, k)
     out = F.scaled_dot_product_attention(q, k, v)
     return self.out_proj(self._recombine_heads(out))
+
+
+_ROPE_TABLES: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
+
+
+def _rope_tables(attn: nn.Module, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """cos and sin ``[n, D / 2]`` of SAM2's axial RoPE for an ``n``-pixel square map: the same two
+    tensors for every layer (``MemoryAttention`` holds them as buffers)."""
+    side = int(round(math.sqrt(n)))
+    key = (side, attn.internal_dim // attn.num_heads, attn.compute_cis.keywords["theta"])
+    if key not in _ROPE_TABLES:
+        cis = attn.compute_cis(end_x=side, end_y=side)
+        _ROPE_TABLES[key] = (cis.real.float().contiguous(), cis.imag.float().contiguous())
+    return _ROPE_TABLES[key]
 
 
 @contextlib.contextmanager
