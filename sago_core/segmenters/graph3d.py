@@ -770,8 +770,13 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     up_cells = cells_per_slab(facing_up)
 
     def is_face(j: int, above: float) -> bool:
-        wide = cells[j] >= max(cfg.face_ratio * above, cfg.face_min_cells)
-        return wide and (up_cells[j] >= cfg.face_up_share * cells[j] or cells[j] >= cfg.ground_ratio * above)
+        # The wider a cross-section spreads beyond the object's above it, the fewer of its splats need
+        # face up: face_up_share at face_ratio x, none at ground_ratio x (grass), in proportion between.
+        ratio = cells[j] / max(above, 1.0)
+        if cells[j] < max(cfg.face_ratio * above, cfg.face_min_cells):
+            return False
+        up_share = up_cells[j] / cells[j]
+        return ratio * max(up_share, cfg.face_ratio * cfg.face_up_share / cfg.ground_ratio) >= cfg.face_ratio * cfg.face_up_share
 
     # Below the seed's own slab: a click on a table top is on the face itself.
     face_at = next((j for j in range(1, n_slabs) if is_face(j, float(np.median(cells[:j])))), None)

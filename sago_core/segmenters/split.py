@@ -70,12 +70,15 @@ def isoperimetric_number(side: np.ndarray, src: np.ndarray, dst: np.ndarray, wei
     return float(weight[side[src] != side[dst]].sum()) / (mean_degree * np.sqrt(small))
 
 
+_DENSE_NODES = 6000  # an aggregated graph this small is solved densely when ARPACK does not converge
+
+
 def low_eigenvectors(a, k: int, coarse_nodes: int) -> np.ndarray:
     """``[n, k]`` approximations of the ``k`` lowest eigenvectors of the random-walk Laplacian of the
     weighted adjacency ``a`` (``[n, n]`` sparse): solved on the graph aggregated (pyamg's standard
     aggregation, repeated) to about ``coarse_nodes``, prolonged and smoothed by random-walk steps."""
     from scipy.sparse import diags
-    from scipy.sparse.linalg import eigsh
+    from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
     from .cut import aggregate
 
@@ -90,7 +93,15 @@ def low_eigenvectors(a, k: int, coarse_nodes: int) -> np.ndarray:
         return np.zeros((n, 0))
     # A fixed start vector: ARPACK's default is random, and the cut must not vary from run to run.
     start = np.random.default_rng(0).standard_normal(ac.shape[0])
-    vals, vecs = eigsh(normalized, k=k, sigma=-1e-3, which="LM", v0=start)
+    try:
+        vals, vecs = eigsh(normalized, k=k, sigma=-1e-3, which="LM", v0=start)
+    except ArpackNoConvergence:
+        # Shift-invert stalls on a nearly disconnected graph (a lawn's loose blades); the aggregated
+        # graph is small enough to solve densely.
+        if ac.shape[0] > _DENSE_NODES:
+            return np.zeros((n, 0))
+        vals, vecs = np.linalg.eigh(normalized.toarray())
+        vals, vecs = vals[:k], vecs[:, :k]
     vecs = isq @ vecs[:, np.argsort(vals)]
     x = vecs if prolong is None else prolong @ vecs
     step = (diags(1.0 / np.maximum(degree, 1e-12)) @ a).tocsr()
