@@ -14,7 +14,8 @@ layout); the family is read from the graphs, not the file names:
 * EfficientSAM: its split encoder/decoder export;
 * onnx-community SAM2 (transformers.js): ``vision_encoder.onnx`` + ``prompt_encoder_mask_decoder.onnx``;
 * SAM2 with memory: pagarcia/sam2-onnx-cpp's ``image_encoder``, ``image_decoder``,
-  ``memory_attention``, ``memory_encoder`` (its legacy set); preferred when present;
+  ``memory_attention``, ``memory_encoder`` (its legacy set), or the same four written by
+  ``sago models sam2`` (``sam2_export.py``) from an official checkpoint; preferred when present;
 * text prompts: X-AnyLabeling's Grounding DINO export plus the BERT ``tokenizer.json``.
 """
 

@@ -13,7 +13,8 @@ onnx-community's transformers.js exports, pagarcia/sam2-onnx-cpp, X-AnyLabeling'
 * ``efficientsam``: EfficientSAM ``encoder`` + ``decoder``.
 * ``sam2-hf``: onnx-community ``vision_encoder`` + ``prompt_encoder_mask_decoder``.
 * ``sam2-video``: pagarcia/sam2-onnx-cpp ``image_encoder``, ``image_decoder``, ``memory_attention``,
-  ``memory_encoder``.
+  ``memory_encoder``; ``sago models sam2`` writes the same four (at any resolution, with extra outputs
+  ``iou_predictions``, ``object_score_logits`` and ``obj_ptr_tpos``).
 * ``grounding-dino``: one ``detector`` graph (text to boxes), used by ``text_to_box``.
 """
 

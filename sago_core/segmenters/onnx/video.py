@@ -8,7 +8,8 @@ bank keeps the first remembered view (the prompt view, SAM2's conditioning frame
 ``MAX_PTR_FRAMES - 1`` remembered views (SAM2's ``max_obj_ptrs_in_encoder = 16``).
 
 Frames are counted in remembered views: the prompt view is frame 0 and the view being segmented is
-frame ``len(added)``, so a pointer from the k-th newest view is k + 1 frames back. Any export resolution
+frame ``memory.version`` (the number remembered), so a pointer from the k-th newest view is k + 1
+frames back. Any export resolution
 works (``sago models sam2 --resolution``): the size is read from the encoder's input and the four
 graphs must agree on it.
 """
@@ -39,8 +40,9 @@ MAX_PTR_FRAMES = 16  # SAM2's max_obj_ptrs_in_encoder: the conditioning pointer 
 
 @dataclass(frozen=True, eq=False)
 class MemoryFrame:
-    """One remembered view: ``features [1, 64, 64, 64]``, ``pos [4096, 1, 64]``, the encoder's
-    ``temporal_code [S, 1, 64]`` and the decoder's ``obj_ptr [1, 256]`` (None if never predicted)."""
+    """One remembered view: ``features [1, 64, h, w]``, ``pos [h * w, 1, 64]`` (h = w = 64 at 1024 px),
+    the encoder's ``temporal_code [S, 1, 64]`` and the decoder's ``obj_ptr [1, 256]`` (None if never
+    predicted)."""
 
     features: np.ndarray
     pos: np.ndarray
@@ -109,10 +111,10 @@ def attention_inputs(memory: VideoMemory) -> dict[str, np.ndarray]:
     }
 
 
-def _side(graph, name: str, axis: int = -1) -> int | None:
-    shape = graph.input(name).shape if any(t.name == name for t in graph.sig.inputs) else next(t.shape for t in graph.sig.outputs if t.name == name)
-    d = shape[axis] if shape is not None else None
-    return d if isinstance(d, int) else None
+def _side(graph, name: str) -> int | None:
+    """The last dim of input ``name`` when the graph gives a number."""
+    shape = graph.input(name).shape
+    return shape[-1] if shape and isinstance(shape[-1], int) else None
 
 
 def export_resolution(models: ModelSet) -> int:
