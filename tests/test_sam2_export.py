@@ -22,7 +22,7 @@ from sago_core.cli.main import main  # noqa: E402
 from sago_core.errors import ModelError  # noqa: E402
 from sago_core.scene import synthetic  # noqa: E402
 from sago_core.scene.io import save_scene  # noqa: E402
-from sago_core.segmenters.onnx import bench, load_segmenter  # noqa: E402
+from sago_core.segmenters.onnx import bench, describe_models, load_segmenter  # noqa: E402
 from sago_core.segmenters.onnx import sam2_export as se  # noqa: E402
 from sago_core.segmenters.onnx.manifest import MANIFEST, read_manifest  # noqa: E402
 from sago_core.segmenters.onnx.video import Sam2VideoSegmenter, VideoMemory  # noqa: E402
@@ -65,6 +65,9 @@ def test_export_writes_the_four_graphs_and_a_manifest(export):
     assert man.source.sha256 == hashlib.sha256(ckpt.read_bytes()).hexdigest() and man.source.bytes == ckpt.stat().st_size
     for role, rec in man.graphs.items():
         assert (out / rec.file).stat().st_size == rec.bytes and rec.file == f"{role}.onnx"
+    report = describe_models(out)  # sago info --models
+    assert f"manifest: sam2-video sam2.1_hiera_t at {RES} px, from tiny_random.pt (SHA-256 {man.source.sha256})" in report
+    assert "segmenter: sam2-video" in report
 
 
 def test_onnx_agrees_with_pytorch_within_the_tolerance(export):

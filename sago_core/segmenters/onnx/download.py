@@ -48,6 +48,7 @@ CHECKPOINTS = {
 }
 
 _CUT = (HTTPException, ConnectionError, socket.timeout, TimeoutError)
+PROGRESS_BYTES = 64 << 20  # a progress line every 64 MiB
 
 
 def fetch(url: str, dest: Path, *, sha256: str | None = None, size: int | None = None, retries: int = 5,
@@ -125,5 +126,7 @@ def _get(url: str, part: Path, have: int, timeout: float, chunk: int, log: Calla
             while block := resp.read(chunk):
                 f.write(block)
                 received += len(block)
+                if received % PROGRESS_BYTES < len(block):
+                    log(f"  {have + received:,} bytes" + (f" of {have + expected:,}" if expected else ""))
         if expected is not None and received < expected:  # the server closed early
             raise ConnectionResetError(f"closed after {received:,} of {expected:,} bytes")

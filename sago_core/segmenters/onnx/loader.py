@@ -23,7 +23,7 @@ from .interfaces import (
     family_spec,
     match_roles,
 )
-from .manifest import check_files
+from .manifest import check_files, read_manifest
 
 TOKENIZER_FILE = "tokenizer.json"
 
@@ -214,6 +214,10 @@ def describe_models(models_dir: str | Path) -> str:
     files = model_files(models_dir)
     folder = Path(models_dir) if Path(models_dir).is_dir() else None
     lines = [f"models: {Path(models_dir)}"]
+    man = read_manifest(folder) if folder is not None else None
+    if man is not None:
+        src = f"{man.source.file} (SHA-256 {man.source.sha256})" if man.source else "random weights"
+        lines.append(f"manifest: {man.family} {man.model} at {man.resolution} px, from {src}")
     graphs = []
     for path in files:
         try:
