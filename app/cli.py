@@ -12,7 +12,9 @@ UP_AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
 
 def register(sub) -> None:
     p = sub.add_parser("serve", help="open the web app (the built-in demo scene without SCENE)")
-    p.add_argument("scene", nargs="?", type=Path, help=".ply, .compressed.ply, .splat or .spz (default: the demo scene)")
+    from sago_core.scene.io import scene_suffixes
+
+    p.add_argument("scene", nargs="?", type=Path, help=f"{scene_suffixes()} (default: the demo scene)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback only)")
     p.add_argument("--port", type=int, default=8080, help="port (the next free one if taken)")
     p.add_argument("--models", type=Path, help="folder of ONNX segmenter files (SAM/SAM2 exports) to offer")

@@ -328,6 +328,8 @@ class NodesMixin:
         its committed pose has been sent, its splats hide again, ``HIDE_AFTER_S`` later (a loaded
         software-WebGL page took up to 0.8 s to decode and draw a frame; hidden earlier, the object
         vanished for a frame)."""
+        if tab.loading is not None:
+            self._loaded(tab)
         if full and not tab.splats_warm:
             # One invisible splat, so that the page sets up its splat sorter (a WASM module) now and
             # not when the first object is selected.

@@ -9,11 +9,15 @@ from typing import Any
 
 import numpy as np
 
+from sago_core.cameras import Camera
 from sago_core.checks import check_shape
 from sago_core.plan.types import Step
 from sago_core.session import JobListener, SegmentJob, object_extent
 
-FADE_AFTER_S = 2.5  # after a run, the drone views shrink and pale, then hide
+FADE_AFTER_S = 2.5  # after a run, the drone views shrink and pale (they stay, beside the object)
+RING = 1.25  # drone views are drawn on an ellipse this many times the object's half-extents on the
+# prompt view's screen (beside and above it), plus a picture's own size
+VIEW_DEPTH = 0.35  # each view's frustum is this share of the object's mean half-extent deep: a small picture
 
 ACCEPTED = (40, 200, 80)
 REJECTED = (220, 50, 50)
@@ -102,6 +106,48 @@ def orbit_arc(points: np.ndarray, center: np.ndarray, samples: int = 16) -> np.n
             dirs = (np.sin((1 - t) * angle) * da + np.sin(t * angle) * db) / np.sin(angle)
         out.append(dirs * ((1 - t) * ra + t * rb))
     return np.concatenate(out) + np.asarray(center, np.float64)
+
+
+def view_size(half: np.ndarray) -> float:
+    """A drone view's frustum depth for an object of half-extents ``half`` ``[3]`` (on the prompt
+    camera's right, down and forward axes)."""
+    return VIEW_DEPTH * float(np.sqrt(half[0] * half[1]))
+
+
+def ring_position(center: np.ndarray, half: np.ndarray, camera: Camera, up: np.ndarray, position: np.ndarray,
+                  side: float | None = None) -> np.ndarray:
+    """``[3]`` where a drone view taken from ``position`` ``[3]`` is drawn for the prompt ``camera``:
+    on an arc in the camera's image plane around the object (``center`` ``[3]``, ``half`` ``[3]`` its
+    box's half-extents along the camera's right, down and forward axes), an ellipse ``RING`` times the
+    object's half-width and half-height out plus a picture's size, at the angle of the view's bearing: a
+    view beside the prompt's bearing level with the centre, the view from behind on top, a view right of
+    the prompt's bearing on the right (``side`` +1 / -1 says which side when the bearing is the prompt's
+    own). An ellipse, not a circle: around a tall guitar a circle's top views left the window; where the
+    ellipse's top would still leave it, the views run along the window's top, and up the object's sides
+    when it reaches that high. The arc is a radius in front of the centre, so the object stands behind it and
+    nothing of it lies between the camera and the object. (Drawn on their real bearing, close around the
+    object, the first views of each drone lay on the line from the camera to it, over the tint.)"""
+    center, up = np.asarray(center, np.float64), np.asarray(up, np.float64) / np.linalg.norm(up)
+    right, down, forward = camera.rotation
+    flat = lambda v: v - up * float(v @ up)  # noqa: E731
+    a, b = flat(camera.position - center), flat(np.asarray(position, np.float64) - center)
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if na < 1e-12 or nb < 1e-12:
+        turn = 0.0
+    else:
+        turn = float(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0)))  # 0: the prompt's bearing, pi: behind
+    if side is None:
+        side = 1.0 if float(b @ right) >= 0.0 else -1.0
+    pad = view_size(half)  # the picture's own extent, about its depth
+    wide, high = RING * half[0] + pad, RING * half[1] + pad
+    base = center - half[2] * forward
+    (_, v), depth = camera.project(base[None])[0][0], float((base - camera.position) @ forward)
+    room = max(v / camera.fy * depth - 1.5 * pad, 0.0)  # above ``base`` and inside the window, at its depth
+    if room >= half[1] + pad:  # the ellipse, its top along the window's top where it would leave it
+        lift, across = min(np.sin(turn / 2) * high, room), np.cos(turn / 2) * wide
+    else:  # the object reaches the window's top: the views climb its sides
+        lift, across = turn / np.pi * room, wide
+    return base + side * across * right - lift * down
 
 
 def distinct_masks(masks: np.ndarray, max_iou: float = 0.9) -> list[int]:
@@ -219,66 +265,88 @@ class OverlayMixin:
         tab.mask_choices = ()
         self._clear_markers(tab)
 
+    def _sync_prompt(self, tab: Any, state: Any) -> None:
+        """Clears the tab's last prompt (its dots, drone views and mask thumbnails) once ``state`` no
+        longer holds what that prompt made where it made it: the segmentation undone, the object moved,
+        re-cut or deleted (draw lock held). A run in progress keeps them (a correction adds its dot)."""
+        job = self.session.client(tab.client.client_id).job
+        if job is None or job.committed is None or not job.done.is_set() or state is job.committed or tab.prompt_cleared is job:
+            return
+        made = next((o for o in job.committed.objects if o.id == job.object_id), None)
+        now = next((o for o in state.objects if o.id == job.object_id), None)
+        if made is not None and now is not None and now.pose is made.pose and now.rows is made.rows:
+            return
+        tab.prompt_cleared = job
+        self._clear_overlays(tab)
+        self._clear_prompt_panel(tab)
+
     def _show_views(self, tab: Any, show: bool) -> None:
         for handle in tab.overlays + list(tab.path_nodes.values()):
             handle.visible = show
 
     def _fade_later(self, tab: Any, run: int) -> None:
-        """After a run, its drone views shrink and pale, then hide (the checkbox shows them again)."""
+        """After a run, its drone views shrink and pale; they stay beside the object, and the *Drone
+        views* checkbox, which only the user changes, hides them."""
 
         def fade() -> None:
             time.sleep(FADE_AFTER_S)
             for step in range(1, 5):
-                if tab.run != run or not tab.gui["views"].value or self._stopping.is_set():
+                if tab.run != run or self._stopping.is_set():
                     return
                 for handle in tab.overlays:
                     handle.scale = float(handle.scale) * 0.8
                     handle.color = tuple(int(c + (255 - c) * 0.35) for c in handle.color)
                 time.sleep(0.15)
-            if tab.run == run:
-                self._show_views(tab, False)
-                tab.gui["views"].value = False
 
         threading.Thread(target=fade, name="sago-fade", daemon=True).start()
 
     def _view_pose(self, tab: Any, position: np.ndarray) -> np.ndarray:
-        """Where a drone view at ``position`` is drawn: on its bearing from the object, close around it
-        (the drones really fly at the prompt camera's distance; drawn there they fill the screen)."""
-        d = np.asarray(position, np.float64) - tab.orbit_center
-        return tab.orbit_center + 2.2 * tab.orbit_radius * d / max(float(np.linalg.norm(d)), 1e-9)
+        """Where a drone view at ``position`` is drawn: beside the object on the prompt view's screen
+        (``ring_position``; the drones really fly at the prompt camera's distance)."""
+        center, radius, camera, up = tab.ring
+        return ring_position(center, radius, camera, up, position)
 
     def _draw_step(self, tab: Any, job: SegmentJob, step: Step) -> None:
         scene, cam = tab.client.scene, step.camera
-        position, wxyz, fov = cam.to_viser()
+        position, _, fov = cam.to_viser()
         if step.drone == "prompt":
             cand = step.candidates if step.candidates is not None and len(step.candidates) else slice(None)
             part = job.view.scene.subset(np.arange(job.view.scene.n)[cand])
             tab.orbit_center = 0.5 * np.sum(np.percentile(part.means.astype(np.float64), [2.0, 98.0], axis=0), axis=0)
             tab.orbit_radius = max(object_extent(part), 1e-3)
+            lo, hi = np.percentile(part.means.astype(np.float64), [2.0, 98.0], axis=0)
+            corners = np.array([[(lo, hi)[i >> k & 1][k] for k in range(3)] for i in range(8)])
+            half = np.maximum(0.5 * np.ptp(corners @ job.camera.rotation.T, axis=0), 1e-3)  # along right, down, forward
+            up = self.session.up if self.session.up is not None else -job.camera.rotation[1]  # the image's up as a guess
+            tab.ring = (tab.orbit_center, half, job.camera, up)
             if step.mask is not None and step.thumbnail is not None:  # m_0 now; every candidate at the end
                 tab.gui["masks"].image = candidate_strip(step.thumbnail, step.mask[None], 0)
                 tab.gui["masks"].visible = True
-            tab.gui["views"].value = True  # a new run shows its views again
             # The prompt view is the user's own (its masks are in the panel): drawn, it would only
             # cover the object.
             return self._draw_candidates(tab, job, step)
         show_image = step.thumbnail is not None
         show = bool(tab.gui["views"].value)
+        _, facing, _ = job.camera.to_viser()  # each picture faces the user, as the prompt camera looks
         tab.overlays.append(
             scene.add_camera_frustum(
-                f"/sago/run{tab.run}/views/{len(tab.overlays)}", fov=fov, aspect=cam.width / cam.height, scale=0.55 * tab.orbit_radius,
+                f"/sago/run{tab.run}/views/{len(tab.overlays)}", fov=fov, aspect=cam.width / cam.height, scale=view_size(tab.ring[1]),
                 thickness=2.0, thickness_units="screen", color=accepted_color(step.accepted, step.drone),
                 image=step_thumbnail(step.thumbnail, step.mask, step.accepted) if show_image else None,
-                wxyz=wxyz, position=self._view_pose(tab, position), visible=show,
+                wxyz=facing, position=self._view_pose(tab, position), visible=show,
             )
         )
         if step.accepted:
-            path = tab.paths.setdefault(step.drone, [self._view_pose(tab, job.camera.position)])
-            path.append(self._view_pose(tab, position))
+            here = self._view_pose(tab, position)
+            if step.drone not in tab.paths:  # from the prompt's bearing, on the side this drone flies
+                side = float(np.sign((here - tab.ring[0]) @ job.camera.rotation[0])) or 1.0
+                tab.paths[step.drone] = [ring_position(*tab.ring, job.camera.position, side=side)]
+            path = tab.paths[step.drone]
+            path.append(here)
             old = tab.path_nodes.pop(step.drone, None)
             if old is not None:
                 old.remove()
-            arc = orbit_arc(np.array(path), tab.orbit_center)
+            arc = orbit_arc(np.array(path), tab.ring[0] - tab.ring[1][2] * job.camera.rotation[2])  # the ring's centre
             tab.path_nodes[step.drone] = scene.add_line_segments(
                 f"/sago/run{tab.run}/path_{step.drone}", np.stack([arc[:-1], arc[1:]], axis=1), DRONE_PATH[step.drone], thickness=3.0,
                 thickness_units="screen", visible=show,

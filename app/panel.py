@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 
 from sago_core.errors import SagoError
-from sago_core.session import SceneObject, object_extent
+from sago_core.scene.io import scene_suffixes
+from sago_core.session import SceneObject
 
 from .prompts import CLICK_LABELS
 from .splats import is_software_renderer
@@ -57,7 +58,7 @@ class PanelMixin:
         gui, g, cid = tab.client.gui, tab.gui, tab.client.client_id
         with gui.add_folder("Scene"):
             g["info"] = gui.add_markdown("")
-            g["upload"] = gui.add_upload_button("Open scene file", icon="upload", hint=".ply, .compressed.ply, .splat or .spz")
+            g["upload"] = gui.add_upload_button("Open scene file", icon="upload", hint=scene_suffixes())
             g["server_view"] = gui.add_checkbox("Server-rendered view", True, hint="the server renders the scene and streams the picture "
                                                 "(on by default for software WebGL and for scenes over --max-splats)")
             g["script"] = gui.add_html("")
@@ -67,7 +68,6 @@ class PanelMixin:
             self.projects.build_colour_toggle(tab)
             self.projects.build_status(tab)
         with gui.add_folder("Segment"):
-            gui.add_markdown(self._help)
             if len(self.session.segmenters) > 1:
                 g["segmenter"] = gui.add_dropdown("Segmenter", tuple(self.session.segmenters))
             g["click"] = gui.add_dropdown("Click on an object", CLICK_LABELS, hint="a click on the background always segments")
@@ -104,6 +104,9 @@ class PanelMixin:
             g["download_scene"] = gui.add_button("Download edited scene", icon="download", hint="every visible object and the background, moves baked in")
         with gui.add_folder("Project", expand_by_default=False):
             self.projects.build(tab)
+        # The gestures, folded last: they were 12 lines above the first control.
+        with gui.add_folder("Help", expand_by_default=False):
+            g["help"] = gui.add_markdown(self._help)
 
         def user(handler):
             """GUI callback wrapper: ignore our own programmatic updates, report errors to the tab."""
@@ -185,12 +188,14 @@ class PanelMixin:
         fn(oid)
 
     def _duplicate(self, tab: Any, oid: int) -> None:
-        """A copy beside the original, offset along the tab's screen-right so that it is seen."""
+        """A copy beside the original where the tab sees it whole (``view.beside_offset``)."""
+        from .view import beside_offset
+
         obj = self.session.state.object(oid)
-        cam = self._client_camera(tab.client)
-        right = cam.camera_to_world[:3, 0]
-        width = 2.0 * object_extent(self.session.pool.subset(obj.rows)) * obj.pose.scale
-        self._select(tab, self.session.duplicate(oid, offset=1.2 * max(width, 1e-3) * right))
+        lo, hi = np.percentile(self.session.pool.subset(obj.rows).means.astype(np.float64), [2.0, 98.0], axis=0)
+        corners = np.array([[(lo, hi)[i >> k & 1][k] for k in range(3)] for i in range(8)])
+        offset = beside_offset(obj.pose.apply(corners), self._client_camera(tab.client))
+        self._select(tab, self.session.duplicate(oid, offset=offset))
 
     def _history(self, tab: Any, step) -> None:
         """Undo or redo; an object that comes back (an undone delete) is selected again."""

@@ -45,6 +45,7 @@ from .view import content_bounds, frame_view, view_direction
 
 ECHO_WAIT_S = 1.0  # after framing a new tab's camera, wait this long at most for the page's own camera
 ECHO_MIN_S = 0.03  # ... an update sooner than this was on its way before the framing
+LOADED_NOTE_S = 1.0  # the loading note stays this long after the first picture is sent (decode, draw)
 
 __all__ = ["AppOptions", "SagoApp", "fit_view", "serve_forever", "FADE_AFTER_S", "TINT"]
 log = logging.getLogger(__name__)
@@ -114,6 +115,9 @@ class _Tab:
     job_done_seen: bool = False  # the tab's latest segmentation has run its on_done
     camera_ready_at: float = 0.0  # server view: no frame before this (monotonic): the framed camera is not back yet
     framed_at: float = 0.0
+    loading: Any = None  # the loading note, until the first picture is sent
+    prompt_cleared: Any = None  # the job whose prompt was cleared as stale (overlays._sync_prompt)
+    ring: Any = None  # (centre [3], radius, prompt camera, up): where the drone views are drawn (overlays.ring_position)
     colour_by_object: bool = False  # the tab's Colour by object view
     floaters: Any = None  # clean.FloaterPreview: the floaters this tab previews
     floater_points: Any = None
@@ -204,6 +208,7 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, Cle
                 self._sync_chunks(tab, state)
                 self._sync_tab(tab, state)
                 self._sync_floaters(tab, state)
+                self._sync_prompt(tab, state)
             self._drawn = state
             for tab in list(self._tabs.values()):
                 self._refresh_panel(tab)
@@ -243,6 +248,7 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, Cle
                 tab.view.stop()
                 tab.view = None
             self._sync_chunks(tab)
+            self._loaded(tab)
         self._sync_tab(tab, self.session.state)
         self._refresh_panel(tab)
 
@@ -315,6 +321,10 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, Cle
         panel and the nodes."""
         tab = _Tab(client)
         opts = self.options
+        # Said at once: a large scene's first picture takes seconds (3.25M: 11 s of a white page).
+        n = self.session.view().scene.n
+        tab.loading = client.add_notification("Loading the scene", f"{n:,} Gaussians: the first picture is on its way...",
+                                              loading=True, with_close_button=False)
         if opts.up is not None:
             client.camera.up_direction = tuple(float(x) for x in opts.up)
         client.camera.fov = float(np.radians(opts.fov_deg))
@@ -340,6 +350,16 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, Cle
             self._refresh_panel(tab)
         if tab.gui["renderer"].value and not tab.renderer:  # reported before its handler was attached
             self._set_renderer(tab, str(tab.gui["renderer"].value))
+        if not tab.server_view:  # the splat view's splats are sent: the browser draws them now
+            self._loaded(tab)
+
+    def _loaded(self, tab: _Tab) -> None:
+        """The tab's first picture is sent: its loading note goes, a moment later (the page decodes and
+        draws a frame in 0.1-0.8 s)."""
+        note, tab.loading = tab.loading, None
+        if note is not None:
+            threading.Timer(LOADED_NOTE_S, note.remove).start()
+            tab.timings.append(("loaded", time.perf_counter()))
 
     def _camera_update(self, tab: _Tab) -> None:
         """The tab's camera moved. After the server framed it, the first update that comes back is

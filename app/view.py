@@ -106,3 +106,37 @@ def frame_view(
     # Aim right of the centre so the centre lands in the middle of the free part.
     shift = (0.5 * panel) / f * dist
     return eye, centre + shift * right
+
+
+def free_width(width: float, panel_px: float = PANEL_PX) -> float:
+    """Pixels of a ``width``-wide window left of the panel (all of it when the window is so narrow that
+    viser puts the panel at the bottom), as ``frame_view`` frames for."""
+    panel = min(float(panel_px), 0.45 * width) if width > 2 * panel_px * 0.9 else 0.0
+    return width - panel
+
+
+def beside_offset(corners: np.ndarray, camera, *, gap: float = 1.2, margin_px: float = 8.0,
+                  panel_px: float = PANEL_PX) -> np.ndarray:
+    """``[3]`` world offset that puts a copy of an object (its box ``corners`` ``[8, 3]``, world) beside
+    it where ``camera`` sees it whole: ``gap`` x the box's width on screen to the right, else to the left,
+    above or below; the first side where the copy's projected box lies inside the window left of the
+    panel (``margin_px`` in from its edges), else the side that keeps most of it inside. (Always to the
+    right, a copy of an object right of centre landed under the panel.)"""
+    corners = np.asarray(corners, np.float64).reshape(-1, 3)
+    right, down = camera.rotation[0], camera.rotation[1]
+    w_free = free_width(camera.width, panel_px)
+    best, best_score = None, -1.0
+    for axis in (right, -right, -down, down):
+        extent = float(np.ptp(corners @ axis))
+        offset = gap * max(extent, 1e-6) * axis
+        uv, z = camera.project(corners + offset)
+        if np.any(z <= 0):
+            continue
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        inside = np.clip(np.minimum(hi, [w_free - margin_px, camera.height - margin_px]) - np.maximum(lo, margin_px), 0, None)
+        score = float(inside.prod() / max(np.prod(hi - lo), 1e-9))
+        if score >= 1.0 - 1e-9:
+            return offset
+        if score > best_score:
+            best, best_score = offset, score
+    return best if best is not None else gap * max(float(np.ptp(corners @ right)), 1e-6) * right

@@ -31,6 +31,7 @@ from _app_browser import (  # noqa: E402
 from app.server import FADE_AFTER_S, TINT, AppOptions, SagoApp  # noqa: E402
 from sago_core.scene.io import load_scene, save_scene  # noqa: E402
 from sago_core.scene.synthetic import make_scene  # noqa: E402
+from sago_core.scene.transform import Pose  # noqa: E402
 from sago_core.session import Session  # noqa: E402
 
 pytestmark = [
@@ -171,26 +172,27 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
     green = (i[..., 1] > i[..., 0] + 50) & (i[..., 1] > i[..., 2] + 50)
     assert (green & near_click).sum() > 20
 
-    # Drone views: small, around the object; they fade and hide after the run, and the toggle shows them.
-    radius = state.orbit_radius
-    for f in state.overlays:
-        assert np.linalg.norm(np.asarray(f.position) - state.orbit_center) < 3.0 * radius
-    wait_for(lambda: not state.gui["views"].value, FADE_AFTER_S + 10, "the views to fade")
-    assert not any(f.visible for f in state.overlays)
-    time.sleep(1.0)
-    faded = shot(page)
-    state.gui["views"].value = True
-    app._show_views(state, True)
-    _, shown = until_pixels(page, lambda im: (np.abs(im.astype(int) - faded.astype(int)).max(-1) > 60).sum() > 150, 45, "the views")
-    changed = (np.abs(shown.astype(int) - faded.astype(int)).max(-1) > 60) & scene_area(shown.shape[:2])
-    ys, xs = np.nonzero(changed)
+    # Drone views: small pictures beside and above the object, in front of it and never over its tint;
+    # after the run they shrink and pale but stay, and the "Drone views" box stays ticked: only the
+    # user unticks it, and that hides them.
+    assert state.overlays
     c_uv = project(app, client, state.orbit_center[None])[0]
-    r_px = np.linalg.norm(project(app, client, state.orbit_center[None] + radius * np.asarray(client.camera.up_direction)[None])[0] - c_uv)
-    far = np.hypot(xs - c_uv[0], ys - c_uv[1]) > 6 * max(r_px, 10)
-    assert far.mean() < 0.05, "drone views drawn far from the object"
-    assert changed.sum() < 0.25 * PANEL_X * 800
+    views_uv = project(app, client, np.array([f.position for f in state.overlays]))
+    ball_uv = project(app, client, ball)
+    nearest = np.min(np.linalg.norm(views_uv[:, None] - ball_uv[None], axis=2), axis=1)
+    assert nearest.min() > 10, "a drone view is drawn over the object"
+    assert np.all(views_uv[:, 1] <= c_uv[1] + 2), "a drone view below the object (over its support)"
+    r_px = np.ptp(ball_uv, axis=0).max()
+    assert np.all(np.linalg.norm(views_uv - c_uv, axis=1) < 4 * max(r_px, 10)), "drone views drawn far from the object"
+    time.sleep(FADE_AFTER_S + 1.5)
+    assert state.gui["views"].value and all(f.visible for f in state.overlays)
+    _, faded = until_pixels(page, lambda im: tint_gain(im, before, inside) > 25, 10, "the tint, views faded")
+    views = silhouette(views_uv, faded.shape[:2], 6) & ~dilate(inside, 6)
+    assert (np.abs(faded.astype(int) - before.astype(int)).max(-1) > 30)[views].mean() > 0.2, "the faded views are not shown"
     page.get_by_label("Drone views").uncheck()  # the toggle hides them
     wait_for(lambda: not any(f.visible for f in state.overlays), 10, "the views to hide")
+    page.get_by_label("Drone views").check()
+    wait_for(lambda: all(f.visible for f in state.overlays), 10, "the views shown again")
     # three.js's "computeBoundingSphere ... NaN": none about a node of the app (see NAN_HOOK); viser's
     # splat mesh logs it once per splat-buffer resize, counted.
     viser_mesh, ours = nan_warnings(page._sago_console)
@@ -311,7 +313,10 @@ def test_move_duplicate_delete_undo_and_one_click_download(app, tab, demo, tmp_p
     offset = copy.pose.translation - moved.pose.translation
     width = np.ptp(new_pts, axis=0).max()
     assert np.linalg.norm(offset) > width
-    copy_in = erode(silhouette(project(app, client, copy.pose.apply(app.session.pool.means[copy.rows])), img.shape[:2], 3), 3)
+    copy_uv = project(app, client, copy.pose.apply(app.session.pool.means[copy.rows]))
+    lo, hi = np.nanpercentile(copy_uv, [2, 98], axis=0)
+    assert lo.min() >= 0 and hi[0] <= PANEL_X and hi[1] <= 800, f"the copy is not in the free part of the view: {lo}, {hi}"
+    copy_in = erode(silhouette(copy_uv, img.shape[:2], 3), 3)
     copy_in &= ~silhouette(project(app, client, new_pts), img.shape[:2], 6) & scene_area(img.shape[:2])
     assert copy_in.sum() > 30
     _, img2 = until_pixels(page, lambda im: tint_gain(im, img, copy_in) > 25, 45, "the copy drawn")
@@ -343,6 +348,41 @@ def test_move_duplicate_delete_undo_and_one_click_download(app, tab, demo, tmp_p
     back = load_scene(path)
     assert back.n == len(copy.rows)
     np.testing.assert_allclose(back.means.mean(0), copy.pose.apply(app.session.pool.means[copy.rows]).mean(0), atol=1e-4)
+
+
+def test_stale_prompt_marks_go_after_an_undo_and_a_move(app, tab, demo):
+    """The last prompt's dots, drone views and mask thumbnails go once the object is moved, and once its
+    segmentation is undone; a selection alone keeps them."""
+    page, client, state = tab
+    g = state.gui
+
+    def cut(name: str):
+        n_jobs = app.session._next_job
+        app._select(state, None)
+        page.mouse.click(*click_point(app, client, points_of(demo, name)))
+        job = wait_for(lambda: app.session._next_job > n_jobs and app.session.client(client.client_id).job, 30, f"the {name} prompt")
+        assert job.wait(60) and job.status == "done", job.error
+        wait_for(lambda: state.markers and g["masks"].visible and state.overlays, 10, "the prompt's marks")
+        return job
+
+    def marks_gone():
+        return not state.markers and not g["masks"].visible and not state.overlays
+
+    cut("mug")
+    app._select(state, None)  # a selection alone keeps them
+    time.sleep(0.5)
+    assert state.markers and g["masks"].visible
+    page.get_by_role("button", name="Undo").click()
+    wait_for(marks_gone, 10, "the marks to go after the undo")
+    job = cut("mug")  # background again: cut once more
+    obj = app.session.state.object(job.object_id)
+    app.session.move(obj.id, obj.pose.compose(Pose(translation=np.array([0.05, 0.0, 0.0]))))
+    wait_for(marks_gone, 10, "the marks to go after the move")
+    n = len(app.session.state.objects)
+    app.session.undo()  # the move
+    app.session.undo()  # the cut
+    wait_for(lambda: len(app.session.state.objects) == n - 1, 10, "the cut undone")
+    cut("mug")  # the next test starts from a prompt's marks
 
 
 def test_upload_clears_the_old_prompt_and_a_refused_one_says_only_why(app, tab, demo, tmp_path):

@@ -139,9 +139,10 @@ def test_click_in_the_default_view_cuts_the_reference_object(browser, name, requ
 
             Image.fromarray(img).save(Path(__file__).resolve().parents[1] / "docs" / "screenshot.png")
         if name == "seal":
-            # The drone views fade first (2.5 s after the run): while their frustums with images are
+            # The drone views hidden first (the user's checkbox): while their frustums with images are
             # drawn, a SwiftShader frame takes over 0.6 s and the release is drawn 4-4.6 s later.
-            wait_for(lambda: not state.gui["views"].value, 20, "the drone views to fade")
+            page.get_by_label("Drone views").uncheck()
+            wait_for(lambda: not any(f.visible for f in state.overlays), 20, "the drone views to hide")
             time.sleep(1.0)
             img = shot(page)
             move_and_measure(app, page, client, state, job.object_id, img)

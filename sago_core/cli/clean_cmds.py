@@ -19,7 +19,9 @@ def register(sub) -> None:
     p = sub.add_parser("clean", help="remove the floaters of a scene",
                        description="Writes SCENE without its floaters: small clusters apart from every surface, "
                        "faint large blobs far from everything, Gaussians under the ground.")  # fmt: skip
-    p.add_argument("scene", help="input scene (.ply, .compressed.ply, .splat, .spz, .sog)")
+    from ..scene.io import scene_suffixes
+
+    p.add_argument("scene", help=f"input scene ({scene_suffixes()})")
     p.add_argument("--out", required=True, metavar="OUT", help="cleaned scene (format from the extension)")
     p.add_argument("--report", metavar="R.json", help="also write what went and why (removed_indices in file order)")
     p.add_argument("--up", metavar="X,Y,Z", help="world up axis, for the ground (default: estimated)")

@@ -18,7 +18,9 @@ from ..scene.model import GaussianScene
 def register(sub) -> None:
     p = sub.add_parser("info", help="describe a scene file", description="Count, SH degree, bounds, format "
                        "and an up-axis guess of a scene file; with --models, also what a model folder holds.")  # fmt: skip
-    p.add_argument("scene", help="scene file (.ply, .compressed.ply, .splat, .spz)")
+    from ..scene.io import scene_suffixes
+
+    p.add_argument("scene", help=f"scene file ({scene_suffixes()})")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("--models", metavar="DIR", help="also describe the ONNX models in DIR")
     p.set_defaults(func=_info)

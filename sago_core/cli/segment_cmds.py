@@ -41,7 +41,9 @@ def parse_numbers(text: str, n: int, what: str) -> tuple[float, ...]:
 
 def register(sub) -> None:
     p = sub.add_parser("segment", help="cut one object out of a scene from a click, a box or a phrase")
-    p.add_argument("scene", help="input scene (.ply, .compressed.ply, .splat, .spz)")
+    from ..scene.io import scene_suffixes
+
+    p.add_argument("scene", help=f"input scene ({scene_suffixes()})")
     p.add_argument("--camera", required=True, help="camera JSON (sago_core.cameras.Camera.to_dict)")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--click", action="append", metavar="U,V", help="positive click (repeatable)")

@@ -52,6 +52,13 @@ def _register(*modules) -> dict[str, SceneFormat]:
 FORMATS: dict[str, SceneFormat] = _register(compressed_ply, inria, spz, sog, splat)
 
 
+def scene_suffixes() -> str:
+    """The file endings the readers take, for help texts and hints (".ply, .compressed.ply, .spz, .sog
+    or .splat"): from the registry, so that a new format is named wherever one is asked for."""
+    exts = sorted((e for f in FORMATS.values() for e in f.extensions if e.startswith(".")), key=lambda e: e != ".ply")
+    return ", ".join(exts[:-1]) + " or " + exts[-1]
+
+
 def format_from_extension(path: str | Path) -> str | None:
     """The format whose extension ends ``path`` (longest match, so ``.compressed.ply`` beats ``.ply``)."""
     name = Path(path).name.lower()
