@@ -43,8 +43,11 @@ from .render_view import Frame, RenderCost, ViewRenderer, background_frame, reti
 from .splats import is_software_renderer
 from .view import content_bounds, frame_view, view_direction
 
-ECHO_WAIT_S = 1.0  # after framing a new tab's camera, wait this long at most for the page's own camera
+ECHO_WAIT_S = 5.0  # after framing a new tab's camera, wait this long at most for the page's own camera
+# (a loading page echoed the seal's framing 1.1 s late: with 1 s the first two frames showed the camera
+# before the framing, then the view jumped)
 ECHO_MIN_S = 0.03  # ... an update sooner than this was on its way before the framing
+ECHO_TOL = 1e-3  # ... and one whose position is farther than this x the view distance from the framed eye
 LOADED_NOTE_S = 1.0  # the loading note stays this long after the first picture is sent (decode, draw)
 
 __all__ = ["AppOptions", "SagoApp", "fit_view", "serve_forever", "FADE_AFTER_S", "TINT"]
@@ -115,6 +118,7 @@ class _Tab:
     job_done_seen: bool = False  # the tab's latest segmentation has run its on_done
     camera_ready_at: float = 0.0  # server view: no frame before this (monotonic): the framed camera is not back yet
     framed_at: float = 0.0
+    framed_eye: Any = None  # ``[3]`` where the framing put the camera, and its distance to the target
     loading: Any = None  # the loading note, until the first picture is sent
     prompt_cleared: Any = None  # the job whose prompt was cleared as stale (overlays._sync_prompt)
     ring: Any = None  # (centre [3], radius, prompt camera, up): where the drone views are drawn (overlays.ring_position)
@@ -365,7 +369,9 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, Cle
         """The tab's camera moved. After the server framed it, the first update that comes back is
         the camera the page really took (the page computes its own orientation): renders start there."""
         if tab.camera_ready_at > 0.0 and tab.framed_at > 0.0 and time.monotonic() - tab.framed_at > ECHO_MIN_S:
-            tab.camera_ready_at = 0.0
+            eye, distance = tab.framed_eye
+            if np.linalg.norm(np.asarray(tab.client.camera.position) - eye) <= ECHO_TOL * distance:
+                tab.camera_ready_at = 0.0
         if tab.view is not None:
             tab.view.move()
 
@@ -384,6 +390,7 @@ class SagoApp(PanelMixin, NodesMixin, OverlayMixin, PromptMixin, FilesMixin, Cle
         low, high = self._content_bounds()
         eye, target = frame_view(low, high, direction, up, width=width, height=height, fov_y=float(client.camera.fov))
         tab.framed_at = time.monotonic()
+        tab.framed_eye = (np.asarray(eye, np.float64), float(np.linalg.norm(np.asarray(eye) - np.asarray(target))))
         if tab.camera_ready_at > 0.0:
             tab.camera_ready_at = tab.framed_at + ECHO_WAIT_S
         with client.atomic():

@@ -25,12 +25,29 @@ pytestmark = [
 SLOW_FIRST_S = 4.0  # the first render held back this long: a large scene's first picture
 
 
-def test_a_word_while_the_first_picture_renders_and_it_is_at_the_start_camera(browser):
-    demo = make_scene("demo")
-    session = Session(demo.scene, up=demo.up)
-    target = demo.targets[0]
-    view = (target.prompt_camera.position, demo.scene.means[demo.labels == target.object_id].mean(0))
-    app = SagoApp(session, AppOptions(port=0, up=demo.up, initial_view=view, frame=True))
+def _app(name: str) -> SagoApp:
+    """The app as ``sago serve`` starts it on the demo or on a capture of the shared data."""
+    if name == "demo":
+        demo = make_scene("demo")
+        target = demo.targets[0]
+        view = (target.prompt_camera.position, demo.scene.means[demo.labels == target.object_id].mean(0))
+        return SagoApp(Session(demo.scene, up=demo.up), AppOptions(port=0, up=demo.up, initial_view=view, frame=True))
+    from _formats_factory import shared_data
+    from app.server import fit_view
+    from sago_core.scene.io import load_scene
+
+    path = shared_data() / name
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    scene, up = load_scene(path), np.array([0.0, -1.0, 0.0])
+    return SagoApp(Session(scene, up=up), AppOptions(port=0, up=up, initial_view=fit_view(scene, up), frame=True))
+
+
+# The seal's first two frames were of the camera before the framing (its page echoed the framing 1.1 s
+# late), then the view jumped.
+@pytest.mark.parametrize("name", ["demo", "luma-seal.splat"])
+def test_a_word_while_the_first_picture_renders_and_it_is_at_the_start_camera(browser, name):
+    app = _app(name)
     rendered = []  # (camera, perf_counter) of every frame rendered
     render_tab = app._render_tab
 
