@@ -855,13 +855,12 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
     """``[G]`` bool: the object ``obj`` (``[G]`` bool, the region's part above the support) where it
     meets the support: background is what spreads beyond the object's footprint there.
 
-    The footprint is the object's cross-section (cells of side ``cell`` seen from above) just above the
-    band where it meets the support, ``height`` ``[G]`` (above ``sup.level``) up to ``band`` = 2 cells
-    plus half the layer's depth. In the band, ``obj``'s nodes outside the footprint (one cell wider: a
-    foot that flares) are the support's splats above its fitted plane (an uneven paving, grass tips);
-    below the level, the layer's nodes (``sup.depth``) inside the footprint are the object's foot, standing
-    in grass or gravel, with the ground's own splats hidden in it. (Colour does not tell them apart: a
-    lawn's spreads over a third of the range.)"""
+    The footprint is the object's cross-section (cells of side ``cell`` seen from above) 2 to 4 cells
+    above the support's top (``height`` ``[G]`` above ``sup.level``). Below it, ``obj``'s nodes outside
+    the footprint (one cell wider: a foot that flares) are the support's splats above its fitted plane
+    (an uneven paving, grass tips); under the level, the layer's nodes (``sup.depth``) inside the
+    footprint are the object's foot, standing in grass or gravel, with the ground's own splats hidden in
+    it. (Colour does not tell them apart: a lawn's spreads over a third of the range.)"""
     a = np.cross(sup.normal, [1.0, 0.0, 0.0])
     if np.linalg.norm(a) < 0.1:
         a = np.cross(sup.normal, [0.0, 0.0, 1.0])
@@ -874,7 +873,7 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
         v = np.floor(q @ b / cell).astype(np.int64) + dv
         return u * (1 << 31) + v
 
-    band = 2.0 * cell + 0.5 * sup.depth
+    band = 2.0 * cell
     above = np.flatnonzero(obj & (height > band) & (height <= band + 2.0 * cell))
     if not len(above):
         return obj
