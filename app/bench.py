@@ -378,7 +378,10 @@ def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
         sent = next((b.to_epoch(t) for t, *_ in tab.view.renders if b.to_epoch(t) > selected), float("nan"))
         results["click_server"] = f"selected {selected - t_click:.2f} s after the click, tinted frame sent at {sent - t_click:.2f} s"
     results["object_gaussians"] = len(app.session.state.object(job.object_id).rows)
-    time.sleep(4.0)  # the drone views fade
+    # The drone views hidden, as a user would before a drag: drawn, each SwiftShader frame is slower.
+    page.get_by_label("Drone views").uncheck()
+    b.wait_for(lambda: not any(f.visible for f in tab.overlays), 10, "the drone views to hide")
+    time.sleep(1.0)  # the frame without them drawn
 
     # Gizmo release: drag the selected object by its gizmo's x arrow; the moved object drawn.
     gizmo = b.wait_for(lambda: tab.gizmo, 10, "the gizmo")
