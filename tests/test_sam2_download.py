@@ -144,3 +144,16 @@ def test_cli_download_verifies_then_exports(server, tmp_path, monkeypatch, capsy
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert "not a readable SAM2 checkpoint" in err or "sam2 package" in err or "cannot tell" in err
+
+
+def test_cli_without_sam2_keeps_the_download_and_names_the_install(server, tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setattr(dl, "BASE_URL", server + "/")
+    monkeypatch.setitem(dl.CHECKPOINTS, "tiny", dl.Checkpoint("tiny", "ckpt.pt", len(DATA), SHA))
+    monkeypatch.delitem(sys.modules, "sago_core.segmenters.onnx.sam2_export", raising=False)
+    monkeypatch.setitem(sys.modules, "sam2", None)  # as if it were not installed
+    assert main(["models", "sam2", "--download", "tiny", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "sam2 is missing" in err and "pip install --no-deps --no-build-isolation sam2" in err and "is kept" in err
+    assert (tmp_path / "ckpt.pt").read_bytes() == DATA

@@ -31,8 +31,14 @@ from pathlib import Path
 
 import numpy as np
 import onnx  # noqa: F401  (torch.onnx.export writes through it; missing, the CLI names the install)
+import sam2  # noqa: F401  (initialises hydra's search path on the package's configs)
 import torch
 import torch.nn.functional as F
+from hydra import compose
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+from sam2.modeling.sam.transformer import RoPEAttention
+from sam2.modeling.sam2_utils import get_1d_sine_pe
 from torch import nn
 
 from ...errors import ModelError
@@ -79,12 +85,6 @@ def build_model(config: str, checkpoint: Path | None, resolution: int | None = N
 
     ``resolution`` overrides the config's ``image_size`` (a multiple of 32; SAM2 is trained at 1024).
     """
-    from hydra import compose
-    from hydra.utils import instantiate
-    from omegaconf import OmegaConf
-
-    import sam2  # noqa: F401  (initialises hydra's search path on the package's configs)
-
     state = _read_checkpoint(checkpoint) if checkpoint is not None else None  # before the model: fail fast
     overrides = list(_VIDEO_OVERRIDES)
     # build_sam2's post-processing: fall back to the best of three masks when the single one is unstable.
@@ -216,8 +216,6 @@ class MemoryAttention(nn.Module):
 def obj_ptr_tpos_table(model: nn.Module, rows: int = OBJ_PTR_TPOS_ROWS) -> torch.Tensor:
     """``[rows, mem_dim]``: SAM2's object-pointer temporal encoding for pointers 0..rows-1 frames back,
     with ``t_diff_max = max_obj_ptrs_in_encoder - 1`` (a video of at least that many frames)."""
-    from sam2.modeling.sam2_utils import get_1d_sine_pe
-
     m = model
     if not (m.use_obj_ptrs_in_encoder and m.add_tpos_enc_to_obj_ptrs):
         return torch.zeros(rows, m.mem_dim)
@@ -287,8 +285,6 @@ def _rope_tables(attn: nn.Module, n: int) -> tuple[torch.Tensor, torch.Tensor]:
 
 @contextlib.contextmanager
 def _export_rope() -> Iterator[None]:
-    from sam2.modeling.sam.transformer import RoPEAttention
-
     original = RoPEAttention.forward
     RoPEAttention.forward = _rope_forward
     try:
