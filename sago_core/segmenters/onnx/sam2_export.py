@@ -45,14 +45,14 @@ from ...errors import ModelError
 from .download import CHECKPOINTS
 from .manifest import MANIFEST, Manifest, record
 
-# Official configs by size (SAM2.1, then SAM2.0, as the checkpoints' file names spell them).
+# SAM2.1's configs by size (SAM2.0's are the same paths under configs/sam2/ without the '.1').
 CONFIGS = {
     "tiny": "configs/sam2.1/sam2.1_hiera_t.yaml",
     "small": "configs/sam2.1/sam2.1_hiera_s.yaml",
     "base-plus": "configs/sam2.1/sam2.1_hiera_b+.yaml",
     "large": "configs/sam2.1/sam2.1_hiera_l.yaml",
 }
-_CKPT_STEMS = {"tiny": "tiny", "small": "small", "base_plus": "base-plus", "large": "large"}
+_CKPT_STEMS = {"tiny": "tiny", "small": "small", "base_plus": "base-plus", "large": "large"}  # file name -> size
 # The video predictor's settings (build_sam2_video_predictor): masks from clicks enter memory binarised.
 _VIDEO_OVERRIDES = ["++model.binarize_mask_from_pts_for_mem_enc=true"]
 ROLES = ("image_encoder", "image_decoder", "memory_attention", "memory_encoder")
@@ -346,12 +346,15 @@ def export_graphs(model: nn.Module, out_dir: Path, log=print) -> list[ExportedGr
         path = out_dir / f"{role}.onnx"
         tmp = out_dir / f".{role}.onnx.tmp"
         t0 = time.perf_counter()
-        with torch.no_grad(), _export_rope(), _quiet_tracer():
-            torch.onnx.export(module, examples[role], str(tmp), input_names=inputs, output_names=outputs,
-                              dynamic_axes=dynamic or None, opset_version=OPSET, dynamo=False,
-                              # Folding would turn the encoder's constant outputs into unnamed initialisers.
-                              do_constant_folding=role != "memory_encoder")
-        os.replace(tmp, path)
+        try:
+            with torch.no_grad(), _export_rope(), _quiet_tracer():
+                torch.onnx.export(module, examples[role], str(tmp), input_names=inputs, output_names=outputs,
+                                  dynamic_axes=dynamic or None, opset_version=OPSET, dynamo=False,
+                                  # Folding would turn the encoder's constant outputs into unnamed initialisers.
+                                  do_constant_folding=role != "memory_encoder")
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         done.append(ExportedGraph(role, path, time.perf_counter() - t0))
         log(f"  {path.name}: {path.stat().st_size / 1e6:.1f} MB in {done[-1].seconds:.1f} s")
     return done
