@@ -190,8 +190,8 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
                       normals, flat, tree, cfg, faint[close], near[close])
 
 
-_MAX_SAMPLES = 20_000
-LAYER_SHARE = 0.1  # a support is a layer when over a tenth of its splats around the object lie above its face  # normals or points that a direction or a plane is estimated from
+_MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
+LAYER_COVER = 0.5  # a support is a layer when, around the object, it rises above its face over half its area
 
 _GRAPHS: "weakref.WeakKeyDictionary[GaussianScene, SceneGraph]" = weakref.WeakKeyDictionary()
 
@@ -622,12 +622,16 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     # The face's splat centres scatter about its surface; what rests on it starts above the scatter.
     mid = float(np.median(offsets))
     sigma = 1.4826 * float(np.median(np.abs(offsets - mid)))
-    # Around the object, where the support shows, a face has nothing just above its splats; a layer
-    # (grass, gravel) has its upper half there, whatever its splats' shapes.
+    # Around the object, where the support shows, a face has nothing just above its splats but what
+    # stands on it; a layer (grass, gravel) rises above them all over, whatever its splats' shapes.
     hd = _horizontal_distance(graph.points[ids], axis, direction)
-    ring = graph.points[ids[(hd > reach + cell) & (hd <= radius)]].astype(np.float64) @ direction
-    near_face = ring[np.abs(ring - mid) <= 6 * cell]  # the slabs around the face's (2 cells each)
-    layered = layered or (len(near_face) >= 16 and float(np.mean(near_face > mid + 2.0 * sigma)) > LAYER_SHARE)
+    in_ring = ids[(hd > reach + cell) & (hd <= radius)]
+    ring = graph.points[in_ring].astype(np.float64) @ direction
+    near_face = np.abs(ring - mid) <= 6 * cell  # the slabs around the face's (2 cells each)
+    if not layered and near_face.sum() >= 16:
+        cells = _cell_keys(graph.points[in_ring[near_face]], direction, 2 * cell)
+        risen = cells[ring[near_face] > mid + 2.0 * sigma]
+        layered = len(np.unique(risen)) >= LAYER_COVER * len(np.unique(cells))
     if layered:
         # A layer is thicker than the slab it was found in: its spread is measured in the ring,
         # widening from the slab's until it holds.
@@ -801,6 +805,18 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     return face, reach, layered
 
 
+def _cell_keys(points: np.ndarray, up: np.ndarray, cell: float, du: int = 0, dv: int = 0) -> np.ndarray:
+    """``[M]`` int64 keys of the cells of side ``cell`` that ``points`` ``[M, 3]`` fall in, seen along
+    ``up`` ``[3]`` (of the cells ``du``, ``dv`` over from them)."""
+    a = np.cross(up, [1.0, 0.0, 0.0])
+    if np.linalg.norm(a) < 0.1:
+        a = np.cross(up, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(up, a)
+    q = points.astype(np.float64)
+    return (np.floor(q @ a / cell).astype(np.int64) + du) * (1 << 31) + np.floor(q @ b / cell).astype(np.int64) + dv
+
+
 def _horizontal_distance(points: np.ndarray, axis_point: np.ndarray, up: np.ndarray) -> np.ndarray:
     """``[M]`` distances of ``points`` ``[M, 3]`` from the vertical line through ``axis_point`` ``[3]``."""
     d = points.astype(np.float64) - axis_point
@@ -827,9 +843,9 @@ def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, Support | None]:
     """``[G]`` bool: the part of ``region`` (``[G]`` bool) above the support face below the ``seeds``
-    (node ids, see ``find_support``) that stays connected to them, less what spreads beyond its
-    footprint near the support and with its foot in the support's layer (``contact_band``), and the
-    support; ``region`` itself and None when no face is found."""
+    (node ids, see ``find_support``) that stays connected to them and, on a layer, less what spreads
+    beyond its footprint there and with its foot in the layer (``contact_band``), and the support;
+    ``region`` itself and None when no face is found."""
     check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
     # Cells resolve both the object and what it stands on: the finer of the median spacing around the
@@ -846,14 +862,22 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     cut = grow(graph, seeds, height > 0)
     if not cut.any():
         return region, None
-    cut = grow(graph, seeds, contact_band(graph, cut, region, height, sup, cell))
+    if sup.depth > 0:
+        cut = grow(graph, seeds, contact_band(graph, cut, region, height, sup, cell) | cut & _marked(graph.n_nodes, seeds))
     return cut, sup
+
+
+def _marked(n: int, ids: np.ndarray) -> np.ndarray:
+    out = np.zeros(n, dtype=bool)
+    out[ids] = True
+    return out
 
 
 def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height: np.ndarray, sup: Support,
                  cell: float) -> np.ndarray:
     """``[G]`` bool: the object ``obj`` (``[G]`` bool, the region's part above the support) where it
-    meets the support: background is what spreads beyond the object's footprint there.
+    meets a layer it stands in (grass, gravel): background is what spreads beyond its footprint there.
+    (On a face, objects lie flat too: a seal's flippers spread beyond its cross-section above them.)
 
     The footprint is the object's cross-section (cells of side ``cell`` seen from above) 2 to 4 cells
     above the support's top (``height`` ``[G]`` above ``sup.level``). Below it, ``obj``'s nodes outside
@@ -861,17 +885,9 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
     (an uneven paving, grass tips); under the level, the layer's nodes (``sup.depth``) inside the
     footprint are the object's foot, standing in grass or gravel, with the ground's own splats hidden in
     it. (Colour does not tell them apart: a lawn's spreads over a third of the range.)"""
-    a = np.cross(sup.normal, [1.0, 0.0, 0.0])
-    if np.linalg.norm(a) < 0.1:
-        a = np.cross(sup.normal, [0.0, 0.0, 1.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(sup.normal, a)
 
     def cell_keys(nodes: np.ndarray, du: int = 0, dv: int = 0) -> np.ndarray:
-        q = graph.points[nodes].astype(np.float64)
-        u = np.floor(q @ a / cell).astype(np.int64) + du
-        v = np.floor(q @ b / cell).astype(np.int64) + dv
-        return u * (1 << 31) + v
+        return _cell_keys(graph.points[nodes], sup.normal, cell, du, dv)
 
     band = 2.0 * cell
     above = np.flatnonzero(obj & (height > band) & (height <= band + 2.0 * cell))
@@ -885,9 +901,8 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
         for dv in (-1, 0, 1):
             wide |= np.isin(cell_keys(low, du, dv), footprint)
     out[low[~wide]] = False
-    if sup.depth > 0:
-        layer = np.flatnonzero(region & (height <= 0) & (height > -sup.depth))
-        out[layer[np.isin(cell_keys(layer), footprint)]] = True
+    layer = np.flatnonzero(region & (height <= 0) & (height > -sup.depth))
+    out[layer[np.isin(cell_keys(layer), footprint)]] = True
     return out
 
 
