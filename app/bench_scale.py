@@ -41,6 +41,10 @@ def register(bench_sub) -> None:
     p.add_argument("--sizes", default="1M,3M,6M", help="Gaussian counts, comma-separated (k and M suffixes; default 1M,3M,6M)")
     p.add_argument("--data", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "data", help="folder of the captures")
     p.add_argument("--no-app", action="store_true", help="skip the browser (app peak memory and load)")
+    p.add_argument("--ground", metavar="ARRANGEMENT", help="tile this outdoor arrangement of `sago eval --real --composite` "
+                   "(objects standing in generated grass, gravel, soil or a rug; e.g. 'candlestick angel on grass') into one "
+                   "continuous ground instead, and prompt its --target object in the middle copy")
+    p.add_argument("--target", type=int, default=1, help="with --ground: the arrangement's object to prompt (1-based; default 1)")
     p.set_defaults(func=run)
 
 
@@ -71,14 +75,22 @@ def _one_size(n: int, args, tmp: Path) -> dict:
     from sago_core.segmenters.graph3d import prepare_scene
     from sago_core.scene.arrange import arrange_captures
 
-    captures = [load_scene(args.data / c) for c in CAPTURES]
     t = time.perf_counter()
-    scene, copies = arrange_captures(captures, [estimate_up(c) for c in captures], n)
+    if args.ground:
+        comp = _ground_composite(args)
+        # One continuous ground: the copies' patches abut (no gap), all y-down.
+        scene, copies = arrange_captures([comp.scene], [np.array([0.0, -1.0, 0.0])], n, gap=0.0)
+        prompted = np.tile(comp.labels == args.target, int(copies.max()) + 1)[: scene.n]
+        middle_of = None
+    else:
+        captures = [load_scene(args.data / c) for c in CAPTURES]
+        scene, copies = arrange_captures(captures, [estimate_up(c) for c in captures], n)
+        del captures
+        prompted, middle_of = None, CAPTURES.index(PROMPTED)
     row = {"size": n, "gaussians": scene.n, "build_s": time.perf_counter() - t}
-    del captures
     path = tmp / "scale.ply"
     save_scene(scene, path)
-    camera, click, box = _prompt_view(scene, copies, len(CAPTURES))
+    camera, click, box = _prompt_view(scene, copies, len(CAPTURES) if middle_of is not None else 1, middle_of or 0, prompted)
     camera.save(tmp / "camera.json")
     t = time.perf_counter()
     prepare_scene(scene)
@@ -104,11 +116,23 @@ def _one_size(n: int, args, tmp: Path) -> dict:
     return row
 
 
-def _prompt_view(scene, copies: np.ndarray, n_captures: int):
+def _ground_composite(args):
+    """The ``--ground`` arrangement, built (``sago_core.evaluation_composite``)."""
+    from sago_core.errors import SagoError
+    from sago_core.evaluation_composite import iter_composites, load_library
+
+    comp = next(iter_composites(only=[args.ground], lib=load_library(data_dir=args.data)))
+    if not 1 <= args.target < len(comp.parts):
+        raise SagoError(f"bench scale: --target {args.target}: {args.ground!r} has objects 1..{len(comp.parts) - 1}")
+    return comp
+
+
+def _prompt_view(scene, copies: np.ndarray, n_captures: int, capture: int, member: np.ndarray | None = None):
     """``(camera, click (u, v), box (x0, y0, x1, y1))``: a 1280x800 view 45 degrees up framed on the copy
-    of ``PROMPTED`` nearest the grid's middle (copy k is of capture k mod ``n_captures``), with its
-    neighbours around, a pixel near the middle of its projection
-    that the renderer shows as one of its Gaussians, and the box of its projection (2-98 %)."""
+    of capture ``capture`` nearest the grid's middle (copy k is of capture k mod ``n_captures``), with its
+    neighbours around, a pixel near the middle of its projection that the renderer shows as one of its
+    Gaussians, and the box of its projection (2-98 %); with ``member`` (``[N]`` bool), of that copy's
+    ``member`` Gaussians only (an object on a ground that the copies share)."""
     from sago_core.cameras import Camera, look_at
     from sago_core.errors import SagoError
     from sago_core.render import render
@@ -117,9 +141,9 @@ def _prompt_view(scene, copies: np.ndarray, n_captures: int):
 
     centres = np.stack([scene.means[copies == k].mean(0) for k in range(copies.max() + 1)])
     off = np.linalg.norm(centres[:, :2] - np.median(centres[:, :2], axis=0), axis=1)
-    off[np.arange(len(centres)) % n_captures != CAPTURES.index(PROMPTED)] = np.inf
+    off[np.arange(len(centres)) % n_captures != capture] = np.inf
     middle = int(np.argmin(off))
-    mine = np.flatnonzero(copies == middle)
+    mine = np.flatnonzero((copies == middle) & (True if member is None else member))
     part = scene.subset(mine)
     low, high = content_bounds(part)
     up = np.array([0.0, 0.0, 1.0])
@@ -133,7 +157,8 @@ def _prompt_view(scene, copies: np.ndarray, n_captures: int):
         x0, y0 = int(uv[i, 0]), int(uv[i, 1])
         one = Camera(1, 1, camera.fx, camera.fy, camera.cx - x0, camera.cy - y0, camera.world_to_camera)
         out = render(scene, one, want_index=True)  # which Gaussian wins the pixel
-        if out.index[0, 0] >= 0 and out.alpha[0, 0] > 0.5 and copies[out.index[0, 0]] == middle:
+        hit = out.index[0, 0]
+        if hit >= 0 and out.alpha[0, 0] > 0.5 and copies[hit] == middle and (member is None or member[hit]):
             break
     else:
         raise SagoError("bench scale: no pixel of the prompt view shows the middle copy")

@@ -73,3 +73,30 @@ def test_sago_segment_refuses_a_scene_too_big_before_preparing_it(tmp_path, monk
     err = capsys.readouterr().err
     assert "scene.ply" in err and "16,000 Gaussians" in err and "available" in err
     assert not (tmp_path / "obj.ply").exists()
+
+
+def test_bench_scale_on_a_ground_prompts_the_object_in_the_middle_copy():
+    """``sago bench scale --ground``: copies of an outdoor arrangement tiled into one ground; the prompt
+    view is framed on the object of the middle copy and the click lands on it, not on the lawn."""
+    from app.bench_scale import _prompt_view
+    from sago_core.render import render
+    from sago_core.scene.arrange import arrange_captures
+    from sago_core.scene.ground import make_ground
+    from sago_core.scene.model import GaussianScene
+
+    rng = np.random.default_rng(2)
+    lawn = make_ground("grass", 4.0, 20_000, rng).scene
+    post = lawn.subset(np.arange(2000))
+    post.means[:] = np.column_stack([rng.normal(0, 0.1, 2000), rng.uniform(-1.5, 0.0, 2000), rng.normal(0, 0.1, 2000)])
+    post.sh[:] = 0.0
+    scene0 = GaussianScene.concatenate([lawn, post])
+    is_post = np.arange(scene0.n) >= lawn.n
+    scene, copies = arrange_captures([scene0], [np.array([0.0, -1.0, 0.0])], 5 * scene0.n, gap=0.0)
+    member = np.tile(is_post, int(copies.max()) + 1)[: scene.n]
+    camera, (u, v), box = _prompt_view(scene, copies, 1, 0, member)
+    hit = render(scene, camera, want_index=True).index[int(v), int(u)]
+    assert member[hit] and box[0] <= u <= box[2] and box[1] <= v <= box[3]
+    # The middle copy of the 3 x 2 grid, not an edge one: its centre is nearest the grid's.
+    centres = np.stack([scene.means[copies == k].mean(0) for k in range(copies.max() + 1)])
+    middle = int(np.argmin(np.linalg.norm(centres[:, :2] - np.median(centres[:, :2], axis=0), axis=1)))
+    assert copies[hit] == middle
