@@ -251,6 +251,7 @@ def test_video_memory_keeps_fifteen_past_pointers():
 @pytest.mark.slow
 def test_export_at_1024_agrees_with_pytorch(tmp_path):
     """SAM2.1-tiny at its native 1024 px, random weights (about 1-2 min on 2 cores)."""
+    torch.manual_seed(1)
     summary = se.export_sam2(tmp_path, config="tiny", log=lambda line: None)
     assert summary.manifest.resolution == 1024
     key, worst = summary.check.worst()

@@ -436,6 +436,13 @@ def check_export(model: nn.Module, out_dir: Path) -> CheckResult:
                                    current_vision_pos_embeds=pos, feat_sizes=sizes, point_inputs=point_inputs,
                                    mask_inputs=None, output_dict=output_dict, num_frames=model.max_obj_ptrs_in_encoder,
                                    run_mem_encoder=True)
+            # The memory encoder's object-presence rule is SAM2's for a given mask (any positive pixel),
+            # the case sago runs; SAM2 decides a predicted mask's by its object score, which disagrees
+            # only for an "object" without a positive pixel. Re-encode the reference under the graph's rule.
+            present = bool((out["pred_masks_high_res"] > 0).any())
+            out["maskmem_features"], _ = model._encode_new_memory(
+                current_vision_feats=feats, feat_sizes=sizes, pred_masks_high_res=out["pred_masks_high_res"],
+                object_score_logits=torch.tensor([[1.0 if present else -1.0]]), is_mask_from_pts=True)
             if i == 0:
                 embed = enc["current_vision_feat"]
             else:
