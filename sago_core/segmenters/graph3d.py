@@ -606,7 +606,7 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
         found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.5)
     if found is None:
         return None
-    face, reach, layered = found
+    face, reach, own_reach, layered = found
     # The face is fitted where the object stands on it: within twice the object's own reach around the
     # seeds' vertical (a lawn or a floor curves away from there).
     radius = 2.0 * reach + 2 * cell
@@ -625,12 +625,12 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     # Around the object, where the support shows, a face has nothing just above its splats but what
     # stands on it; a layer (grass, gravel) rises above them all over, whatever its splats' shapes.
     hd = _horizontal_distance(graph.points[ids], axis, direction)
-    in_ring = ids[(hd > reach + cell) & (hd <= radius)]
+    in_ring = ids[(hd > own_reach + cell) & (hd <= 2.0 * own_reach + 2 * cell)]
     ring = graph.points[in_ring].astype(np.float64) @ direction
     near_face = np.abs(ring - mid) <= 6 * cell  # the slabs around the face's (2 cells each)
     if not layered and near_face.sum() >= 16:
         cells = _cell_keys(graph.points[in_ring[near_face]], direction, 2 * cell)
-        risen = cells[ring[near_face] > mid + 2.0 * sigma]
+        risen = cells[ring[near_face] > mid + 2.0 * sigma + cell]  # a cell above: a face's own noise
         layered = len(np.unique(risen)) >= LAYER_COVER * len(np.unique(cells))
     if layered:
         # A layer is thicker than the slab it was found in: its spread is measured in the ring,
@@ -800,9 +800,10 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     layered = len(face) < max(3, cfg.face_up_share * cells[face_at])
     if layered:
         face = order[near & (sl == face_at)]
-    # The object's reach: how far its cross-sections above the face spread from the seeds' vertical.
-    reach = float(_horizontal_distance(graph.points[order[sl < first]], axis, up).max(initial=cell))
-    return face, reach, layered
+    # The object's reach: how far its cross-sections above the face spread from the seeds' vertical
+    # (above the first face found: a plinth's face, or the slabs of a lawn's grass above its face).
+    spread = _horizontal_distance(graph.points[order[sl < face_at]], axis, up)
+    return face, float(spread.max(initial=cell)), float(spread[sl[sl < face_at] < first].max(initial=cell)), layered
 
 
 def _cell_keys(points: np.ndarray, up: np.ndarray, cell: float, du: int = 0, dv: int = 0) -> np.ndarray:
