@@ -45,8 +45,9 @@ class GraphConfig:
         face_ratio: a support face covers at least this x the median cells of the object's slabs above it
             (a face fills its area, a wall only outlines it; 3 leaves an object's own narrow ledges).
         face_min_cells: and at least this many cells (4 x 4: a face is wider than a thin object).
-        face_up_share: and at least this share of its cells hold a flat splat facing up,
-        ground_ratio: unless it covers this x the median cells of the slabs above: the ground around an
+        face_up_share: and at least this share of its cells hold a flat splat facing up, at face_ratio x
+            the cells above; fewer the wider it spreads, in proportion:
+        ground_ratio: at this x the median cells of the slabs above none need to: the ground around an
             object, whatever its splats' shapes (grass).
         plinth_ratio: a face with a larger one less than this share of the object's height below it is a
             plinth standing on that one (a statue's own base on its pedestal): the lower one is the support.
@@ -716,12 +717,13 @@ def _sweep_kernel():
 
 
 def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.ndarray, up: np.ndarray,
-               cell: float, phase: float = 0.0) -> tuple[np.ndarray, float] | None:
-    """Node ids of the upward-facing flat splats in (and beside) the first face slab below the seeds
-    along ``up`` among the region's nodes ``ids`` (slabs of ``cell`` on a grid from the region's top,
-    shifted up by ``phase`` x ``cell``), and the object's reach above it (the farthest its
-    cross-sections spread from the vertical through ``axis`` ``[3]``, the seeds' centre); None when there
-    is no face (see ``find_support``)."""
+               cell: float, phase: float = 0.0) -> tuple[np.ndarray, float, float, bool] | None:
+    """``(face, reach, own reach, layered)``: node ids of the upward-facing flat splats in (and beside)
+    the first face slab below the seeds along ``up`` among the region's nodes ``ids`` (slabs of
+    ``cell`` on a grid from the region's top, shifted up by ``phase`` x ``cell``; all its splats when
+    few face up, which makes it ``layered``), the object's reach above it (the farthest its
+    cross-sections spread from the vertical through ``axis`` ``[3]``, the seeds' centre) and above the
+    first face found (before a plinth's step down); None when there is no face (see ``find_support``)."""
     cfg = graph.config
     p = graph.points[ids].astype(np.float64)
     h = p @ up
@@ -864,14 +866,10 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     if not cut.any():
         return region, None
     if sup.depth > 0:
-        cut = grow(graph, seeds, contact_band(graph, cut, region, height, sup, cell) | cut & _marked(graph.n_nodes, seeds))
+        allowed = contact_band(graph, cut, region, height, sup, cell)
+        allowed[seeds] |= cut[seeds]  # a click on a low part the band takes away still starts there
+        cut = grow(graph, seeds, allowed)
     return cut, sup
-
-
-def _marked(n: int, ids: np.ndarray) -> np.ndarray:
-    out = np.zeros(n, dtype=bool)
-    out[ids] = True
-    return out
 
 
 def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height: np.ndarray, sup: Support,
