@@ -284,3 +284,28 @@ def test_noc_runs_on_a_composite_target(ec):
     assert [k for k, _r in res] == ["small on large"] * 2
     for _k, r in res:
         assert r.error is None and 1 <= len(r.ious) <= 2 and r.n_reference > 0
+
+
+# Floors a little under today's `sago eval --real --composite` figures (docs/eval.md, "Objects on the
+# ground"): one object per kind of ground that a click takes without the ground under it.
+GROUND_FLOORS = {
+    ("seal and bust on the paving", 1, "click"): 0.85,  # 0.876 (0.15 before: the paving was no face)
+    ("bust on grass", 1, "click"): 0.92,  # 0.947
+    ("three statues in a row on grass", 2, "click"): 0.91,  # 0.937, its neighbours touching it
+    ("narcissus on soil", 1, "click"): 0.93,  # 0.954
+    ("seal on a rug", 1, "click"): 0.90,  # 0.925
+    ("a sign beside a bust on grass", 1, "click"): 0.91,  # 0.933
+}
+
+
+@needs_data
+@pytest.mark.slow
+def test_ground_targets_stay_above_their_floors(ec, lib):
+    from sago_core.plan import SegmentConfig
+
+    names = sorted({name for name, _k, _p in GROUND_FLOORS})
+    built = {c.name: c for c in ec.iter_composites(only=names, lib=lib)}
+    for (name, k, kind), floor in GROUND_FLOORS.items():
+        (r,) = ec.evaluate_composite(built[name], prompts=(kind,), targets=[k], config=SegmentConfig(planner="none"))
+        assert r.error is None, r.error
+        assert r.iou >= floor, f"{name} {r.target} {kind}: {r.iou:.3f} < {floor}"
