@@ -635,10 +635,12 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
         layered = len(np.unique(risen)) >= LAYER_COVER * len(np.unique(cells))
     if layered:
         # A layer is thicker than the slab it was found in: its spread is measured in the ring,
-        # widening from the slab's until it holds.
-        mid, sigma = layer_spread(ring, mid, max(sigma, 0.5 * cell))
-        # An object stands in a layer, its foot among the grass: that depth is searched for it.
-        return Support(direction, mid + 2.0 * sigma, 4.0 * sigma)
+        # widening from the slab's until it holds. It is the layer found under the object only when
+        # its centre lies in that slab (the ring of a false face on the object is the object's body).
+        centre, spread = layer_spread(ring, mid, max(sigma, 0.5 * cell))
+        if abs(centre - mid) <= 2.0 * cell:
+            # An object stands in a layer, its foot among the grass: that depth is searched for it.
+            return Support(direction, centre + 2.0 * spread, 4.0 * spread)
     return Support(direction, mid + 2.0 * sigma)
 
 
