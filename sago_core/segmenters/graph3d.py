@@ -756,14 +756,7 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     if not len(order):
         return None
     facing_up = graph.flat[order] & (np.abs(graph.normals[order] @ up) > math.cos(math.radians(cfg.up_cone_deg)))
-    a = np.cross(up, [1.0, 0.0, 0.0])
-    if np.linalg.norm(a) < 0.1:
-        a = np.cross(up, [0.0, 0.0, 1.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(up, a)
-    q = graph.points[order].astype(np.float64)
-    cu = np.floor(q @ a / cell).astype(np.int64)
-    cv = np.floor(q @ b / cell).astype(np.int64)
+    cu, cv = _cells(graph.points[order], up, cell)
     cu -= cu.min()
     cv -= cv.min()
     span_u, span_v = int(cu.max()) + 1, int(cv.max()) + 1
@@ -810,16 +803,23 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     return face, float(spread.max(initial=cell)), float(spread[sl[sl < face_at] < first].max(initial=cell)), layered
 
 
-def _cell_keys(points: np.ndarray, up: np.ndarray, cell: float, du: int = 0, dv: int = 0) -> np.ndarray:
-    """``[M]`` int64 keys of the cells of side ``cell`` that ``points`` ``[M, 3]`` fall in, seen along
-    ``up`` ``[3]`` (of the cells ``du``, ``dv`` over from them)."""
+def _cells(points: np.ndarray, up: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(u [M], v [M])`` int64 grid coordinates of the cells of side ``cell`` that ``points`` ``[M, 3]``
+    fall in, seen along ``up`` ``[3]``."""
     a = np.cross(up, [1.0, 0.0, 0.0])
     if np.linalg.norm(a) < 0.1:
         a = np.cross(up, [0.0, 0.0, 1.0])
     a /= np.linalg.norm(a)
     b = np.cross(up, a)
     q = points.astype(np.float64)
-    return (np.floor(q @ a / cell).astype(np.int64) + du) * (1 << 31) + np.floor(q @ b / cell).astype(np.int64) + dv
+    return np.floor(q @ a / cell).astype(np.int64), np.floor(q @ b / cell).astype(np.int64)
+
+
+def _cell_keys(points: np.ndarray, up: np.ndarray, cell: float, du: int = 0, dv: int = 0) -> np.ndarray:
+    """``[M]`` int64 keys of the cells (``_cells``) that ``points`` ``[M, 3]`` fall in (of the cells
+    ``du``, ``dv`` over from them)."""
+    u, v = _cells(points, up, cell)
+    return (u + du) * (1 << 31) + v + dv
 
 
 def _horizontal_distance(points: np.ndarray, axis_point: np.ndarray, up: np.ndarray) -> np.ndarray:
