@@ -626,14 +626,19 @@ def build_composite(spec: ArrangementSpec, rng: np.random.Generator, lib: Librar
             shift = -(mid @ axes)
             for p in placed:
                 p.position = p.position + shift
-    # assemble
+    return _assemble(spec.name, support, placed, touching, t0)
+
+
+def _assemble(name: str, support: Support, placed: list[_Placed], touching: list, t0: float, **extra) -> Composite:
+    """The composite of ``support`` (label 0) and the ``placed`` objects (labels 1..), each Gaussian's
+    part and row in its source file kept; ``extra``: the ``Composite``'s optional fields."""
     parts = [support.scene] + [transform_scene(p.obj.scene, p.pose) for p in placed]
     scene = GaussianScene.concatenate(parts)
     labels = np.concatenate([np.full(s.n, k, dtype=np.int16) for k, s in enumerate(parts)])
     file_index = np.concatenate([s.indices for s in parts])
     names_out = [support.name] + [p.obj.name for p in placed]
-    return Composite(spec.name, scene, labels, file_index, names_out, [p.pose for p in placed],
-                     [p.obj for p in placed], support, touching, time.perf_counter() - t0)
+    return Composite(name, scene, labels, file_index, names_out, [p.pose for p in placed],
+                     [p.obj for p in placed], support, touching, time.perf_counter() - t0, **extra)
 
 
 def build_composites(n: int = len(ARRANGEMENTS), seed: int = 0, lib: Library | None = None) -> list[Composite]:
@@ -1021,14 +1026,7 @@ def build_ground_composite(spec: GroundSpec, rng: np.random.Generator, lib: Libr
         else:
             touching = _row(ground, groups, rng, apart=spec.layout == "apart")
             placed = [p for g in groups for p in g]
-    parts = [support.scene] + [transform_scene(p.obj.scene, p.pose) for p in placed]
-    scene = GaussianScene.concatenate(parts)
-    labels = np.concatenate([np.full(s.n, k, dtype=np.int16) for k, s in enumerate(parts)])
-    file_index = np.concatenate([s.indices for s in parts])
-    names_out = [support.name] + [p.obj.name for p in placed]
-    return Composite(spec.name, scene, labels, file_index, names_out, [p.pose for p in placed],
-                     [p.obj for p in placed], support, touching, time.perf_counter() - t0, kind=spec.kind,
-                     layer=layer, h=h)
+    return _assemble(spec.name, support, placed, touching, t0, kind=spec.kind, layer=layer, h=h)
 
 
 def _kinds(kinds: Sequence[str] | None) -> tuple[str, ...]:
