@@ -196,12 +196,7 @@ class _Reader:
         file = self.folder / name
         if not name.startswith("arrays/") or not _NAME.match(Path(name).name):
             raise ProjectError(f"{self.folder / MANIFEST}: {where}: bad array file name {name!r}")
-        try:
-            data = np.load(file, allow_pickle=False)
-        except FileNotFoundError:
-            raise ProjectError(f"{file}: missing (named by {MANIFEST}, {where})") from None
-        except (OSError, ValueError, EOFError) as e:
-            raise ProjectError(f"{file}: not a readable .npy ({e})") from None
+        data = _load_npy(file, f"missing (named by {MANIFEST}, {where})")
         encoding = ref.get("encoding", "rows")
         if encoding == "mask":
             length = int(ref.get("length", -1))
@@ -645,16 +640,22 @@ def write_labels(path: str | Path, history: History, scene: SceneRef) -> tuple[n
     return labels, entries
 
 
+def _load_npy(path: Path, missing: str) -> np.ndarray:
+    """The array in the .npy file ``path``; a ``ProjectError`` that says ``missing`` when there is no such
+    file, or that it is no readable .npy."""
+    try:
+        return np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise ProjectError(f"{path}: {missing}") from None
+    except (OSError, ValueError, EOFError) as e:
+        raise ProjectError(f"{path}: not a readable .npy ({e})") from None
+
+
 def read_labels(path: str | Path) -> tuple[np.ndarray, dict[int, dict]]:
     """``(labels [F] int64, label -> names-JSON entry)`` from a labels file and, when there is one, the
     names JSON beside it."""
     path = Path(path)
-    try:
-        labels = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise ProjectError(f"{path}: no such file") from None
-    except (OSError, ValueError, EOFError) as e:
-        raise ProjectError(f"{path}: not a readable .npy ({e})") from None
+    labels = _load_npy(path, "no such file")
     if labels.ndim != 1 or labels.dtype.kind not in "iu":
         raise ProjectError(f"{path}: expected integer labels [N], got {labels.dtype} {labels.shape}")
     labels = labels.astype(np.int64)
