@@ -17,3 +17,17 @@ def browser(tmp_path_factory):
         ctx.add_init_script(NAN_HOOK)
         yield ctx
         ctx.close()
+
+
+@pytest.fixture(scope="module")
+def ec():
+    """``sago_core.evaluation_composite``, the composite benchmark's module."""
+    from sago_core import evaluation_composite
+
+    return evaluation_composite
+
+
+@pytest.fixture(scope="module")
+def lib(ec):
+    """The dev captures' objects and supports (``evaluation_composite.load_library``; needs shared data)."""
+    return ec.load_library()

@@ -78,29 +78,11 @@ def test_a_simulated_user_reaches_090_within_todays_clicks(name):
     assert min(r.ious) >= r.ious[0] - 0.05, r.ious
 
 
-def _moved_camera(camera, rotation: np.ndarray, translation: np.ndarray, scale: float):
-    """``camera`` moved with the world by x -> scale * rotation @ x + translation: the same pixels."""
-    from sago_core.cameras import Camera
-
-    w2c = camera.world_to_camera
-    r = w2c[:3, :3] @ rotation.T
-    t = scale * w2c[:3, 3] - r @ translation
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = r, t
-    return Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, out)
-
-
-def _rotation(axis, angle: float) -> np.ndarray:
-    a = np.asarray(axis, np.float64) / np.linalg.norm(axis)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
-
-
-# y-down (the captures' up is -y) to z-up, to x-up, and to an up tilted off every axis.
+# y-down (the captures' up is -y) to z-up, to x-up, and to an up tilted off every axis: rotation vectors.
 TURNS = {
-    "z up": _rotation([1.0, 0.0, 0.0], np.pi / 2),
-    "x up": _rotation([0.0, 0.0, 1.0], -np.pi / 2),
-    "tilted": _rotation([1.0, 2.0, 3.0], 1.1),
+    "z up": np.array([1.0, 0.0, 0.0]) * (np.pi / 2),
+    "x up": np.array([0.0, 0.0, 1.0]) * (-np.pi / 2),
+    "tilted": np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0) * 1.1,
 }
 
 
@@ -109,22 +91,18 @@ def test_a_click_takes_the_same_object_when_the_scene_is_scaled_and_turned(scale
     """The held-out captures are also judged scaled x0.25 to x40 and turned to other up axes, with the
     cameras moved with them: the seal (on its slab, the plaza around it) clicked in the scene scaled and
     turned gives the same Gaussians."""
+    from scipy.spatial.transform import Rotation
+    from test_transform import moved_camera
+
     from sago_core.plan import SegmentConfig, segment
     from sago_core.scene.io import load_scene
     from sago_core.scene.transform import Pose, transform_scene
 
     (t,) = _targets(only=["seal"])
     scene = load_scene(t.source)
-    base = segment(scene, t.camera, _click(t), SegmentConfig())
-    rotation = TURNS[turn]
-    translation = np.array([3.0, -1.0, 2.0]) * scale
-    moved = transform_scene(scene, Pose.from_matrix(rotation, translation, scale))
-    res = segment(moved, _moved_camera(t.camera, rotation, translation, scale), _click(t), SegmentConfig())
+    base = segment(scene, t.camera, t.prompt("click"), SegmentConfig())
+    pose = Pose.from_matrix(Rotation.from_rotvec(TURNS[turn]).as_matrix(), np.array([3.0, -1.0, 2.0]) * scale, scale)
+    res = segment(transform_scene(scene, pose), moved_camera(t.camera, pose), t.prompt("click"), SegmentConfig())
     a, b = set(base.selected.tolist()), set(res.selected.tolist())
     assert len(a) > 10_000 and len(a & b) / len(a | b) > 0.99
 
-
-def _click(t):
-    from sago_core.prompts import Prompt
-
-    return Prompt.click(*t.click)

@@ -17,16 +17,6 @@ pytestmark = pytest.mark.skipif(not (shared_data_dir().is_dir() and default_targ
 SPECS = ("two angels", "seal on a bust", "guitar leaning on a bust", "seal beside narcissus", "three seals")
 
 
-@pytest.fixture(scope="module")
-def ec():
-    from sago_core import evaluation_composite
-
-    return evaluation_composite
-
-
-@pytest.fixture(scope="module")
-def lib(ec):
-    return ec.load_library()
 
 
 @pytest.fixture(scope="module")

@@ -105,16 +105,6 @@ SAMPLE = ("seal on the paving", "three statues on the paving", "three statues in
           "seal against the bust on its pedestal on grass")
 
 
-@pytest.fixture(scope="module")
-def ec():
-    from sago_core import evaluation_composite
-
-    return evaluation_composite
-
-
-@pytest.fixture(scope="module")
-def lib(ec):
-    return ec.load_library()
 
 
 @pytest.fixture(scope="module")

@@ -112,11 +112,13 @@ def test_pose_compose_and_validation():
 
 
 def moved_camera(camera: Camera, pose: Pose) -> Camera:
-    """The camera that sees the moved scene as ``camera`` saw the original (rigid poses only)."""
-    inv = np.eye(4)
-    inv[:3, :3] = pose.rotation.T
-    inv[:3, 3] = -pose.rotation.T @ pose.translation
-    return Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, camera.world_to_camera @ inv)
+    """The camera that sees the moved scene as ``camera`` saw the original: with x -> s R x + t, its
+    camera coordinates scaled by s (the same pixels)."""
+    w2c = camera.world_to_camera
+    out = np.eye(4)
+    out[:3, :3] = w2c[:3, :3] @ pose.rotation.T
+    out[:3, 3] = pose.scale * w2c[:3, 3] - out[:3, :3] @ pose.translation
+    return Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, out)
 
 
 def _render_or_skip():
