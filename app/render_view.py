@@ -2,12 +2,13 @@
 project's renderer and sent as the tab's background image with its depth, so that the scene's nodes
 (the gizmo, markers, drone views, the splats of an object being dragged) composite with it by depth.
 
-One thread per tab runs a small state machine like nerfstudio's viewer (``render_state_machine.py``):
-a camera update renders at a reduced resolution chosen from the measured render rate, so that a frame
-takes about ``MOVE_FRAME_S``; once the camera rests ``STATIC_S`` the full tab resolution follows; an edit
-re-renders the frame (at full resolution when that is fast, else reduced first), or re-tints the last one
-when the edit moved no Gaussian (a cut, a selection: the frame keeps its index map). A render in progress
-is not interrupted (the numba kernels cannot be): the next one starts from the newest camera.
+One thread per tab (``ViewRenderer``) renders what ``render_state.py``'s state machine says, after
+nerfstudio's viewer. While the camera moves, each camera update renders at a reduced resolution, chosen
+from the measured render rate so that a frame takes about ``MOVE_FRAME_S``. Once the camera rests for
+``STATIC_S``, the full tab resolution follows. An edit re-renders the frame, at full resolution when
+that is fast and reduced first otherwise. When the edit moved no Gaussian (a cut, a selection), the
+last frame is re-tinted instead: it keeps its index map. A render in progress is not interrupted (the
+numba kernels cannot be); the next one starts from the newest camera.
 
 Depth, as viser 1.1.1's background shader reads it (client ``App.tsx``, ``BackgroundImage``): camera-space
 z in scene units (``viewZToPerspectiveDepth(-depth, near, far)``: z along the view axis, not the
@@ -29,6 +30,7 @@ import numpy as np
 
 from sago_core.cameras import Camera
 
+from .render_state import RenderAction, RenderPass, RenderState, next_pass, queued, transition
 from .splats import tinted
 
 log = logging.getLogger(__name__)
@@ -39,6 +41,7 @@ MOVE_FRAME_S = 0.08  # while moving, a frame should render in about this long
 MOVE_INTERVAL_S = 0.15  # ... and frames are sent at most this often: a software-WebGL page takes 0.1-0.2 s
 # to decode and draw each (SwiftShader, 1280x800, measured on 2 loaded cores), more would queue up
 MIN_MOVE_SCALE = 0.2  # ... but at no less than this share of the tab's resolution per side
+POLL_S = 0.02  # the render thread looks this often whether the camera rests, unless the tab shows HIGH
 FULL_FIRST_S = 0.6  # an edit (or the first frame) renders at full resolution at once when that is expected
 # to take this long or less, or when a reduced frame would not take less than 2/3 of it: a software-WebGL
 # page needs 0.3-0.8 s to receive, decode and draw each frame (2 loaded cores), so a reduced frame first
@@ -193,9 +196,32 @@ def same_key(a: Any, b: Any) -> bool:
     return a is b
 
 
+def preview_scale(cost: RenderCost, camera: Camera) -> float:
+    """A preview's share of ``camera``'s resolution per side (``RenderPass.PREVIEW``): the largest whose
+    render ``cost`` expects to take ``MOVE_FRAME_S``, or, where the fixed part of a render is most of
+    that, one that costs at most 30 % more than the fixed part (at least ``MIN_MOVE_SCALE``, at most 1)."""
+    fixed, per_px = cost.model()
+    budget = max(MOVE_FRAME_S, 1.3 * fixed) - fixed
+    full = camera.width * camera.height
+    return float(np.clip(np.sqrt(max(budget, 0.0) / max(per_px * full, 1e-12)), MIN_MOVE_SCALE, 1.0))
+
+
+def first_scale(cost: RenderCost, camera: Camera) -> float:
+    """The scale of an edit's (or the first) frame (``RenderPass.FIRST``): full resolution when
+    ``cost`` expects that within ``FULL_FIRST_S``, or when a reduced frame would save little; else the
+    preview's, the full one following."""
+    full_px = camera.width * camera.height
+    t_full = cost.seconds(full_px)
+    low = preview_scale(cost, camera)
+    if t_full <= FULL_FIRST_S or low >= 1.0 or cost.seconds(full_px * low * low) > 2.0 / 3.0 * t_full:
+        return 1.0
+    return low
+
+
 class ViewRenderer:
-    """A tab's render thread. ``move()`` on every camera update, ``rerender()`` when what is drawn
-    changed, ``stop()`` at the end.
+    """A tab's render thread: ``move()`` on every camera update, ``rerender()`` when what is drawn
+    changed, ``stop()`` at the end. What it renders next follows ``render_state``: ``state`` and the
+    action whose frame is due, both changed under one lock.
 
     Args:
         client: the tab's viser client (its camera is read, its background set).
@@ -220,12 +246,11 @@ class ViewRenderer:
         self.key_fn, self.content_fn = key_fn, content_fn
         self._wake, self._stop = threading.Event(), threading.Event()
         self._lock = threading.Lock()
+        # The first frame is an edit's: reduced first when full resolution would be slow.
+        self._state, self._due = RenderState.LOW_STATIC, RenderAction.RERENDER
         self._moved_at = -1e9
         self.last_move = 0.0  # perf_counter of the last camera update, for tests
         self._last_send = 0.0
-        self._edited = True  # the first frame is reduced when full resolution would be slow
-        self._dirty = True  # the frame on screen is not the newest (camera or scene)
-        self._sharp = False  # the frame on screen is at full resolution
         self._edit = 0  # bumped by rerender(): without key_fn, the cached full frame is of edit ``_full[2]``
         self._full: tuple[Camera, Frame, Any] | None = None  # the last full-resolution frame, its camera and key
         self.renders: list[tuple[float, float, int, int]] = []  # (perf_counter at send, seconds, width, height), for tests
@@ -235,24 +260,33 @@ class ViewRenderer:
         self._thread.start()
 
     @property
-    def sharp(self) -> bool:
-        """The frame last sent is at full resolution and nothing changed since."""
+    def state(self) -> RenderState:
         with self._lock:
-            return self._sharp and not self._dirty
+            return self._state
+
+    @property
+    def sharp(self) -> bool:
+        """The camera rests and the frame last sent is its full-resolution frame of the newest scene
+        (``RenderState.HIGH``)."""
+        return self.state is RenderState.HIGH
 
     def move(self) -> None:
         self.last_move = time.perf_counter()
         with self._lock:
             self._moved_at = time.monotonic()
-            self._dirty, self._sharp = True, False
+            self._act(RenderAction.MOVE)
         self._wake.set()
 
     def rerender(self) -> None:
         with self._lock:
-            self._edited = self._dirty = True
-            self._sharp = False
             self._edit += 1
+            self._act(RenderAction.RERENDER)
         self._wake.set()
+
+    def _act(self, action: RenderAction) -> None:
+        """A camera update or an edit (lock held): the state moves and its frame is due."""
+        self._state = transition(self._state, action)
+        self._due = queued(self._due, action)
 
     def stop(self, clear: bool = True) -> None:
         self._stop.set()
@@ -263,24 +297,6 @@ class ViewRenderer:
                 self.client.scene.set_background_image(None)
             except Exception:  # the tab may be gone
                 pass
-
-    def _scale_for(self, camera: Camera, seconds: float) -> float:
-        """The largest scale whose render is expected to take ``seconds``, or, where the fixed part of a
-        render is most of that, one that costs at most 30 % more than the fixed part."""
-        fixed, per_px = self.cost.model()
-        budget = max(seconds, 1.3 * fixed) - fixed
-        full = camera.width * camera.height
-        return float(np.clip(np.sqrt(max(budget, 0.0) / max(per_px * full, 1e-12)), MIN_MOVE_SCALE, 1.0))
-
-    def _first_scale(self, camera: Camera) -> float:
-        """An edit's (or the first) frame: full resolution when that is quick, or when a reduced frame
-        would save little; else reduced, the full one following."""
-        full_px = camera.width * camera.height
-        t_full = self.cost.seconds(full_px)
-        low = self._scale_for(camera, MOVE_FRAME_S)
-        if t_full <= FULL_FIRST_S or low >= 1.0 or self.cost.seconds(full_px * low * low) > 2.0 / 3.0 * t_full:
-            return 1.0
-        return low
 
     def _key(self, edit: int) -> Any:
         if self.key_fn is None:
@@ -318,38 +334,44 @@ class ViewRenderer:
     def _loop(self) -> None:
         while not self._stop.is_set():
             with self._lock:
-                waiting = self._sharp and not self._dirty
-            self._wake.wait(None if waiting else 0.02)
+                idle = self._state is RenderState.HIGH
+            self._wake.wait(None if idle else POLL_S)
             self._wake.clear()
             if self._stop.is_set():
                 return
             with self._lock:
-                now = time.monotonic()
-                moving = now - self._moved_at < STATIC_S
-                if not (self._dirty or (not self._sharp and not moving)):
-                    continue
-                edited = self._edited
+                if time.monotonic() - self._moved_at >= STATIC_S:
+                    self._state = transition(self._state, RenderAction.STATIC)
+                step = next_pass(self._state, self._due)
+            if step is None:
+                continue
             camera = self.camera_fn()
             if camera is None:
                 continue
-            if moving and self._cached(camera) is None:
+            if step is RenderPass.PREVIEW and self._cached(camera) is None:
                 wait = self._last_send + MOVE_INTERVAL_S - time.perf_counter()
                 if wait > 0:
                     time.sleep(wait)
                     camera = self.camera_fn() or camera
-                scale = min(self._scale_for(camera, MOVE_FRAME_S), 1.0)
-            elif edited and not self._sharp and self._cached(camera) is None and self._reusable(camera) is None:
-                scale = self._first_scale(camera)
+                scale = preview_scale(self.cost, camera)
+            elif step is RenderPass.FIRST and self._cached(camera) is None and self._reusable(camera) is None:
+                scale = first_scale(self.cost, camera)
             else:
                 scale = 1.0
             with self._lock:
-                self._dirty = self._edited = False
+                self._due = None
                 edit = self._edit
             try:
                 self._render_and_send(camera, scale, edit)
             except Exception:  # keep serving later frames
                 log.exception("server-side render failed")
                 time.sleep(0.2)
+
+    def _sent_full(self) -> None:
+        """A full-resolution frame is shown: ``SENT`` unless something came while it was rendered."""
+        with self._lock:
+            if self._due is None:
+                self._state = transition(self._state, RenderAction.SENT)
 
     def _render_and_send(self, camera: Camera, scale: float, edit: int) -> None:
         full = scale >= 1.0
@@ -369,16 +391,13 @@ class ViewRenderer:
             # update): that frame again, not sent at all if it is the one on screen
             cam, seconds = camera, 0.0
             if self.sent and self.sent[-1][1] and self.sent[-1][2] is frame:
-                with self._lock:
-                    if not self._dirty:
-                        self._sharp = True
+                self._sent_full()
                 return
         depth = downsample(frame.depth, DEPTH_MAX_SIDE if full else DEPTH_MAX_SIDE // 3)
         t1 = time.perf_counter()
         self.client.scene.set_background_image(frame.rgb, format="jpeg", jpeg_quality=JPEG_STATIC if full else JPEG_MOVING, depth=depth)
-        with self._lock:
-            if full and not self._dirty:
-                self._sharp = True
+        if full:
+            self._sent_full()
         self._last_send = time.perf_counter()
         self.renders.append((self._last_send, seconds, cam.width, cam.height))
         self.trace.append((t0, seconds, self._last_send - t1, cam.width, cam.height))

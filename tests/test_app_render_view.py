@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from app.render_view import FAR_DEPTH, Frame, ViewRenderer, background_frame, downsample, retinted, scaled
+from app.render_view import FAR_DEPTH, Frame, RenderCost, ViewRenderer, background_frame, downsample, first_scale, retinted, scaled
 from sago_core.cameras import look_at
 from sago_core.scene.model import GaussianScene
 
@@ -120,8 +120,6 @@ def test_moves_render_reduced_then_full_resolution_at_rest():
 
 
 def test_render_cost_fits_a_fixed_part_and_picks_full_resolution_when_reduced_saves_little():
-    from app.render_view import RenderCost
-
     cost = RenderCost(1_000_000)
     a, b = cost.model()
     assert 0.1 < a < 0.2 and b > 0  # the prior at 1M: mostly fixed
@@ -130,17 +128,11 @@ def test_render_cost_fits_a_fixed_part_and_picks_full_resolution_when_reduced_sa
     a, b = cost.model()
     assert 0.35 < a < 0.5 and 0.1 < b * 1280 * 800 < 0.25
     camera = look_at([0, 0, 0], [0, 0, 1], [0, -1, 0], width=1280, height=800, fov_y_deg=50)
-    client = FakeClient()
-    view = ViewRenderer(client, lambda cam, reuse: Frame(np.zeros((cam.height, cam.width, 3), np.uint8), np.ones((cam.height, cam.width), np.float32)),
-                        lambda: None, cost=cost)
-    try:
-        assert view._first_scale(camera) == 1.0  # a reduced frame would take 0.4 s of the full one's 0.6
-        cost.reset(0)
-        cost.add(1280 * 800, 1.0)
-        cost.add(320 * 200, 1.0 / 16)  # all per pixel: reduced first
-        assert view._first_scale(camera) < 0.5
-    finally:
-        view.stop()
+    assert first_scale(cost, camera) == 1.0  # a reduced frame would take 0.4 s of the full one's 0.6
+    cost.reset(0)
+    cost.add(1280 * 800, 1.0)
+    cost.add(320 * 200, 1.0 / 16)  # all per pixel: reduced first
+    assert first_scale(cost, camera) < 0.5
 
 
 def test_a_camera_back_at_the_last_full_frame_is_not_rendered_again():
