@@ -1,19 +1,10 @@
-"""Shared by the format tests: random scenes and the shared-data folder."""
+"""Shared by the format tests: random scenes."""
 
 from __future__ import annotations
-
-import os
-from pathlib import Path
 
 import numpy as np
 
 from sago_core.scene.model import GaussianScene
-
-
-def shared_data() -> Path:
-    """The shared real-scene folder (``SAGO_SHARED_DATA`` overrides the default beside the repo)."""
-    env = os.environ.get("SAGO_SHARED_DATA")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 def random_scene(n: int = 500, degree: int = 0, seed: int = 0, extras: bool = False) -> GaussianScene:

@@ -21,13 +21,13 @@ def browser(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def ec():
-    """``sago_core.evaluation_composite``, the composite benchmark's module."""
-    from sago_core import evaluation_composite
+    """``sago_core.eval.composite``, the composite benchmark's front door."""
+    from sago_core.eval import composite
 
-    return evaluation_composite
+    return composite
 
 
 @pytest.fixture(scope="module")
 def lib(ec):
-    """The dev captures' objects and supports (``evaluation_composite.load_library``; needs shared data)."""
+    """The dev captures' objects and supports (``composite.load_library``; needs shared data)."""
     return ec.load_library()

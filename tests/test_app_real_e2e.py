@@ -28,15 +28,15 @@ from _app_browser import (  # noqa: E402
     CHROMIUM, PANEL_X, check_background, check_depth_compositing, close_notifications, color_distance, drag, drawn_splats, erode, frame_ms, hook_frames, nan_warnings, open_tab, project,
     region_value, scene_area, server_time, shot, silhouette, to_epoch, until_frame, until_pixels, wait_for, watch_pixels,
 )
-from _formats_factory import shared_data  # noqa: E402
 from app.server import TINT, AppOptions, SagoApp, fit_view  # noqa: E402
 from sago_core.cameras import Camera  # noqa: E402
+from sago_core.eval.data import shared_data_dir  # noqa: E402
 from sago_core.render import render  # noqa: E402
 from sago_core.scene.io import load_scene  # noqa: E402
 from sago_core.scene.up import estimate_up  # noqa: E402
 from sago_core.session import Session  # noqa: E402
 
-DATA = shared_data()
+DATA = shared_data_dir()
 BENCH = DATA.parent / "bench" / "real"
 BROWSER_SPLATS = 30_000
 MIN_IOU = 0.7

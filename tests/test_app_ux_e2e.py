@@ -32,11 +32,11 @@ def _app(name: str) -> SagoApp:
         target = demo.targets[0]
         view = (target.prompt_camera.position, demo.scene.means[demo.labels == target.object_id].mean(0))
         return SagoApp(Session(demo.scene, up=demo.up), AppOptions(port=0, up=demo.up, initial_view=view, frame=True))
-    from _formats_factory import shared_data
     from app.server import fit_view
+    from sago_core.eval.data import shared_data_dir
     from sago_core.scene.io import load_scene
 
-    path = shared_data() / name
+    path = shared_data_dir() / name
     if not path.is_file():
         pytest.skip(f"{path} not found")
     scene, up = load_scene(path), np.array([0.0, -1.0, 0.0])

@@ -4,16 +4,16 @@ content's box inside the window's free part left of the panel."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from app.view import PANEL_PX, content_bounds, frame_view, view_direction
 from sago_core.cameras import look_at
+from sago_core.eval.data import shared_data_dir
 from sago_core.scene.model import GaussianScene
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = shared_data_dir()
 WIDTH, HEIGHT, FOV_DEG = 1280, 800, 50.0
 
 # Each capture's front in its file's axes, horizontal, judged by eye on renders from 8 and then 12

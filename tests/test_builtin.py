@@ -362,7 +362,7 @@ def test_a_click_on_one_of_twin_boxes_leaves_the_twin_and_the_ball_on_it():
     """Issue 13's generated regression: two boxes of nearly one colour side by side, 4% of their width
     apart, a ball on the target. Before the split the click took the ball with the box (view IoU 0.870);
     the engine of 2026-12-16 took the twin (3D IoU 0.42)."""
-    from sago_core.evaluation import heldout_scores
+    from sago_core.eval.generated import heldout_scores
     from sago_core.plan import SegmentConfig, segment
     from sago_core.prompts import Prompt
     from sago_core.scene import synthetic as S

@@ -6,7 +6,7 @@ landed (docs/eval.md has the figures). Skips without the shared data."""
 import numpy as np
 import pytest
 
-from _formats_factory import shared_data
+from sago_core.eval.data import bench_real_dir, shared_data_dir
 
 pytestmark = pytest.mark.slow  # 98 segmentations of 60k-150k-Gaussian scenes, and a few NoC runs
 
@@ -24,17 +24,17 @@ WORST_VIEW = 0.78  # no prompt view of any target below this (today: 0.822, the 
 
 
 def _targets(only=None):
-    from sago_core.evaluation_real import load_targets
+    from sago_core.eval.real import load_targets
 
-    path = shared_data().parent / "bench" / "real" / "targets.json"
+    path = bench_real_dir() / "targets.json"
     if not path.is_file():
         pytest.skip(f"real-capture targets {path} not available")
-    return load_targets(path, shared_data(), only=only)
+    return load_targets(path, shared_data_dir(), only=only)
 
 
 @pytest.fixture(scope="module")
 def results():
-    from sago_core.evaluation_real import evaluate_real_target
+    from sago_core.eval.real import evaluate_real_target
 
     rows = []
     for t in _targets():
@@ -68,7 +68,7 @@ NOC = {"seal": 2, "guitar": 3, "massa": 1}
 
 @pytest.mark.parametrize("name", list(NOC))
 def test_a_simulated_user_reaches_090_within_todays_clicks(name):
-    from sago_core.evaluation_real import run_noc
+    from sago_core.eval.real import run_noc
 
     (target,) = _targets([name])
     r = run_noc(target, max_clicks=NOC[name])

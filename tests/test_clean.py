@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from _formats_factory import shared_data
 from sago_core.clean import FloaterConfig, find_floaters, floater_share
 from sago_core.cli.main import main
+from sago_core.eval.data import shared_data_dir
 from sago_core.scene.io import load_scene, save_scene
 from sago_core.scene.model import GaussianScene
 
@@ -132,7 +132,7 @@ def test_cli_bad_input_gives_one_line(tmp_path, capsys):
     assert not (tmp_path / "o.ply").exists()
 
 
-DATA = shared_data()
+DATA = shared_data_dir()
 BENCH = DATA.parent / "bench" / "real"
 MAX_REFERENCE_SHARE = 0.005  # issue 21: at most 0.5 % of any dev reference selection may go
 

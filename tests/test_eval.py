@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sago_core.cli.main import main
-from sago_core.evaluation import CaseResult, Variant, default_variants, format_tables, heldout_scores, iou_3d, run_case
+from sago_core.eval.generated import CaseResult, Variant, default_variants, format_tables, heldout_scores, iou_3d, run_case
 from sago_core.plan import SegmentConfig
 from sago_core.scene.synthetic import ground_truth_mask, make_scene
 

@@ -9,7 +9,8 @@ import itertools
 import numpy as np
 import pytest
 
-from sago_core.evaluation_real import default_targets_path, mask_iou, shared_data_dir
+from sago_core.eval.data import default_targets_path, shared_data_dir
+from sago_core.eval.real import mask_iou
 
 pytestmark = pytest.mark.skipif(not (shared_data_dir().is_dir() and default_targets_path().is_file()),
                                 reason="needs the shared real captures (shared/data, shared/bench/real)")
@@ -56,7 +57,7 @@ def test_counts_and_provenance_are_exact(comps, ec):
             np.testing.assert_array_equal(comp.scene.opacity_logits[ref], src.scene.opacity_logits)
         # the source object is exactly its capture's reference selection, in file order
         for src in comp.sources:
-            from sago_core.evaluation_real import load_targets
+            from sago_core.eval.real import load_targets
 
             t = load_targets(default_targets_path(), only=[src.name])[0]
             ref_mask = np.load(t.reference)
@@ -109,15 +110,16 @@ def test_all_arrangements_build_with_touching_objects(ec, lib):
     assert first.scene.n == comps[1].scene.n and again.scene.n == comps[1].scene.n
 
 
-def test_moved_object_renders_like_the_original_from_the_moved_camera(lib, ec):
+def test_moved_object_renders_like_the_original_from_the_moved_camera(lib):
     from sago_core.cameras import Camera
-    from sago_core.evaluation_real import load_targets
+    from sago_core.eval.composite.build import axis_rotation, yaw_rotation
+    from sago_core.eval.real import load_targets
     from sago_core.render import render
     from sago_core.scene.transform import Pose, transform_scene
 
     src = lib.objects["seal"]
     cam = load_targets(default_targets_path(), only=["seal"])[0].views[1].resized(160, 160)
-    r = ec.yaw_rotation(70.0) @ ec._axis_rotation(np.array([1.0, 0.0, 0.0]), 0.3)
+    r = yaw_rotation(70.0) @ axis_rotation(np.array([1.0, 0.0, 0.0]), 0.3)
     pose = Pose.from_matrix(r, np.array([2.0, -0.5, 1.0]), 0.6)
     moved = transform_scene(src.scene, pose)
     # a camera seeing P(x) as the original sees x: camera coordinates scaled by s

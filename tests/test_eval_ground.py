@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from sago_core.evaluation_real import default_targets_path, shared_data_dir
+from sago_core.eval.data import default_targets_path, shared_data_dir
 from sago_core.scene import ground
 
 needs_data = pytest.mark.skipif(not (shared_data_dir().is_dir() and default_targets_path().is_file()),
@@ -154,7 +154,9 @@ def _solid(comp, k):
 
 
 @needs_data
-def test_objects_are_buried_in_generated_ground_and_it_spreads_around_them(comps, ec):
+def test_objects_are_buried_in_generated_ground_and_it_spreads_around_them(comps):
+    from sago_core.eval.composite.build import GROUND_N
+
     for comp in comps.values():
         if comp.layer is None:
             continue
@@ -162,7 +164,7 @@ def test_objects_are_buried_in_generated_ground_and_it_spreads_around_them(comps
         objs = np.concatenate([_solid(comp, k) for k in range(1, len(comp.parts))])
         extent = np.ptp(np.percentile(objs[:, [0, 2]], [1, 99], axis=0), axis=0).max()
         assert layer.side >= max(10 * comp.h, 2.5 * extent) - 1e-6, comp.name
-        assert ec.GROUND_N[0] <= layer.scene.n <= ec.GROUND_N[1]
+        assert GROUND_N[0] <= layer.scene.n <= GROUND_N[1]
         has_pedestal = any(p.endswith(" pedestal") for p in comp.parts[1:])
         for k in range(1, len(comp.parts)):
             if str(comp.sources[k - 1].source).startswith("generated") or (has_pedestal and not comp.parts[k].endswith(" pedestal")):
@@ -182,11 +184,13 @@ def test_objects_are_buried_in_generated_ground_and_it_spreads_around_them(comps
 def test_objects_touch_and_stand_on_the_paving_away_from_the_pedestal(comps, ec):
     from scipy.spatial import cKDTree
 
+    from sago_core.eval.composite.build import paving_floor
+
     for comp in comps.values():
         for a, b, gap, how in comp.touching:
             assert (0 < gap < 0.01) if how != "apart from" else (0.1 < gap < 0.6), (comp.name, a, b, gap, how)
     paving = comps["three statues on the paving"]
-    _tree, ys, above, _c, _r = ec._paving_floor(ec.load_library())
+    _tree, ys, above, _c, _r = paving_floor(ec.load_library())
     for k in range(1, len(paving.parts)):
         p = _solid(paving, k)
         size = float(np.linalg.norm(np.ptp(np.percentile(p, [1, 99], axis=0), axis=0)))
@@ -234,7 +238,7 @@ def test_unknown_kind_or_name_is_an_error(ec, lib):
 
 
 def test_table_reports_mean_and_worst_per_kind():
-    from sago_core.evaluation_composite import CompositeResult, format_composite_table
+    from sago_core.eval.composite import CompositeResult, format_composite_table
 
     rows = [CompositeResult("two angels", "angel", 1, "click", 0.95, kind="pedestal"),
             CompositeResult("two angels", "angel", 1, "box", 0.97, kind="pedestal"),
@@ -253,8 +257,8 @@ def test_table_reports_mean_and_worst_per_kind():
 
 
 def test_noc_table_per_kind():
-    from sago_core.evaluation_composite import format_composite_noc
-    from sago_core.evaluation_real import NocResult
+    from sago_core.eval.composite import format_composite_noc
+    from sago_core.eval.real import NocResult
 
     res = [("paving", NocResult("a: seal", ious=[0.5, 0.95], noc=2)), ("paving", NocResult("b: bust", ious=[0.93], noc=1)),
            ("plants", NocResult("c: plant", ious=[0.2] * 5, noc=6))]

@@ -9,11 +9,11 @@ import json
 import numpy as np
 import pytest
 
-from _formats_factory import shared_data
 from sago_core.cameras import look_at
 from sago_core.cli.main import main
-from sago_core.evaluation import Variant
-from sago_core.evaluation_real import (
+from sago_core.eval.data import bench_real_dir, shared_data_dir
+from sago_core.eval.generated import Variant
+from sago_core.eval.real import (
     NocResult,
     RealResult,
     ReferenceViews,
@@ -239,10 +239,10 @@ def test_real_ablation_rows():
 
 def _real_seal():
     """The seal target of the shared real benchmark; skips when the shared data is absent."""
-    path = shared_data().parent / "bench" / "real" / "targets.json"
+    path = bench_real_dir() / "targets.json"
     if not path.is_file():
         pytest.skip(f"real targets {path} not available")
-    (target,) = load_targets(path, shared_data(), only=["seal"])
+    (target,) = load_targets(path, shared_data_dir(), only=["seal"])
     if not target.source.is_file():
         pytest.skip(f"real scene {target.source} not available")
     return target

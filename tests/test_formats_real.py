@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _formats_factory import shared_data
+from sago_core.eval.data import shared_data_dir
 from sago_core.scene.io import detect_format, load_scene, save_scene
 
-DATA = shared_data()
+DATA = shared_data_dir()
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason=f"shared data folder {DATA} not found")
 
 EXPECTED = {

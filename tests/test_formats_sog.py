@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from _formats_factory import quat_angle, random_scene, shared_data
+from _formats_factory import quat_angle, random_scene
 from sago_core.cli.main import main
 from sago_core.errors import SceneFormatError
+from sago_core.eval.data import bench_real_dir, shared_data_dir
 from sago_core.scene.io import detect_format, format_from_extension, load_scene, save_scene
 from sago_core.scene.model import GaussianScene
 
@@ -202,11 +203,11 @@ def test_nan_scene_is_refused_and_leaves_no_file(tmp_path):
 
 @pytest.mark.parametrize("name", sorted(STATUES))
 def test_real_statues_load(name):
-    path = shared_data() / "statues" / f"{name}.sog"
+    path = shared_data_dir() / "statues" / f"{name}.sog"
     if not path.exists():
         pytest.skip(f"{path} not present")
     scene = load_scene(path)
-    targets = json.loads((shared_data().parent / "bench" / "real" / "targets.json").read_text())
+    targets = json.loads((bench_real_dir() / "targets.json").read_text())
     expected = {t["source"]: t["n_gaussians"] for t in targets.values()}
     assert scene.n == STATUES[name] == expected[f"statues/{name}.sog"]
     assert scene.sh_degree == 0 and scene.source_format == "sog"
@@ -228,8 +229,8 @@ def test_real_statues_load(name):
 
 
 def test_real_statue_matches_bench_selection_length():
-    bench = shared_data().parent / "bench" / "real"
-    path = shared_data() / "statues" / "massa.sog"
+    bench = bench_real_dir()
+    path = shared_data_dir() / "statues" / "massa.sog"
     if not path.exists() or not (bench / "massa_statue.npy").exists():
         pytest.skip("shared data not present")
     ref = np.load(bench / "massa_statue.npy")
@@ -237,7 +238,7 @@ def test_real_statue_matches_bench_selection_length():
 
 
 def test_real_statue_rewrite_and_unbundled(tmp_path):
-    path = shared_data() / "statues" / "massa.sog"
+    path = shared_data_dir() / "statues" / "massa.sog"
     if not path.exists():
         pytest.skip(f"{path} not present")
     scene = load_scene(path)
@@ -375,7 +376,7 @@ def test_cli_convert_and_info(tmp_path, capsys):
 
 
 def test_cli_convert_real_statue(tmp_path, capsys):
-    path = shared_data() / "statues" / "narcissus.sog"
+    path = shared_data_dir() / "statues" / "narcissus.sog"
     if not path.exists():
         pytest.skip(f"{path} not present")
     assert main(["convert", str(path), str(tmp_path / "n.ply")]) == 0

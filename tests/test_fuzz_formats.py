@@ -14,8 +14,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from _formats_factory import random_scene, shared_data
+from _formats_factory import random_scene
 from sago_core.errors import SceneFormatError
+from sago_core.eval.data import shared_data_dir
 from sago_core.scene.formats import _ply, spz
 from sago_core.scene.io import load_scene, save_scene
 
@@ -69,7 +70,7 @@ def seeds(tmp_path_factory):
     rows = _ply.read_elements(d / "s.ply", header)["vertex"]
     text = out[0][1][: header.body_offset].replace(b"binary_little_endian", b"ascii")
     out.append(("ascii.ply", text + b"\n".join(b" ".join(str(v).encode() for v in r) for r in rows.tolist())))
-    data = shared_data()
+    data = shared_data_dir()
     for name, keep in (("tile_sh3_1971.ply", 40_000), ("guitar.compressed.ply", 40_000), ("biker.spz", 4_000)):
         if (data / name).exists():
             out.append((name, (data / name).read_bytes()[:keep]))

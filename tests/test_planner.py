@@ -237,10 +237,10 @@ def test_warm_up_loads_every_kernel_a_first_click_on_a_capture_uses():
     import subprocess
     import sys
 
-    from _formats_factory import shared_data
+    from sago_core.eval.data import bench_real_dir, shared_data_dir
 
-    targets = shared_data().parent / "bench" / "real" / "targets.json"
-    seal = shared_data() / "luma-seal.splat"
+    targets = bench_real_dir() / "targets.json"
+    seal = shared_data_dir() / "luma-seal.splat"
     args = [str(targets), str(seal)] if targets.is_file() and seal.is_file() else []
     out = subprocess.run([sys.executable, "-c", _FIRST_CLICK, *args], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]

@@ -8,13 +8,13 @@ import pytest
 
 from sago_core.cameras import Camera, look_at
 from sago_core.checks import ShapeError
+from sago_core.eval.data import shared_data_dir
 from sago_core.math3d import quat_to_rotmat
 from sago_core.scene.model import GaussianScene
 from sago_core.scene.sh import sh_basis
 from sago_core.scene.transform import Pose, rotate_sh, sh_rotation_matrices, transform_scene
-from _formats_factory import shared_data
 
-SHARED = shared_data()
+SHARED = shared_data_dir()
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:

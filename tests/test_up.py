@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _formats_factory import shared_data
 from sago_core.cameras import look_at
+from sago_core.eval.data import shared_data_dir
 from sago_core.scene.io import load_scene
 from sago_core.scene.model import GaussianScene
 from sago_core.scene.up import estimate_up, guess_up
@@ -96,7 +96,7 @@ def test_a_flat_object_is_not_taken_for_the_ground():
     assert g.source == "default"
 
 
-DATA = shared_data()
+DATA = shared_data_dir()
 
 
 @pytest.mark.skipif(not DATA.is_dir(), reason="shared data folder absent")

@@ -49,7 +49,7 @@ def register(sub) -> None:
                    "prompt view until the six-view IoU reaches 0.90 (NoC@90, at most 5 clicks)")
     r.add_argument("--composite", action="store_true", help="touching objects from the real captures instead: their "
                    "references moved onto a pedestal or slab, side by side, stacked or leaning, or onto real paving and "
-                   "generated ground with plants and signs (sago_core.evaluation_composite); --kinds picks kinds of scene")
+                   "generated ground with plants and signs (sago_core.eval.composite); --kinds picks kinds of scene")
     r.add_argument("--preview", metavar="DIR", help="with --composite: write a PNG of each selected arrangement from "
                    "three sides to DIR instead of scoring")
     p.add_argument("--out", help="also write the tables (markdown) here")
@@ -73,7 +73,7 @@ def _names(text: str) -> list[str]:
 def run(args) -> int:
     if args.real:
         return run_real(args)
-    from ..evaluation import default_variants, format_tables, run_benchmark
+    from ..eval.generated import default_variants, format_tables, run_benchmark
     from ..fileio import atomic_write_bytes
     from ..scene.synthetic import benchmark_targets
 
@@ -109,14 +109,8 @@ def run(args) -> int:
 
 
 def run_real(args) -> int:
-    from ..evaluation_real import (
-        default_real_variants,
-        default_targets_path,
-        format_real_tables,
-        load_targets,
-        run_real_benchmark,
-        view_label,
-    )
+    from ..eval.data import default_targets_path
+    from ..eval.real import default_real_variants, format_real_tables, load_targets, run_real_benchmark, view_label
 
     if getattr(args, "composite", False):
         return _run_composite(args)
@@ -169,7 +163,7 @@ def _emit(args, text: str, rows) -> int:
 
 
 def _run_noc(args, targets) -> int:
-    from ..evaluation_real import format_noc_tables, run_noc_benchmark
+    from ..eval.real import format_noc_tables, run_noc_benchmark
 
     def progress(r) -> None:
         if r.error and not r.ious:
@@ -186,7 +180,7 @@ def _run_noc(args, targets) -> int:
 
 
 def _run_composite(args) -> int:
-    from ..evaluation_composite import (
+    from ..eval.composite import (
         format_composite_noc,
         format_composite_table,
         iter_composites,

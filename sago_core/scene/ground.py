@@ -1,5 +1,5 @@
 """Generated natural ground, plant clumps and signs for the composite benchmark
-(``sago_core.evaluation_composite``): seeded Gaussian layers whose statistics follow a captured lawn.
+(``sago_core.eval.composite``): seeded Gaussian layers whose statistics follow a captured lawn.
 
 Frame: y down (world up ``[0, -1, 0]``, as the dev captures), the ground's median surface at y = 0 up to
 a gentle undulation (:meth:`GroundLayer.surface`); every length is in units of ``h``, the height of a

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .plan.config import SegmentConfig
-from .prompts import Prompt
+from ..plan.config import SegmentConfig
+from ..prompts import Prompt
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,7 @@ def iou_3d(selected: np.ndarray, gt: np.ndarray, n: int) -> float:
 def heldout_scores(scene, selected: np.ndarray, gt_masks: list[np.ndarray], cameras, backend="auto") -> tuple[float, float]:
     """Mean IoU and pixel accuracy of the rendered silhouettes (alpha > 0.5) of ``selected`` against
     ``gt_masks`` (``[H, W]`` each) over ``cameras``."""
-    from .render import render
+    from ..render import render
 
     ious, accs = [], []
     for cam, gt in zip(cameras, gt_masks):
@@ -106,8 +106,8 @@ def grow3d_selection(scene, camera, prompt: Prompt, config: SegmentConfig, *, ba
     """The "3D growing, no drones" variant: the built-in segmenter's 3D region behind each of the prompt
     view's candidate masks (best first; an empty ``[0]`` array where a mask has no region). Element 0
     is the variant's answer; the others are what picking another candidate would give."""
-    from .plan import prompt_view_masks
-    from .segmenters.builtin import BuiltinSegmenter
+    from ..plan import prompt_view_masks
+    from ..segmenters.builtin import BuiltinSegmenter
 
     seg = BuiltinSegmenter(backend=backend)
     prompt_view_masks(scene, camera, prompt, config, seg, backend=backend)
@@ -126,9 +126,9 @@ def _prompt(target, kind: str) -> Prompt:
 
 def run_case(synth, target, prompt_kind: str, variant: Variant, gt_masks: list[np.ndarray], backend="auto") -> CaseResult:
     """Runs one variant on one target of a generated scene and scores it."""
-    from .plan import segment
-    from .segmenters.builtin import BuiltinSegmenter
-    from .segmenters.fake import OracleSegmenter
+    from ..plan import segment
+    from ..segmenters.builtin import BuiltinSegmenter
+    from ..segmenters.fake import OracleSegmenter
 
     scene = synth.scene
     cfg = variant.config
@@ -161,7 +161,7 @@ def run_benchmark(
 ) -> list[CaseResult]:
     """Every variant on every case (``BenchmarkCase``s) with each prompt kind. Scenes are generated once
     per (preset, seed); ground-truth masks once per target."""
-    from .scene.synthetic import ground_truth_mask, make_scene
+    from ..scene.synthetic import ground_truth_mask, make_scene
 
     results = []
     scenes: dict[tuple[str, int], object] = {}

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import statistics
 import time
 from collections.abc import Callable, Sequence
@@ -45,12 +44,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .arrays import unique
-from .cameras import Camera
-from .errors import SagoError
-from .evaluation import Variant, grow3d_selection
-from .plan.config import SegmentConfig
-from .prompts import Prompt
+from ..arrays import unique
+from ..cameras import Camera
+from ..errors import SagoError
+from ..plan.config import SegmentConfig
+from ..prompts import Prompt
+from .data import ENV, shared_data_dir
+from .generated import Variant, grow3d_selection
 
 __all__ = [
     "NocResult",
@@ -60,8 +60,8 @@ __all__ = [
     "RealTarget",
     "ReferenceViews",
     "default_real_variants",
-    "default_targets_path",
     "error_regions",
+    "error_text",
     "evaluate_real_target",
     "format_noc_tables",
     "format_real_tables",
@@ -75,7 +75,6 @@ __all__ = [
     "run_noc_benchmark",
     "run_real_benchmark",
     "selection_masks",
-    "shared_data_dir",
     "view_label",
     "view_mask_iou",
 ]
@@ -87,21 +86,6 @@ PROMPT_VIEWS = ("one", "all")  # the target's prompt view only, or it and its si
 NOC_MAX_CLICKS = 5
 NOC_THRESHOLD = 0.90
 NOC_MIN_REGION = 30  # pixels: smaller error regions are not clicked
-
-
-# -- where the shared data lives --------------------------------------------------------------------------
-
-
-def shared_data_dir() -> Path:
-    """The shared real-scene folder: ``$SAGO_SHARED_DATA``, else ``shared/data`` beside the repository
-    (the same rule as the tests' ``_formats_factory.shared_data``)."""
-    env = os.environ.get("SAGO_SHARED_DATA")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data"
-
-
-def default_targets_path() -> Path:
-    """``shared/bench/real/targets.json`` next to :func:`shared_data_dir`."""
-    return shared_data_dir().parent / "bench" / "real" / "targets.json"
 
 
 # -- targets ------------------------------------------------------------------------------------------------
@@ -176,7 +160,7 @@ def load_targets(path: str | Path, data_dir: str | Path | None = None, only: Seq
     target without it has only its own prompt view."""
     path = Path(path)
     if not path.is_file():
-        raise SagoError(f"eval --real: no targets file at {path} (pass --targets PATH, or set SAGO_SHARED_DATA to the "
+        raise SagoError(f"eval --real: no targets file at {path} (pass --targets PATH, or set {ENV} to the "
                         "shared data folder whose ../bench/real/targets.json it is)")
     try:
         raw = json.loads(path.read_text())
@@ -243,7 +227,7 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
 def selection_masks(scene, selected: np.ndarray, cameras: Sequence[Camera], *, backend="auto") -> list[np.ndarray]:
     """``[H, W]`` bool silhouette (rendered alpha > 0.5) of the Gaussians ``selected`` (positions in
     ``scene``, or a bool ``[N]``) in each camera; all False for an empty selection."""
-    from .render import render
+    from ..render import render
 
     sel = np.asarray(selected)
     if sel.dtype == bool:
@@ -297,7 +281,7 @@ def reference_positions(scene, reference: np.ndarray, source: str = "reference")
 
 def default_real_variants(ablations: bool) -> list[Variant]:
     """The full planner; with ``ablations`` also the prompt view alone, 3D growing with no drones (the
-    generated-scene benchmark's definition, :func:`sago_core.evaluation.grow3d_selection`) and drones
+    generated-scene benchmark's definition, :func:`sago_core.eval.generated.grow3d_selection`) and drones
     trying the prompt camera's pitch only (one trial per yaw step instead of four)."""
     base = SegmentConfig()
     out = [Variant("sago (built-in)", base)]
@@ -339,7 +323,8 @@ def view_label(view: int) -> str:
     return "prompt view" if view < 0 else f"prompts[{view}]"
 
 
-def _error_text(e: BaseException) -> str:
+def error_text(e: BaseException) -> str:
+    """A failed row's error: the exception's type and the first line of its message."""
     return f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}".strip()
 
 
@@ -352,7 +337,7 @@ def _config_for(target: RealTarget, variant: Variant | SegmentConfig) -> Segment
 
 def _run_variant(scene, target: RealTarget, kind: str, variant: Variant, ref: ReferenceViews, n_ref: int,
                  candidates: bool, backend, view: int = -1, pv: PromptView | None = None) -> RealResult:
-    from .plan import segment
+    from ..plan import segment
 
     if variant.segmenter != "builtin":
         raise SagoError(f"eval --real: variant {variant.name!r}: only the built-in segmenter runs on real captures")
@@ -395,7 +380,7 @@ def _run_variant(scene, target: RealTarget, kind: str, variant: Variant, ref: Re
 def _load_target(target: RealTarget, backend) -> tuple[object, np.ndarray, ReferenceViews]:
     """(scene, reference positions, the reference's scoring masks) of ``target``; raises on a scene or
     reference that does not load."""
-    from .scene.io import load_scene
+    from ..scene.io import load_scene
 
     scene = load_scene(target.source)
     try:
@@ -442,7 +427,7 @@ def evaluate_real_target(
         for kind in prompts:
             for v in variants:
                 for view, _ in views:
-                    emit(RealResult(target.name, kind, v.name, view=view, error=_error_text(e)))
+                    emit(RealResult(target.name, kind, v.name, view=view, error=error_text(e)))
         return rows
     for kind in prompts:
         for v in variants:
@@ -450,7 +435,7 @@ def evaluate_real_target(
                 try:
                     r = _run_variant(scene, target, kind, v, ref, len(ref_pos), candidates and view < 0, backend, view, pv)
                 except Exception as e:  # noqa: BLE001
-                    r = RealResult(target.name, kind, v.name, view=view, n_reference=len(ref_pos), error=_error_text(e))
+                    r = RealResult(target.name, kind, v.name, view=view, n_reference=len(ref_pos), error=error_text(e))
                 emit(r)
     return rows
 
@@ -467,7 +452,7 @@ def run_real_benchmark(
 ) -> list[RealResult]:
     """:func:`evaluate_real_target` over ``targets``, one scene in memory at a time; the renderer's
     kernels are compiled first so that no latency includes the compile."""
-    from .render import warm_up
+    from ..render import warm_up
 
     warm_up(backend)
     rows: list[RealResult] = []
@@ -708,8 +693,8 @@ def run_noc(
     Never raises for a broken target or prompt: the result's ``error`` says what failed. ``loaded``:
     the scene and the reference's positions already in memory (a composite scene), instead of loading
     ``target.source`` and ``target.reference``."""
-    from .plan import segment
-    from .render import render
+    from ..plan import segment
+    from ..render import render
 
     t_start = time.perf_counter()
     out = NocResult(target.name, threshold=threshold, max_clicks=max_clicks)
@@ -753,7 +738,7 @@ def run_noc(
             if on_step is not None:
                 on_step(NocStep(len(out.clicks), prompt, selected, iou, sel_mask, ref_mask, index, shown_ref, shown_wrong, click))
     except Exception as e:  # noqa: BLE001 - a broken target is a result, not the end of the run
-        out.error = _error_text(e)
+        out.error = error_text(e)
     out.noc = noc_at(out.ious, threshold, max_clicks)
     out.wall_ms = (time.perf_counter() - t_start) * 1000.0
     return out
@@ -768,7 +753,7 @@ def run_noc_benchmark(
     **kw,
 ) -> list[NocResult]:
     """:func:`run_noc` over ``targets`` (renderer kernels compiled first); ``kw`` goes to it."""
-    from .render import warm_up
+    from ..render import warm_up
 
     warm_up(backend)
     out = []
