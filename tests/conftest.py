@@ -8,9 +8,9 @@ import pytest
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
     """One headless Chromium per test module (its pages share a fresh profile), with the hook that logs
-    three.js's NaN-sphere warnings installed in every page (see ``_app_browser``)."""
+    three.js's NaN-sphere warnings installed in every page (see ``benchmarks.browser``)."""
     sync_api = pytest.importorskip("playwright.sync_api")
-    from _app_browser import NAN_HOOK, launch
+    from benchmarks.browser import NAN_HOOK, launch
 
     with sync_api.sync_playwright() as p:
         ctx = launch(p, tmp_path_factory.mktemp("chromium"))

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from app.bench import _drag_frames
+from benchmarks.app import _drag_frames
 
 
 def test_drag_frames_counts_the_images_decoded_during_the_drag_and_the_longest_wait():

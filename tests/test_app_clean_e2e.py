@@ -12,9 +12,9 @@ import pytest
 
 pytest.importorskip("playwright.sync_api")
 
-from _app_browser import CHROMIUM, color_distance, open_tab, scene_area, shot, until_pixels, wait_for  # noqa: E402
 from app.clean import FLOATER_TINT  # noqa: E402
 from app.server import AppOptions, SagoApp  # noqa: E402
+from benchmarks.browser import CHROMIUM, color_distance, open_tab, scene_area, shot, until_pixels, wait_for  # noqa: E402
 from sago_core.scene.synthetic import make_scene  # noqa: E402
 from sago_core.session import Session  # noqa: E402
 

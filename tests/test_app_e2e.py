@@ -15,8 +15,8 @@ import pytest
 
 sync_api = pytest.importorskip("playwright.sync_api")
 
-from _app_browser import ARGS, CHROMIUM, VIEWPORT, wait_for  # noqa: E402
 from app.server import AppOptions, SagoApp  # noqa: E402
+from benchmarks.browser import ARGS, CHROMIUM, VIEWPORT, wait_for  # noqa: E402
 from sago_core.scene.io import load_scene, save_scene  # noqa: E402
 from sago_core.scene.synthetic import make_scene  # noqa: E402
 from sago_core.session import Session  # noqa: E402

@@ -5,7 +5,7 @@ latency the user feels. Assertions are on screenshots where pixels are the point
 
 Latencies are printed (``pytest -s``) as ``LATENCY <what> <seconds>``; docs/app.md lists them. "Drawn"
 is the end of the first frame the page drew that shows it (its WebGL context is hooked and the watched
-pixels read back: tests/_app_browser.py), not a screenshot, which makes a software-WebGL page draw
+pixels read back: benchmarks/browser.py), not a screenshot, which makes a software-WebGL page draw
 several frames. Chromium renders WebGL in software here, so the tab reports SwiftShader and gets the
 server-rendered view: the scene is the tab's background image with its depth, the selected object's
 splats show in the browser only while it is dragged. The pixel checks cover that view: the background
@@ -23,12 +23,12 @@ import pytest
 
 pytest.importorskip("playwright.sync_api")
 
-from _app_browser import (  # noqa: E402
+from app.server import FADE_AFTER_S, TINT, AppOptions, SagoApp  # noqa: E402
+from benchmarks.browser import (  # noqa: E402
     CHROMIUM, GIZMO, PANEL_X, check_background, check_depth_compositing, close_notifications, color_distance, dilate, drag, erode, frame_log, frame_ms, hook_frames,
     nan_warnings, open_tab, project, region_value, scene_area, server_time, shot, silhouette, to_epoch,
     until_frame, until_pixels, wait_for, watch_pixels,
 )
-from app.server import FADE_AFTER_S, TINT, AppOptions, SagoApp  # noqa: E402
 from sago_core.scene.io import load_scene, save_scene  # noqa: E402
 from sago_core.scene.synthetic import make_scene  # noqa: E402
 from sago_core.scene.transform import Pose  # noqa: E402

@@ -23,11 +23,11 @@ import pytest
 
 pytest.importorskip("playwright.sync_api")
 
-from _app_browser import (  # noqa: E402
-    CHROMIUM, PANEL_X, VIEWPORT, close_notifications, color_distance, drag, erode, scene_area, shot, silhouette, until_pixels, wait_for,
-)
 from app.overlays import FADE_AFTER_S  # noqa: E402
 from app.project_panel import object_hue  # noqa: E402
+from benchmarks.browser import (  # noqa: E402
+    CHROMIUM, PANEL_X, VIEWPORT, close_notifications, color_distance, drag, erode, scene_area, shot, silhouette, until_pixels, wait_for,
+)
 from sago_core import project as pj  # noqa: E402
 from sago_core.cameras import Camera  # noqa: E402
 from sago_core.scene.io import save_scene  # noqa: E402

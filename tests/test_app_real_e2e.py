@@ -8,7 +8,7 @@ Chromium renders WebGL in software here, so the tab reports SwiftShader and gets
 view: before the click the page must show the server's render of the capture (not blank, in its own
 colours) and a node in front of the capture must composite over it while one behind a surface is
 hidden. Segmentation, picking and export use every Gaussian. "Drawn" is the end of the first frame the
-page drew that shows it (tests/_app_browser.py: the page's WebGL context is hooked and the watched
+page drew that shows it (benchmarks/browser.py: the page's WebGL context is hooked and the watched
 pixels read back).
 """
 
@@ -24,11 +24,11 @@ import pytest
 
 pytest.importorskip("playwright.sync_api")
 
-from _app_browser import (  # noqa: E402
+from app.server import TINT, AppOptions, SagoApp, fit_view  # noqa: E402
+from benchmarks.browser import (  # noqa: E402
     CHROMIUM, PANEL_X, check_background, check_depth_compositing, close_notifications, color_distance, drag, drawn_splats, erode, frame_ms, hook_frames, nan_warnings, open_tab, project,
     region_value, scene_area, server_time, shot, silhouette, to_epoch, until_frame, until_pixels, wait_for, watch_pixels,
 )
-from app.server import TINT, AppOptions, SagoApp, fit_view  # noqa: E402
 from sago_core.cameras import Camera  # noqa: E402
 from sago_core.eval.data import shared_data_dir  # noqa: E402
 from sago_core.render import render  # noqa: E402

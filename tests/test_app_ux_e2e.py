@@ -12,8 +12,8 @@ import pytest
 
 pytest.importorskip("playwright.sync_api")
 
-from _app_browser import CHROMIUM, close_notifications, wait_for  # noqa: E402
 from app.server import AppOptions, SagoApp  # noqa: E402
+from benchmarks.browser import CHROMIUM, close_notifications, wait_for  # noqa: E402
 from sago_core.scene.synthetic import make_scene  # noqa: E402
 from sago_core.session import Session  # noqa: E402
 

@@ -10,8 +10,8 @@ pytest.importorskip("onnxruntime")
 pytest.importorskip("onnx")
 
 import onnx_graphs as og  # noqa: E402
+from benchmarks.segmenter import run_bench  # noqa: E402
 from sago_core.cli.main import main  # noqa: E402
-from sago_core.segmenters.onnx import run_bench  # noqa: E402
 
 
 def _rows(text: str) -> list[list[float]]:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sago_core.cli.bench_cmds import _parse_count, bench_scene
+from benchmarks.common import parse_count
+from benchmarks.render import bench_scene
 from sago_core.cli.main import main
 from sago_core.errors import SagoError
 from sago_core.render import render
@@ -26,8 +27,8 @@ def test_bench_rejects_bad_sizes(capsys):
     assert main(["bench", "render", "--sizes", "lots"]) == 2
     assert "cannot read the size 'lots'" in capsys.readouterr().err
     with pytest.raises(SagoError):
-        _parse_count("0.5k0")
-    assert _parse_count("300k") == 300_000 and _parse_count("1M") == 1_000_000 and _parse_count("1500") == 1500
+        parse_count("0.5k0")
+    assert parse_count("300k") == 300_000 and parse_count("1M") == 1_000_000 and parse_count("1500") == 1500
 
 
 def test_bench_scene_is_in_view_and_repeatable():

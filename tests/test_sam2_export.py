@@ -18,11 +18,12 @@ pytest.importorskip("sam2", reason="sam2 not installed (SAM2_BUILD_CUDA=0 pip in
 torch = pytest.importorskip("torch")
 
 import onnx_graphs as og  # noqa: E402
+from benchmarks.segmenter import bench_views  # noqa: E402
 from sago_core.cli.main import main  # noqa: E402
 from sago_core.errors import ModelError  # noqa: E402
 from sago_core.scene import synthetic  # noqa: E402
 from sago_core.scene.io import save_scene  # noqa: E402
-from sago_core.segmenters.onnx import bench, describe_models, load_segmenter  # noqa: E402
+from sago_core.segmenters.onnx import describe_models, load_segmenter  # noqa: E402
 from sago_core.segmenters.onnx import sam2_export as se  # noqa: E402
 from sago_core.segmenters.onnx.manifest import MANIFEST, read_manifest  # noqa: E402
 from sago_core.segmenters.onnx.video import Sam2VideoSegmenter, VideoMemory  # noqa: E402
@@ -109,7 +110,7 @@ def test_loads_through_models_and_each_bank_grows(export):
     mem = seg.new_memory()
     disc = np.zeros((200, 200), bool)
     disc[60:140, 50:150] = True
-    for i, view in enumerate(bench.bench_views(9, 200)):
+    for i, view in enumerate(bench_views(9, 200)):
         seg.set_image(view, mem)
         masks, scores = seg.predict(np.array([[100.0, 100.0]]), np.array([1]))
         assert masks.shape == (1, 200, 200) and masks.dtype == bool and np.isfinite(scores).all()

@@ -78,7 +78,7 @@ def test_sago_segment_refuses_a_scene_too_big_before_preparing_it(tmp_path, monk
 def test_bench_scale_on_a_ground_prompts_the_object_in_the_middle_copy():
     """``sago bench scale --ground``: copies of an outdoor arrangement tiled into one ground; the prompt
     view is framed on the object of the middle copy and the click lands on it, not on the lawn."""
-    from app.bench_scale import _prompt_view
+    from benchmarks.scale import prompt_view
     from sago_core.render import render
     from sago_core.scene.arrange import arrange_captures
     from sago_core.scene.ground import make_ground
@@ -93,7 +93,7 @@ def test_bench_scale_on_a_ground_prompts_the_object_in_the_middle_copy():
     is_post = np.arange(scene0.n) >= lawn.n
     scene, copies = arrange_captures([scene0], [np.array([0.0, -1.0, 0.0])], 5 * scene0.n, gap=0.0)
     member = np.tile(is_post, int(copies.max()) + 1)[: scene.n]
-    camera, (u, v), box = _prompt_view(scene, copies, 1, 0, member)
+    camera, (u, v), box = prompt_view(scene, copies, 1, 0, member)
     hit = render(scene, camera, want_index=True).index[int(v), int(u)]
     assert member[hit] and box[0] <= u <= box[2] and box[1] <= v <= box[3]
     # The middle copy of the 3 x 2 grid, not an edge one: its centre is nearest the grid's.

@@ -1,25 +1,26 @@
-"""``sago`` entry point: each module below adds its own subcommands with ``register(subparsers)``."""
+"""``sago`` entry point: each module below adds its own subcommands with ``register(subparsers)``; so
+does each installed ``sago.commands`` entry point (the app's ``serve`` and the benchmarks' ``bench``,
+from pyproject.toml), which the library does not name: they depend on it, not it on them."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
+from importlib.metadata import entry_points
 
 from ..errors import SagoError
 
-# Each module owns its subcommands: scene (info, render, convert), bench, segment, eval, models, project, clean,
-# serve.
+# The library's own commands: scene (info, render, convert), segment, eval, models, project, clean.
 _COMMAND_MODULES = (
     "sago_core.cli.scene_cmds",
-    "sago_core.cli.bench_cmds",
     "sago_core.cli.segment_cmds",
     "sago_core.cli.eval_cmds",
     "sago_core.cli.models_cmds",
     "sago_core.cli.project_cmds",
     "sago_core.cli.clean_cmds",
-    "app.cli",
 )
+ENTRY_POINTS = "sago.commands"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,6 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     for name in _COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    for ep in sorted(entry_points(group=ENTRY_POINTS), key=lambda ep: ep.name):
+        ep.load()(sub)
     return parser
 
 

@@ -1,7 +1,7 @@
 """Model-backed segmenters through ONNX Runtime (SAM2, SAM / MobileSAM, EfficientSAM, onnx-community
 SAM2, the SAM2 video modules with a memory bank per drone) and Grounding DINO text prompts.
 
-Front doors: ``load_segmenter``, ``describe_models``, ``text_to_box``, ``run_bench``. onnxruntime is
+Front doors: ``load_segmenter``, ``describe_models``, ``text_to_box``. onnxruntime is
 imported on first use, never at ``import sago_core``. GPU: ONNX Runtime's CUDA provider is used first
 when the installed build (``onnxruntime-gpu``) and the machine have one.
 
@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from .bench import run_bench
 from .grounding import TextDetector, detect, load_text_detector
 from .image import EfficientSamSegmenter, OnnxImageSegmenter, Sam1Segmenter, Sam2HFSegmenter, Sam2Segmenter
 from .interfaces import FAMILY_NAMES
@@ -75,6 +74,5 @@ __all__ = [
     "describe_models",
     "load_segmenter",
     "load_text_detector",
-    "run_bench",
     "text_to_box",
 ]

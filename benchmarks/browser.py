@@ -1,5 +1,5 @@
 """Driving the app in Debian's headless Chromium through Playwright, for the browser tests
-(tests/test_app_*e2e.py, through tests/_app_browser.py) and ``sago bench app``: screenshots as arrays,
+(tests/test_app_*e2e.py) and ``sago bench app``: screenshots as arrays,
 where an object is on screen, waiting for pixels to change, and the page's frames as it draws them
 (its WebGL context hooked)."""
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .render_view import background_frame
+from app.render_view import background_frame
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",

@@ -1,5 +1,5 @@
 """``sago bench scale``: sago on scenes of millions of Gaussians made of real captures
-(``sago_core.scene.arrange``: copies of the captures of ../shared/data, each a real object on its real
+(``sago_core.scene.arrange``: copies of the captures of the shared data folder, each a real object on its real
 support, stood on one ground). For each size it prints:
 
 - ``prepare``: the scene graph (``graph3d.prepare_scene``), in this process;
@@ -27,6 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sago_core.eval.data import shared_data_dir
+
+from .common import parse_count
+
 CAPTURES = ("biker.compressed.ply", "guitar.compressed.ply", "luma-seal.splat", "statues/angel-kneeling.sog",
             "statues/angel-with-candlestick.sog", "statues/massa.sog", "statues/narcissus.sog")  # fmt: skip
 PROMPTED = "statues/massa.sog"  # the same object clicked at every size, so that the sizes compare
@@ -39,7 +43,7 @@ def register(bench_sub) -> None:
     p = bench_sub.add_parser("scale", help="prepare, click, box, memory and app load on 1M-6M Gaussian scenes of real captures",
                              description=__doc__.split("\n\n")[0])  # fmt: skip
     p.add_argument("--sizes", default="1M,3M,6M", help="Gaussian counts, comma-separated (k and M suffixes; default 1M,3M,6M)")
-    p.add_argument("--data", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "data", help="folder of the captures")
+    p.add_argument("--data", type=Path, default=shared_data_dir(), help="folder of the captures")
     p.add_argument("--no-app", action="store_true", help="skip the browser (app peak memory and load)")
     p.add_argument("--ground", metavar="ARRANGEMENT", help="tile this outdoor arrangement of `sago eval --real --composite` "
                    "(objects standing in generated grass, gravel, soil or a rug; e.g. 'candlestick angel on grass') into one "
@@ -49,11 +53,10 @@ def register(bench_sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sago_core.cli.bench_cmds import _parse_count
     from sago_core.errors import SagoError
     from sago_core.memory import check_memory
 
-    sizes = [_parse_count(s) for s in args.sizes.split(",") if s.strip()]
+    sizes = [parse_count(s) for s in args.sizes.split(",") if s.strip()]
     missing = [c for c in CAPTURES if not (args.data / c).exists()]
     if missing:
         raise SagoError(f"bench scale: {args.data}: missing {', '.join(missing)}")
@@ -90,7 +93,7 @@ def _one_size(n: int, args, tmp: Path) -> dict:
     row = {"size": n, "gaussians": scene.n, "build_s": time.perf_counter() - t}
     path = tmp / "scale.ply"
     save_scene(scene, path)
-    camera, click, box = _prompt_view(scene, copies, len(CAPTURES) if middle_of is not None else 1, middle_of or 0, prompted)
+    camera, click, box = prompt_view(scene, copies, len(CAPTURES) if middle_of is not None else 1, middle_of or 0, prompted)
     camera.save(tmp / "camera.json")
     t = time.perf_counter()
     prepare_scene(scene)
@@ -117,9 +120,9 @@ def _one_size(n: int, args, tmp: Path) -> dict:
 
 
 def _ground_composite(args):
-    """The ``--ground`` arrangement, built (``sago_core.evaluation_composite``)."""
+    """The ``--ground`` arrangement, built (``sago_core.eval.composite``)."""
     from sago_core.errors import SagoError
-    from sago_core.evaluation_composite import iter_composites, load_library
+    from sago_core.eval.composite import iter_composites, load_library
 
     comp = next(iter_composites(only=[args.ground], lib=load_library(data_dir=args.data)))
     if not 1 <= args.target < len(comp.parts):
@@ -127,7 +130,7 @@ def _ground_composite(args):
     return comp
 
 
-def _prompt_view(scene, copies: np.ndarray, n_captures: int, capture: int, member: np.ndarray | None = None):
+def prompt_view(scene, copies: np.ndarray, n_captures: int, capture: int, member: np.ndarray | None = None):
     """``(camera, click (u, v), box (x0, y0, x1, y1))``: a 1280x800 view 45 degrees up framed on the copy
     of capture ``capture`` nearest the grid's middle (copy k is of capture k mod ``n_captures``), with its
     neighbours around, a pixel near the middle of its projection that the renderer shows as one of its
@@ -137,7 +140,7 @@ def _prompt_view(scene, copies: np.ndarray, n_captures: int, capture: int, membe
     from sago_core.errors import SagoError
     from sago_core.render import render
 
-    from .view import content_bounds, frame_view
+    from app.view import content_bounds, frame_view
 
     centres = np.stack([scene.means[copies == k].mean(0) for k in range(copies.max() + 1)])
     off = np.linalg.norm(centres[:, :2] - np.median(centres[:, :2], axis=0), axis=1)

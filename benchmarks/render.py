@@ -1,5 +1,5 @@
-"""``sago bench ...``: timing commands. Each benchmark is its own subcommand of ``bench``, registered by
-its own ``_register_*`` function below."""
+"""``sago bench render``: render() timed on generated scenes (median ms after a warm-up, phase times,
+peak extra resident memory, the speed-up over the numpy reference), and the scenes it times."""
 
 from __future__ import annotations
 
@@ -9,42 +9,18 @@ import math
 import os
 import statistics
 import time
-from collections import Counter
 
 import numpy as np
 
-from ..cameras import Camera, look_at
-from ..errors import SagoError
-from ..math3d import normalize, quat_multiply
-from ..scene.model import SH_C0, GaussianScene
+from sago_core.cameras import Camera, look_at
+from sago_core.errors import SagoError
+from sago_core.math3d import normalize, quat_multiply
+from sago_core.scene.model import SH_C0, GaussianScene
+
+from .common import parse_count
 
 
-def register(sub) -> None:
-    parser = sub.add_parser("bench", help="measure the speed of sago's parts")
-    bench_sub = parser.add_subparsers(dest="bench_command", required=True)
-    _register_render(bench_sub)
-    _register_segmenter(bench_sub)
-    _register_segment(bench_sub)
-    _register_app(bench_sub)
-    _register_scale(bench_sub)
-
-
-def _register_app(bench_sub) -> None:
-    from app.bench import register  # the browser benchmark lives with the app it drives
-
-    register(bench_sub)
-
-
-def _register_scale(bench_sub) -> None:
-    from app.bench_scale import register  # it drives the app too (its load and memory)
-
-    register(bench_sub)
-
-
-# -- bench render ------------------------------------------------------------------------------------------
-
-
-def _register_render(bench_sub) -> None:
+def register(bench_sub) -> None:
     p = bench_sub.add_parser(
         "render",
         help="time render() on generated scenes",
@@ -64,21 +40,9 @@ def _register_render(bench_sub) -> None:
     p.set_defaults(func=run_render_bench)
 
 
-def _parse_count(text: str) -> int:
-    t = text.strip().lower()
-    mult = {"k": 1_000, "m": 1_000_000}.get(t[-1:], 1)
-    try:
-        value = float(t[:-1] if mult > 1 else t) * mult
-    except ValueError:
-        raise SagoError(f"bench render: cannot read the size {text!r} (examples: 5000, 100k, 1M)") from None
-    if value < 1 or value != int(value):
-        raise SagoError(f"bench render: size {text!r} must be a positive whole number of Gaussians")
-    return int(value)
-
-
 def synthetic_bench_scene(n: int, seed: int = 0) -> tuple[GaussianScene, Camera]:
     """The synthetic module's ``bench`` preset with ``n`` Gaussians and a 512x512 view over the table."""
-    from ..scene.synthetic import make_scene
+    from sago_core.scene.synthetic import make_scene
 
     synth = make_scene("bench", seed=seed, n_gaussians=n)
     camera = look_at([0.0, -2.4, 1.5], [0.0, 0.0, 0.1], synth.up, width=512, height=512, fov_y_deg=50)
@@ -162,10 +126,10 @@ def _crop(camera: Camera, size: int) -> Camera:
 
 
 def run_render_bench(args: argparse.Namespace) -> int:
-    from ..render import get_backend, render
-    from ..render.common import scene_cache
+    from sago_core.render import get_backend, render
+    from sago_core.render.common import scene_cache
 
-    sizes = [_parse_count(s) for s in args.sizes.split(",") if s.strip()]
+    sizes = [parse_count(s) for s in args.sizes.split(",") if s.strip()]
     try:
         resolutions = [int(r) for r in args.res.split(",") if r.strip()]
     except ValueError:
@@ -183,7 +147,7 @@ def run_render_bench(args: argparse.Namespace) -> int:
     if timed_phases:
         import numba
 
-        from ..render.numba_backend import release_workspace, render_numba
+        from sago_core.render.numba_backend import release_workspace, render_numba
 
         threads = numba.get_num_threads()
     else:
@@ -262,7 +226,7 @@ def run_render_bench(args: argparse.Namespace) -> int:
 def _fragments_per_pixel(scene: GaussianScene, camera: Camera) -> float:
     """Fragments (pixel, Gaussian pairs with alpha >= 1/255 inside 3 sigma) per pixel, ignoring early
     termination: the work a renderer without it would do, which tracks render time."""
-    from ..render.reference import project_splats
+    from sago_core.render.reference import project_splats
 
     sp = project_splats(scene, camera, np.arange(scene.n))
     box = sp.box
@@ -276,7 +240,7 @@ def _fragments_per_pixel(scene: GaussianScene, camera: Camera) -> float:
 def _compare_with_reference(scenes, resolutions, results, backend) -> None:
     """Times the numpy reference on a 64x64 centre crop of the smallest scene at the largest resolution,
     and the timed backend on the same crop; extrapolates the reference to the full frame by area."""
-    from ..render import render
+    from sago_core.render import render
 
     n = min(scenes)
     res = max(resolutions)
@@ -297,107 +261,3 @@ def _compare_with_reference(scenes, resolutions, results, backend) -> None:
           f"{backend.name} on the same crop {fast_s * 1e3:.1f} ms ({ref_s / fast_s:.3g}x, max |rgb diff| {diff:.1e})")  # fmt: skip
     print(f"numpy reference extrapolated to the full {res}x{res} frame by pixel area: {full_ref:.3g} s -> "
           f"{backend.name} full frame {results[(n, res)] * 1e3:.1f} ms is {full_ref / results[(n, res)]:.3g}x faster")  # fmt: skip
-
-
-# -- bench segmenter ---------------------------------------------------------------------------------------
-
-
-def _register_segmenter(bench_sub) -> None:
-    p = bench_sub.add_parser(
-        "segmenter",
-        help="time the ONNX segmenter models in a folder",
-        description="Loads the segmenter models in DIR (SAM2, SAM, MobileSAM, EfficientSAM, the SAM2 video "
-        "modules) and prints encoder and decoder milliseconds per view on generated views.",
-    )
-    p.add_argument("--models", required=True, metavar="DIR", help="folder of ONNX model files")
-    p.add_argument("--views", type=int, default=3, help="number of views to time")
-    p.add_argument("--size", type=int, default=512, help="square view size in pixels")
-    p.set_defaults(func=lambda a: print(_segmenter_bench(a.models, a.views, a.size)))
-
-
-def _segmenter_bench(models: str, views: int, size: int) -> str:
-    from ..segmenters.onnx import run_bench  # onnxruntime loads only here
-
-    return run_bench(models, n_views=views, size=size)
-
-
-# -- bench segment -----------------------------------------------------------------------------------------
-
-SEGMENT_PHASES = ("total", "render", "segment", "filter", "plan")
-
-
-def _register_segment(bench_sub) -> None:
-    p = bench_sub.add_parser(
-        "segment",
-        help="time one segment() interaction on the generated benchmark scenes",
-        description="Times segment() with the built-in segmenter (a fresh one per interaction, as in sago "
-        "eval) on every target of each scene, with a click and with a box: per-phase milliseconds (total, "
-        "render, segment, filter, plan; the initial render included) and the renders per interaction, each "
-        "interaction and the median per scene. The scene is loaded and rendered once before timing, as in "
-        "a session.",
-    )
-    p.add_argument("--presets", default="cluttered_300k,cluttered_1m", help="generated scenes, comma-separated")
-    p.add_argument("--prompts", default="click,box", help="prompt kinds: click, box or both (default)")
-    p.add_argument("--runs", type=int, default=1, help="passes over the targets (each pass reported)")
-    p.set_defaults(func=run_segment_bench)
-
-
-class _CountingBackend:
-    """A render backend that counts the renders it passes on, by image size."""
-
-    def __init__(self, inner) -> None:
-        self.inner, self.name = inner, inner.name
-        self.sizes: list[tuple[int, int]] = []
-
-    def render(self, scene, camera, *, subset, background, want_index):
-        self.sizes.append((camera.width, camera.height))
-        return self.inner.render(scene, camera, subset=subset, background=background, want_index=want_index)
-
-
-def run_segment_bench(args: argparse.Namespace) -> int:
-    from ..plan import SegmentConfig, segment
-    from ..prompts import Prompt
-    from ..render import get_backend
-    from ..scene.synthetic import PRESETS, make_scene
-    from ..segmenters.builtin import BuiltinSegmenter
-
-    presets = [p.strip() for p in args.presets.split(",") if p.strip()]
-    prompts = [p.strip() for p in args.prompts.split(",") if p.strip()]
-    if not presets or any(p not in PRESETS for p in presets):
-        raise SagoError(f"bench segment: --presets must name scenes among {', '.join(PRESETS)}, got {args.presets!r}")
-    if not prompts or any(p not in ("click", "box") for p in prompts):
-        raise SagoError(f"bench segment: --prompts expects click and/or box, got {args.prompts!r}")
-    if args.runs < 1:
-        raise SagoError("bench segment: --runs must be at least 1")
-    backend = _CountingBackend(get_backend("auto"))
-    print(f"sago bench segment: backend {backend.name}, {os.cpu_count()} CPUs, load average "
-          f"{os.getloadavg()[0]:.1f} (shared machines give noisy times)")  # fmt: skip
-    for preset in presets:
-        synth = make_scene(preset, seed=0)
-        if not synth.targets:
-            raise SagoError(f"bench segment: scene {preset!r} has no targets")
-        config = SegmentConfig(up=tuple(float(x) for x in synth.up))
-        first = synth.targets[0]
-        # Warm-up: the scene's render cache and the numba kernels, as in a session with the scene loaded.
-        segment(synth.scene, first.prompt_camera, Prompt.click(*first.click), config,
-                segmenter=BuiltinSegmenter(backend=backend.inner), backend=backend.inner)  # fmt: skip
-        print(f"\n{preset}: {synth.scene.n:,} Gaussians, {len(synth.targets)} targets x {'/'.join(prompts)}")
-        print(f"{'target':>12} {'prompt':>6} " + " ".join(f"{k:>8}" for k in SEGMENT_PHASES) + "  renders (by size)")
-        for run in range(args.runs):
-            rows = []
-            for target in synth.targets:
-                for kind in prompts:
-                    prompt = Prompt.click(*target.click) if kind == "click" else Prompt(box=np.array(target.box))
-                    backend.sizes = []
-                    res = segment(synth.scene, target.prompt_camera, prompt, config,
-                                  segmenter=BuiltinSegmenter(backend=backend), backend=backend)  # fmt: skip
-                    rows.append((res.timings_ms, len(backend.sizes)))
-                    by_size = ", ".join(f"{n}x{w}x{h}" for (w, h), n in sorted(Counter(backend.sizes).items(), reverse=True))
-                    print(f"{target.name:>12} {kind:>6} " + " ".join(f"{res.timings_ms[k]:8.0f}" for k in SEGMENT_PHASES)
-                          + f"  {len(backend.sizes)} ({by_size})")  # fmt: skip
-            med = {k: statistics.median(t[k] for t, _ in rows) for k in SEGMENT_PHASES}
-            print(f"{preset} run {run + 1}: median over {len(rows)} interactions ({len(synth.targets)} targets x "
-                  f"{'/'.join(prompts)}): " + ", ".join(f"{k} {med[k]:.0f} ms" for k in SEGMENT_PHASES)
-                  + f", renders {statistics.median(n for _, n in rows):.0f} (load average {os.getloadavg()[0]:.1f})")  # fmt: skip
-        del synth
-    return 0

@@ -1,6 +1,6 @@
 """``sago bench app [SCENE]``: the app's latencies as a user feels them, in Debian's headless Chromium
 (Playwright) at 1280x800, measured from the page's own frames (its WebGL context hooked, the watched
-pixels read back after each frame: ``app/browser.py``).
+pixels read back after each frame: ``benchmarks/browser.py``).
 
 Printed, one line each (seconds):
 - ``load``: page load -> the first frame that shows the server's full-resolution render;
@@ -48,7 +48,7 @@ def tiled(scene, up: np.ndarray, n: int):
     the extent of its bulk."""
     from sago_core.scene.model import GaussianScene
 
-    from .view import content_bounds
+    from app.view import content_bounds
 
     if n <= 1:
         return scene
@@ -107,8 +107,8 @@ def _start(args):
     from sago_core.scene.up import estimate_up
     from sago_core.session import Session
 
-    from .cli import warm_up_and_tell
-    from .server import AppOptions, SagoApp, fit_view
+    from app.cli import warm_up_and_tell
+    from app.server import AppOptions, SagoApp, fit_view
 
     if args.scene is None:
         from sago_core.scene.synthetic import make_scene
@@ -164,7 +164,7 @@ def _drag_frames(page, start: float, end: float, b) -> str:
 
 
 def background_frame_without_tint(app, tab) -> np.ndarray:
-    from .render_view import background_frame
+    from app.render_view import background_frame
 
     return background_frame(app.session.view().scene, app._client_camera(tab.client)).rgb
 
@@ -320,8 +320,8 @@ def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
     time.sleep(1.0)
 
     # Click on the content's centre: a new object, drawn tinted.
-    from .nodes import TINT
-    from .view import content_bounds
+    from app.nodes import TINT
+    from app.view import content_bounds
 
     cam = app._client_camera(client)
     if app.session.pool.n == 16_000 and results["scene"] == "demo":  # the ball

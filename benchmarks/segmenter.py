@@ -1,4 +1,4 @@
-"""``sago bench segmenter``: encoder and decoder milliseconds per view for the models given."""
+"""``sago bench segmenter``: encoder and decoder milliseconds per view for the ONNX models given."""
 
 from __future__ import annotations
 
@@ -7,9 +7,21 @@ from pathlib import Path
 
 import numpy as np
 
-from ...cameras import Camera
-from ..protocol import SegmenterView
-from .loader import TOKENIZER_FILE
+from sago_core.cameras import Camera
+from sago_core.segmenters.protocol import SegmenterView
+
+
+def register(bench_sub) -> None:
+    p = bench_sub.add_parser(
+        "segmenter",
+        help="time the ONNX segmenter models in a folder",
+        description="Loads the segmenter models in DIR (SAM2, SAM, MobileSAM, EfficientSAM, the SAM2 video "
+        "modules) and prints encoder and decoder milliseconds per view on generated views.",
+    )
+    p.add_argument("--models", required=True, metavar="DIR", help="folder of ONNX model files")
+    p.add_argument("--views", type=int, default=3, help="number of views to time")
+    p.add_argument("--size", type=int, default=512, help="square view size in pixels")
+    p.set_defaults(func=lambda a: print(run_bench(a.models, n_views=a.views, size=a.size)))
 
 
 def bench_views(n_views: int, size: int) -> list[SegmenterView]:
@@ -27,8 +39,9 @@ def bench_views(n_views: int, size: int) -> list[SegmenterView]:
 
 def run_bench(models_dir: str | Path, n_views: int = 3, size: int = 512, providers=None) -> str:
     """Loads the segmenter in ``models_dir`` and times it on ``n_views`` synthetic views; a text table."""
-    from ...errors import ModelError
-    from . import load_segmenter  # the package front door, imported late to avoid a cycle
+    from sago_core.errors import ModelError
+    from sago_core.segmenters.onnx import load_segmenter  # onnxruntime loads only here
+    from sago_core.segmenters.onnx.loader import TOKENIZER_FILE
 
     folder = Path(models_dir)
     has_text = folder.is_dir() and (folder / TOKENIZER_FILE).is_file()
@@ -82,8 +95,8 @@ def _ms(v: float) -> str:
 
 
 def _bench_text(folder: Path, view: SegmenterView, providers) -> str:
-    from ...errors import SagoError
-    from .grounding import detect, load_text_detector
+    from sago_core.errors import SagoError
+    from sago_core.segmenters.onnx.grounding import detect, load_text_detector
 
     try:
         det = load_text_detector(folder, providers)

@@ -1,5 +1,5 @@
-"""Times save_scene / load_scene for every format on a generated scene (default 1M Gaussians, SH degree
-3), in a temporary folder. Usage: python scripts/bench_formats.py [N] [--formats ply,spz,...]"""
+"""``sago bench formats [N]``: save_scene / load_scene timed for every format on a generated scene
+(default 1M Gaussians, SH degree 3), in a temporary folder."""
 
 from __future__ import annotations
 
@@ -27,13 +27,17 @@ def generated_scene(n: int, degree: int, seed: int = 0) -> GaussianScene:
     )
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("n", nargs="?", type=int, default=1_000_000)
-    ap.add_argument("--degree", type=int, default=3)
-    ap.add_argument("--formats", default=",".join(FORMATS))
-    ap.add_argument("--runs", type=int, default=3, help="loads per format (best and median reported)")
-    args = ap.parse_args()
+def register(bench_sub) -> None:
+    p = bench_sub.add_parser("formats", help="time saving and loading a generated scene in every format",
+                             description=__doc__.split("\n\n")[0])
+    p.add_argument("n", nargs="?", type=int, default=1_000_000, help="Gaussians (default 1000000)")
+    p.add_argument("--degree", type=int, default=3, help="SH degree (default 3)")
+    p.add_argument("--formats", default=",".join(FORMATS), help="formats, comma-separated (default all)")
+    p.add_argument("--runs", type=int, default=3, help="loads per format (best and median reported)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
     scene = generated_scene(args.n, args.degree)
     print(f"{args.n} Gaussians, SH degree {args.degree}")
     print(f"{'format':<16}{'MB':>8}{'save s':>9}{'load best s':>13}{'load median s':>15}")
@@ -52,7 +56,4 @@ def main() -> None:
             mb = path.stat().st_size / 1e6
             print(f"{name:<16}{mb:>8.1f}{save_s:>9.2f}{min(loads):>13.3f}{float(np.median(loads)):>15.3f}")
             path.unlink()
-
-
-if __name__ == "__main__":
-    main()
+    return 0
