@@ -5,13 +5,14 @@ as a targets file, the six other prompt views, the simulated user's next click a
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sago_core.cameras import look_at
 from sago_core.cli.main import main
-from sago_core.eval.data import bench_real_dir, shared_data_dir
+from sago_core.eval.data import bench_real_dir, default_targets_path, shared_data_dir
 from sago_core.eval.generated import Variant
 from sago_core.eval.real import (
     NocResult,
@@ -223,6 +224,14 @@ def test_cli_argument_checks(demo_targets, capsys, tmp_path, monkeypatch):
     assert main(["eval", "--real"]) == 2
     err = capsys.readouterr().err
     assert "no targets file" in err and "SAGO_SHARED_DATA" in err and "\n" not in err.strip()
+
+
+def test_the_data_folders_follow_sago_shared_data(monkeypatch, tmp_path):
+    monkeypatch.setenv("SAGO_SHARED_DATA", str(tmp_path / "data"))
+    assert shared_data_dir() == tmp_path / "data"
+    assert default_targets_path() == bench_real_dir() / "targets.json" == tmp_path / "bench" / "real" / "targets.json"
+    monkeypatch.delenv("SAGO_SHARED_DATA")
+    assert shared_data_dir() == Path(__file__).resolve().parents[2] / "shared" / "data"  # beside the repository
 
 
 def test_real_ablation_rows():
