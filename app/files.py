@@ -1,4 +1,4 @@
-"""Scene files in a tab (part of ``SagoApp``): *Open scene file* replaces the scene for every tab,
+"""Scene files in a tab (``SagoApp.files``): *Open scene file* replaces the scene for every tab,
 *Download object* / *Download edited scene* save a file at once in the format chosen beside them."""
 
 from __future__ import annotations
@@ -6,22 +6,32 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from sago_core.errors import SagoError
 
 from .view import view_direction
 
+if TYPE_CHECKING:
+    from .server import SagoApp, Tab
 
-class FilesMixin:
-    def _upload_or_explain(self, tab: Any) -> None:
+
+class Files:
+    """Upload and download for every tab of ``app``."""
+
+    def __init__(self, app: SagoApp) -> None:
+        self.app, self.session, self.options = app, app.session, app.options
+
+    def upload(self, tab: Tab) -> None:
+        """*Open scene file*: the uploaded file becomes the scene of every tab; a refused one leaves
+        only its error on the page."""
         try:
             self._upload(tab)
         except Exception:
             self._close_upload_note(tab)
             raise
 
-    def _close_upload_note(self, tab: Any) -> None:
+    def _close_upload_note(self, tab: Tab) -> None:
         """Closes viser's own "File uploaded successfully" note of a refused upload (it would stand next
         to the red error). viser offers no call for it: a hidden image's error handler in an HTML element
         runs the few lines that click the note's close button."""
@@ -32,7 +42,7 @@ class FilesMixin:
         )
         tab.gui["script"].content = f'<img src="x:{time.perf_counter_ns()}" style="display:none" onerror="{js}">'
 
-    def _upload(self, tab: Any) -> None:
+    def _upload(self, tab: Tab) -> None:
         from sago_core.scene.io import load_scene
 
         file = tab.gui["upload"].value
@@ -53,18 +63,16 @@ class FilesMixin:
             up = estimate_up(scene)
             self.session.load(scene, up=up)
             direction = view_direction(scene, up)
-            for other in list(self._tabs.values()):  # every tab now looks at the new scene
-                other.hold, other.dragging, other.drag_committed = None, None, False
-                self._clear_overlays(other)
-                self._clear_prompt_panel(other)
-                other.client.camera.up_direction = tuple(float(x) for x in up)
-                self._frame(other, direction)
+            for other in self.app.tabs():  # every tab now looks at the new scene
+                self.app.forget_scene(other)
+                self.app.viewport.look_at_scene(other, up, direction)
         finally:
             note.remove()
         tab.client.add_notification("Scene loaded", f"{file.name}: {scene.n:,} Gaussians", auto_close_seconds=4.0)
 
-    def _download(self, tab: Any, object_id: int | None) -> None:
-        """One click: the file is saved at once (no link to find in a notification)."""
+    def download(self, tab: Tab, object_id: int | None) -> None:
+        """One click: the file is saved at once (no link to find in a notification); ``object_id`` None
+        is the edited scene."""
         from sago_core.scene.io import FORMATS
 
         fmt = tab.gui["format"].value

@@ -1,18 +1,23 @@
-"""The live overlays of a segmentation: small images and colours (numpy only, tested alone) and the
-mixin that draws them in a tab."""
+"""The live overlays of a segmentation: small images and colours (numpy only, tested alone), and
+``Overlays`` (``SagoApp.overlays``), which draws them and the prompt's markers in a tab (``Tab.overlays``
+holds what it drew)."""
 
 from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sago_core.cameras import Camera
 from sago_core.checks import check_shape
 from sago_core.plan.types import Step
-from sago_core.session import JobListener, SegmentJob, object_extent
+from sago_core.session import EditState, JobListener, Pick, SegmentJob, object_extent
+
+if TYPE_CHECKING:
+    from .server import SagoApp, Tab
 
 FADE_AFTER_S = 2.5  # after a run, the drone views shrink and pale (they stay, beside the object)
 RING = 1.25  # drone views are drawn on an ellipse this many times the object's half-extents on the
@@ -23,6 +28,7 @@ ACCEPTED = (40, 200, 80)
 REJECTED = (220, 50, 50)
 DRONE_PATH = {"cw": (40, 110, 240), "ccw": (250, 150, 20), "prompt": (120, 120, 120)}
 MASK_TINTS = ((255, 80, 80), (80, 160, 255), (255, 210, 60), (170, 90, 255))
+POSITIVE, NEGATIVE = (30, 200, 60), (230, 40, 40)  # prompt markers
 
 
 def accepted_color(accepted: bool, drone: str) -> tuple[int, int, int]:
@@ -168,14 +174,48 @@ def distinct_masks(masks: np.ndarray, max_iou: float = 0.9) -> list[int]:
     return keep or [0]
 
 
-class OverlayMixin:
-    """The live overlays of a tab's segmentation (part of ``SagoApp``): the panel's masks, the drone
-    views as frustums with their renders, the drones' paths, the shrinking candidate set, the progress
-    bars; they fade after a run. Every run names its nodes ``/sago/run<N>/...``, and a new prompt
-    removes the previous run's before it starts."""
+@dataclass(eq=False)
+class TabOverlays:
+    """What a tab draws of its segmentation: each run names its nodes ``/sago/run<N>/...``.
 
-    def _listener(self, tab: Any) -> JobListener:
-        g, cid = tab.gui, tab.client.client_id
+    Attributes:
+        frustums: the drone views, as camera frustums with their pictures.
+        markers: the prompt's points (``/sago/prompt/<k>``).
+        candidates: the shrinking candidate set's point cloud.
+        paths: drone -> the positions it flew to, as drawn; ``path_nodes`` drone -> its path's lines.
+        orbit_center, orbit_radius: the prompt's candidates' centre and extent (the candidates' point size).
+        ring: ``(centre [3], half-extents [3], prompt camera, up)``: where the drone views are drawn
+            (``ring_position``).
+        mask_choices: the prompt view's masks offered in the panel (indices into the job's masks).
+        run: bumped by every prompt: a pending fade belongs to one run.
+        prompt_cleared: the job whose prompt was cleared as stale (``Overlays.sync_prompt``).
+    """
+
+    frustums: list[Any] = field(default_factory=list)
+    markers: list[Any] = field(default_factory=list)
+    candidates: Any = None
+    paths: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    path_nodes: dict[str, Any] = field(default_factory=dict)
+    orbit_center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    orbit_radius: float = 0.1
+    ring: tuple[np.ndarray, np.ndarray, Camera, np.ndarray] | None = None
+    mask_choices: tuple[int, ...] = ()
+    run: int = 0
+    prompt_cleared: SegmentJob | None = None
+
+
+class Overlays:
+    """The live overlays of a tab's segmentation: the panel's masks, the drone views as frustums with
+    their renders, the drones' paths, the shrinking candidate set, the progress bars, the prompt's
+    markers; the drone views fade after a run. A new prompt removes the previous run's nodes before it
+    starts."""
+
+    def __init__(self, app: SagoApp) -> None:
+        self.app, self.session = app, app.session
+
+    def listener(self, tab: Tab) -> JobListener:
+        """The session's callbacks for a job of ``tab``."""
+        g, cid = tab.gui, tab.id
 
         def current(job: SegmentJob) -> bool:
             """A replaced job may still report its last view: only the tab's latest one draws."""
@@ -192,8 +232,9 @@ class OverlayMixin:
         def on_done(job: SegmentJob) -> None:
             if not current(job):
                 return
-            rerender = tab.hold is not None  # a re-run's result is in: draw the scene as it is now (once, selected)
-            tab.hold = None
+            view = tab.view
+            rerender = view.hold is not None  # a re-run's result is in: draw the scene as it is now (once, selected)
+            view.hold = None
             g["cancel"].disabled = True
             self._remove_candidates(tab)
             if job.status == "done":
@@ -203,30 +244,30 @@ class OverlayMixin:
                     f"{accepted} drone view(s) accepted of {len(job.steps) - 1}, {job.seconds:.2f} s."
                 )
                 tab.timings.append(("committed", time.perf_counter()))
-                self._select(tab, job.object_id)
+                self.app.panel.select(tab, job.object_id)
             elif job.status == "cancelled":
                 g["status"].content = "Cancelled."
             else:
                 g["status"].content = f"Failed: {job.error}"
                 tab.client.add_notification("segmentation failed", job.error or "", color="red", auto_close_seconds=6.0)
             if job.status != "cancelled":
-                self._fade_later(tab, tab.run)
-            tab.job_done_seen = True
-            if tab.rerender_skipped:  # a redraw left its re-render to this job (a frame drawn already is not drawn again)
-                tab.rerender_skipped, rerender = False, True
-            if rerender and tab.view is not None:
-                tab.view.rerender()
+                self._fade_later(tab, tab.overlays.run)
+            view.job_done_seen = True
+            if view.rerender_skipped:  # a redraw left its re-render to this job (a frame drawn already is not drawn again)
+                view.rerender_skipped, rerender = False, True
+            if rerender:
+                self.app.viewport.rerender(tab)
 
         return JobListener(on_masks=on_masks, on_step=on_step, on_done=on_done)
 
-    def _show_masks(self, tab: Any, job: SegmentJob) -> None:
+    def _show_masks(self, tab: Tab, job: SegmentJob) -> None:
         """The prompt view's candidate masks, near-duplicates left out, the one in use framed and named."""
         g = tab.gui
         keep = distinct_masks(job.masks)
         used = job.mask_index if job.mask_index is not None else 0
         if used not in keep:
             keep = sorted(set(keep) | {used})
-        tab.mask_choices = tuple(keep)
+        tab.overlays.mask_choices = tuple(keep)
         g["masks"].image = candidate_strip(job.prompt_rgb, job.masks[list(keep)], keep.index(used))
         g["masks"].visible = True
         g["pick"].options = tuple(str(i + 1) for i in range(len(keep)))
@@ -236,89 +277,116 @@ class OverlayMixin:
         )
         g["mask_used"].visible = True
 
-    def _remove_candidates(self, tab: Any) -> None:
-        if tab.candidates is not None:
-            tab.candidates.remove()
-        tab.candidates = None
+    def _remove_candidates(self, tab: Tab) -> None:
+        if tab.overlays.candidates is not None:
+            tab.overlays.candidates.remove()
+        tab.overlays.candidates = None
 
-    def _clear_markers(self, tab: Any) -> None:
-        for handle in tab.markers:
-            handle.remove()
-        tab.markers.clear()
+    def mark(self, tab: Tab, camera: Camera, pick: Pick, label: int) -> None:
+        """A prompt point as a small disc on the surface under it, green positive, red negative, a bit
+        toward the camera so that the splats around it do not cover it."""
+        if pick.point is None:
+            return
+        markers = tab.overlays.markers
+        to_cam = camera.position - pick.point
+        dist = float(np.linalg.norm(to_cam))
+        radius = 0.012 * dist
+        position = pick.point + 2.0 * radius * to_cam / max(dist, 1e-9)
+        markers.append(
+            # A one-point cloud: unlit, so it shows its own colour (the app turns image-based lighting off);
+            # viser draws a point `point_size` x 2 wide, so this is a disc of that radius.
+            tab.client.scene.add_point_cloud(
+                f"/sago/prompt/{len(markers)}", np.zeros((1, 3), np.float32), POSITIVE if label else NEGATIVE,
+                point_size=radius, point_shape="circle", point_shading="flat", position=position,
+            )
+        )
 
-    def _clear_overlays(self, tab: Any) -> None:
-        for handle in tab.overlays:
+    def clear_markers(self, tab: Tab) -> None:
+        for handle in tab.overlays.markers:
             handle.remove()
-        tab.overlays.clear()
-        for handle in tab.path_nodes.values():
+        tab.overlays.markers.clear()
+
+    def clear(self, tab: Tab) -> None:
+        """Removes the last run's drone views, paths and candidates and empties the progress bars."""
+        mine = tab.overlays
+        for handle in mine.frustums:
             handle.remove()
-        tab.path_nodes.clear()
-        tab.paths.clear()
+        mine.frustums.clear()
+        for handle in mine.path_nodes.values():
+            handle.remove()
+        mine.path_nodes.clear()
+        mine.paths.clear()
         self._remove_candidates(tab)
         tab.gui["cw"].value = tab.gui["ccw"].value = 0.0
 
-    def _clear_prompt_panel(self, tab: Any) -> None:
-        """Forgets the last prompt's masks and status (a new scene)."""
+    def new_run(self, tab: Tab) -> None:
+        """A prompt starts: the last run's overlays go, the new run's nodes get new names."""
+        self.clear(tab)
+        tab.overlays.run += 1
+
+    def clear_prompt(self, tab: Tab) -> None:
+        """Forgets the last prompt's masks, status and markers (a new scene, a stale prompt)."""
         g = tab.gui
         g["masks"].visible = g["pick"].visible = g["mask_used"].visible = False
         g["status"].content, g["cancel"].disabled = "Click an object to cut it out.", True
-        tab.mask_choices = ()
-        self._clear_markers(tab)
+        tab.overlays.mask_choices = ()
+        self.clear_markers(tab)
 
-    def _sync_prompt(self, tab: Any, state: Any) -> None:
+    def sync_prompt(self, tab: Tab, state: EditState) -> None:
         """Clears the tab's last prompt (its dots, drone views and mask thumbnails) once ``state`` no
         longer holds what that prompt made where it made it: the segmentation undone, the object moved,
         re-cut or deleted (draw lock held). A run in progress keeps them (a correction adds its dot)."""
-        job = self.session.client(tab.client.client_id).job
-        if job is None or job.committed is None or not job.done.is_set() or state is job.committed or tab.prompt_cleared is job:
+        job = self.session.client(tab.id).job
+        if job is None or job.committed is None or not job.done.is_set() or state is job.committed or tab.overlays.prompt_cleared is job:
             return
         made = next((o for o in job.committed.objects if o.id == job.object_id), None)
         now = next((o for o in state.objects if o.id == job.object_id), None)
         if made is not None and now is not None and now.pose is made.pose and now.rows is made.rows:
             return
-        tab.prompt_cleared = job
-        self._clear_overlays(tab)
-        self._clear_prompt_panel(tab)
+        tab.overlays.prompt_cleared = job
+        self.clear(tab)
+        self.clear_prompt(tab)
 
-    def _show_views(self, tab: Any, show: bool) -> None:
-        for handle in tab.overlays + list(tab.path_nodes.values()):
+    def show_views(self, tab: Tab, show: bool) -> None:
+        """The *Drone views* checkbox: shows or hides the drone views and their paths."""
+        for handle in tab.overlays.frustums + list(tab.overlays.path_nodes.values()):
             handle.visible = show
 
-    def _fade_later(self, tab: Any, run: int) -> None:
+    def _fade_later(self, tab: Tab, run: int) -> None:
         """After a run, its drone views shrink and pale; they stay beside the object, and the *Drone
         views* checkbox, which only the user changes, hides them."""
 
         def fade() -> None:
             time.sleep(FADE_AFTER_S)
             for step in range(1, 5):
-                if tab.run != run or self._stopping.is_set():
+                if tab.overlays.run != run or self.app.stopping:
                     return
-                for handle in tab.overlays:
+                for handle in tab.overlays.frustums:
                     handle.scale = float(handle.scale) * 0.8
                     handle.color = tuple(int(c + (255 - c) * 0.35) for c in handle.color)
                 time.sleep(0.15)
 
         threading.Thread(target=fade, name="sago-fade", daemon=True).start()
 
-    def _view_pose(self, tab: Any, position: np.ndarray) -> np.ndarray:
+    def _view_pose(self, tab: Tab, position: np.ndarray) -> np.ndarray:
         """Where a drone view at ``position`` is drawn: beside the object on the prompt view's screen
         (``ring_position``; the drones really fly at the prompt camera's distance)."""
-        center, radius, camera, up = tab.ring
+        center, radius, camera, up = tab.overlays.ring
         return ring_position(center, radius, camera, up, position)
 
-    def _draw_step(self, tab: Any, job: SegmentJob, step: Step) -> None:
-        scene, cam = tab.client.scene, step.camera
+    def _draw_step(self, tab: Tab, job: SegmentJob, step: Step) -> None:
+        scene, cam, mine = tab.client.scene, step.camera, tab.overlays
         position, _, fov = cam.to_viser()
         if step.drone == "prompt":
             cand = step.candidates if step.candidates is not None and len(step.candidates) else slice(None)
             part = job.view.scene.subset(np.arange(job.view.scene.n)[cand])
-            tab.orbit_center = 0.5 * np.sum(np.percentile(part.means.astype(np.float64), [2.0, 98.0], axis=0), axis=0)
-            tab.orbit_radius = max(object_extent(part), 1e-3)
+            mine.orbit_center = 0.5 * np.sum(np.percentile(part.means.astype(np.float64), [2.0, 98.0], axis=0), axis=0)
+            mine.orbit_radius = max(object_extent(part), 1e-3)
             lo, hi = np.percentile(part.means.astype(np.float64), [2.0, 98.0], axis=0)
             corners = np.array([[(lo, hi)[i >> k & 1][k] for k in range(3)] for i in range(8)])
             half = np.maximum(0.5 * np.ptp(corners @ job.camera.rotation.T, axis=0), 1e-3)  # along right, down, forward
             up = self.session.up if self.session.up is not None else -job.camera.rotation[1]  # the image's up as a guess
-            tab.ring = (tab.orbit_center, half, job.camera, up)
+            mine.ring = (mine.orbit_center, half, job.camera, up)
             if step.mask is not None and step.thumbnail is not None:  # m_0 now; every candidate at the end
                 tab.gui["masks"].image = candidate_strip(step.thumbnail, step.mask[None], 0)
                 tab.gui["masks"].visible = True
@@ -328,9 +396,9 @@ class OverlayMixin:
         show_image = step.thumbnail is not None
         show = bool(tab.gui["views"].value)
         _, facing, _ = job.camera.to_viser()  # each picture faces the user, as the prompt camera looks
-        tab.overlays.append(
+        mine.frustums.append(
             scene.add_camera_frustum(
-                f"/sago/run{tab.run}/views/{len(tab.overlays)}", fov=fov, aspect=cam.width / cam.height, scale=view_size(tab.ring[1]),
+                f"/sago/run{mine.run}/views/{len(mine.frustums)}", fov=fov, aspect=cam.width / cam.height, scale=view_size(mine.ring[1]),
                 thickness=2.0, thickness_units="screen", color=accepted_color(step.accepted, step.drone),
                 image=step_thumbnail(step.thumbnail, step.mask, step.accepted) if show_image else None,
                 wxyz=facing, position=self._view_pose(tab, position), visible=show,
@@ -338,30 +406,31 @@ class OverlayMixin:
         )
         if step.accepted:
             here = self._view_pose(tab, position)
-            if step.drone not in tab.paths:  # from the prompt's bearing, on the side this drone flies
-                side = float(np.sign((here - tab.ring[0]) @ job.camera.rotation[0])) or 1.0
-                tab.paths[step.drone] = [ring_position(*tab.ring, job.camera.position, side=side)]
-            path = tab.paths[step.drone]
+            if step.drone not in mine.paths:  # from the prompt's bearing, on the side this drone flies
+                side = float(np.sign((here - mine.ring[0]) @ job.camera.rotation[0])) or 1.0
+                mine.paths[step.drone] = [ring_position(*mine.ring, job.camera.position, side=side)]
+            path = mine.paths[step.drone]
             path.append(here)
-            old = tab.path_nodes.pop(step.drone, None)
+            old = mine.path_nodes.pop(step.drone, None)
             if old is not None:
                 old.remove()
-            arc = orbit_arc(np.array(path), tab.ring[0] - tab.ring[1][2] * job.camera.rotation[2])  # the ring's centre
-            tab.path_nodes[step.drone] = scene.add_line_segments(
-                f"/sago/run{tab.run}/path_{step.drone}", np.stack([arc[:-1], arc[1:]], axis=1), DRONE_PATH[step.drone], thickness=3.0,
+            arc = orbit_arc(np.array(path), mine.ring[0] - mine.ring[1][2] * job.camera.rotation[2])  # the ring's centre
+            mine.path_nodes[step.drone] = scene.add_line_segments(
+                f"/sago/run{mine.run}/path_{step.drone}", np.stack([arc[:-1], arc[1:]], axis=1), DRONE_PATH[step.drone], thickness=3.0,
                 thickness_units="screen", visible=show,
             )
         if step.drone in ("cw", "ccw"):
             tab.gui[step.drone].value = 100.0 * step.coverage
         self._draw_candidates(tab, job, step)
 
-    def _draw_candidates(self, tab: Any, job: SegmentJob, step: Step) -> None:
+    def _draw_candidates(self, tab: Tab, job: SegmentJob, step: Step) -> None:
+        mine = tab.overlays
         if step.candidates is not None and len(step.candidates):
             pts = job.view.scene.means[step.candidates]
             if len(pts) > 20_000:  # enough to show the set's shape; keeps the websocket light
                 pts = pts[np.random.default_rng(0).choice(len(pts), 20_000, replace=False)]
             self._remove_candidates(tab)
-            tab.candidates = tab.client.scene.add_point_cloud(
-                f"/sago/run{tab.run}/candidates", pts, (255, 200, 0), point_size=0.02 * tab.orbit_radius, point_shape="circle"
+            mine.candidates = tab.client.scene.add_point_cloud(
+                f"/sago/run{mine.run}/candidates", pts, (255, 200, 0), point_size=0.02 * mine.orbit_radius, point_shape="circle"
             )
         tab.gui["status"].content = f"Drone **{step.drone}** view {len(job.steps)}: {'accepted' if step.accepted else 'rejected'}, {step.n_candidates:,} candidates left."

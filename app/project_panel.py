@@ -14,7 +14,7 @@ import colorsys
 import threading
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +23,10 @@ from sago_core.errors import SagoError
 from sago_core.session import History
 
 from .view import view_direction
+
+if TYPE_CHECKING:
+    from .render_view import Frame
+    from .server import SagoApp, Tab
 
 HUE_STRENGTH = 0.7  # an object's own colours still show through its hue
 GOLDEN = 0.6180339887498949  # hues of consecutive ids a golden ratio of the circle apart: never close
@@ -58,7 +62,7 @@ class ProjectPanel:
     ``app`` (a ``SagoApp``). Saves the session into ``writer``'s project (None: not saved until *Save
     as*); ``scene_path`` is the file the session's scene was read from (None: the demo)."""
 
-    def __init__(self, app: Any, writer: pj.ProjectWriter | None, scene_path: Path | None) -> None:
+    def __init__(self, app: SagoApp, writer: pj.ProjectWriter | None, scene_path: Path | None) -> None:
         self.app, self.session = app, app.session
         self._project_lock = threading.Lock()
         self._scene_file = (self.session.state.scene_version, scene_path)  # valid while that scene is shown
@@ -71,16 +75,16 @@ class ProjectPanel:
         self.autosave.stop()
 
     # -- the panel -----------------------------------------------------------------------------------------
-    def build_colour_toggle(self, tab: Any) -> None:
+    def build_colour_toggle(self, tab: Tab) -> None:
         g = tab.gui
         g["colour"] = tab.client.gui.add_checkbox("Colour by object", False, hint="each object in its own hue")
-        g["colour"].on_update(lambda e: e.client is not None and self.app._guarded(tab, lambda: self._set_colour(tab, bool(g["colour"].value))))
+        g["colour"].on_update(lambda e: e.client is not None and tab.handle(lambda: self._set_colour(tab, bool(g["colour"].value))))
 
-    def build_status(self, tab: Any) -> None:
+    def build_status(self, tab: Tab) -> None:
         """The project's name and last save, or why it is not saved (in the Scene folder, in sight)."""
-        tab.gui["project_info"] = tab.client.gui.add_markdown(self._project_line())
+        tab.gui["project_info"] = tab.client.gui.add_markdown(self.project_line())
 
-    def build(self, tab: Any) -> None:
+    def build(self, tab: Tab) -> None:
         """The Project folder: where, and *New project*, *Open project*, *Save as*."""
         gui, g = tab.client.gui, tab.gui
         g["project_path"] = gui.add_text("Project folder", self._suggested_path(), hint="a folder on the server (NAME.sago)")
@@ -89,10 +93,11 @@ class ProjectPanel:
         g["project_open"] = gui.add_button("Open project", icon="folder-open", hint="the project at the folder above, with its scene")
         g["project_save_as"] = gui.add_button("Save as", icon="device-floppy", hint="this session, history included, into a new "
                                               "project at the folder above; saving goes on there")
-        for key, fn in (("project_new", self._new_project), ("project_open", self._open_project), ("project_save_as", self._save_project_as)):
-            g[key].on_click(lambda e, fn=fn: e.client is not None and self.app._guarded(tab, lambda: fn(tab)))
+        for key, fn in (("project_new", self.new_project), ("project_open", self.open_project), ("project_save_as", self.save_project_as)):
+            g[key].on_click(lambda e, fn=fn: e.client is not None and tab.handle(lambda: fn(tab)))
 
-    def _project_line(self) -> str:
+    def project_line(self) -> str:
+        """The panel's line: the project's name and last save, or why the session is not saved."""
         writer = self.autosave.writer
         if writer is None:
             return self._project_note
@@ -100,8 +105,8 @@ class ProjectPanel:
         return f"Project **{writer.name}**, {saved}" + (f"  \n{self._project_note}" if self._project_note else "")
 
     def _show_project(self) -> None:
-        line = self._project_line()
-        for tab in list(self.app._tabs.values()):
+        line = self.project_line()
+        for tab in self.app.tabs():
             if "project_info" in tab.gui:
                 tab.gui["project_info"].content = line
 
@@ -122,7 +127,7 @@ class ProjectPanel:
         version, path = self._scene_file
         return path if version == self.session.state.scene_version else None
 
-    def _typed_path(self, tab: Any, *, new: bool) -> Path:
+    def _typed_path(self, tab: Tab, *, new: bool) -> Path:
         text = str(tab.gui["project_path"].value).strip()
         if not text:
             raise SagoError("type the project's folder first (Project folder)")
@@ -136,7 +141,8 @@ class ProjectPanel:
         return path
 
     # -- the buttons ---------------------------------------------------------------------------------------
-    def _new_project(self, tab: Any) -> None:
+    def new_project(self, tab: Tab) -> None:
+        """*New project*: an empty project on the scene shown, at the typed folder."""
         folder = self._typed_path(tab, new=True)
         with self._project_lock:
             now = self.session.snapshot()
@@ -146,7 +152,9 @@ class ProjectPanel:
             self._switch(writer, history, self._scene_path())
         tab.client.add_notification("New project", f"{writer.name}: {writer.folder}", auto_close_seconds=4.0)
 
-    def _save_project_as(self, tab: Any) -> None:
+    def save_project_as(self, tab: Tab) -> None:
+        """*Save as*: the session, history included, into a new project at the typed folder; saving goes
+        on there."""
         folder = self._typed_path(tab, new=True)
         with self._project_lock:
             writer = pj.ProjectWriter.create(folder, self._scene_path(), self.session.snapshot())
@@ -154,11 +162,13 @@ class ProjectPanel:
             self.autosave.attach(writer)
             self._project_note = ""
         self._show_project()
-        for other in list(self.app._tabs.values()):
+        for other in self.app.tabs():
             other.gui["project_path"].value = str(writer.folder)
         tab.client.add_notification("Saved", f"{writer.name}: {writer.folder}", auto_close_seconds=4.0)
 
-    def _open_project(self, tab: Any) -> None:
+    def open_project(self, tab: Tab) -> None:
+        """*Open project*: the project at the typed folder, with its scene (read again only when it is
+        another file)."""
         from sago_core.scene.io import load_scene
 
         folder = self._typed_path(tab, new=False)
@@ -201,35 +211,31 @@ class ProjectPanel:
         self._scene_file = (self.session.state.scene_version, scene_path)
         self.autosave.attach(writer)
         self._project_note = ""
-        for other in list(self.app._tabs.values()):
-            other.hold, other.dragging, other.drag_committed = None, None, False
-            self.app._clear_overlays(other)
-            self.app._clear_prompt_panel(other)
+        for other in self.app.tabs():
+            self.app.forget_scene(other)
             other.gui["project_path"].value = str(writer.folder)
             if reframe:
-                other.client.camera.up_direction = tuple(float(x) for x in up)
-                self.app._frame(other, view_direction(history.pool, up))
+                self.app.viewport.look_at_scene(other, up, view_direction(history.pool, up))
         self._show_project()
 
     # -- colour by object ----------------------------------------------------------------------------------
-    def _set_colour(self, tab: Any, on: bool) -> None:
-        with self.app._draw_lock:
-            tab.colour_by_object = on
-            if not tab.server_view:  # the splat view: the objects' splats are sent again in their hues
-                self.app._clear_nodes(tab)
-                self.app._sync_tab(tab, self.session.state)
-        if tab.view is not None:
-            tab.view.rerender()
+    def _set_colour(self, tab: Tab, on: bool) -> None:
+        with self.app.draw_lock:
+            tab.view.colour_by_object = on
+            if not tab.view.server:  # the splat view: the objects' splats are sent again in their hues
+                self.app.nodes.clear(tab)
+                self.app.nodes.sync(tab, self.session.state)
+        self.app.viewport.rerender(tab)
 
-    def hued_frame(self, tab: Any, frame: Any) -> Any:
+    def hued_frame(self, tab: Tab, frame: Frame) -> Frame:
         """A server-rendered frame of ``tab`` in the *Colour by object* view (unchanged when it is off,
         or when the scene changed since it was drawn: the next frame is)."""
         import dataclasses
 
-        if not tab.colour_by_object or frame.index is None:
+        if not tab.view.colour_by_object or frame.index is None:
             return frame
-        view = self.app._drawn_content(tab)[0]
+        view = self.app.viewport.drawn_content(tab)[0]
         if not isinstance(frame.token, tuple) or frame.token[0] is not view.state:
             return frame
-        selected = self.session.client(tab.client.client_id).selected
+        selected = self.session.client(tab.id).selected
         return dataclasses.replace(frame, rgb=hued(frame.rgb, frame.index, view.owners, skip=selected))

@@ -24,18 +24,18 @@ def probe(sago_app) -> dict:
     session = sago_app.session
     undo, redo = session.history()
     tabs = {}
-    for cid, tab in list(sago_app._tabs.items()):
+    for tab in sago_app.tabs():
         cam = tab.client.camera
         if cam.image_width <= 0:
             continue
-        gizmo = tab.gizmo
+        gizmo, cid = tab.nodes.gizmo, tab.id
         tabs[str(cid)] = {
-            "camera": sago_app._client_camera(tab.client).to_dict(),
+            "camera": tab.camera().to_dict(),
             "position": np.asarray(cam.position).tolist(),
             "look_at": np.asarray(cam.look_at).tolist(),
             "selected": session.client(cid).selected,
-            "gizmo": None if gizmo is None else {"for": tab.gizmo_for, "position": np.asarray(gizmo.position).tolist(), "scale": float(gizmo.scale)},
-            "sharp": bool(tab.view is not None and tab.view.sharp),
+            "gizmo": None if gizmo is None else {"for": tab.nodes.gizmo_for, "position": np.asarray(gizmo.position).tolist(), "scale": float(gizmo.scale)},
+            "sharp": bool(tab.view.renderer is not None and tab.view.renderer.sharp),
         }
     objects = [{"id": o.id, "name": o.name, "gaussians": len(o.rows), "visible": o.visible, "rows": o.rows.tolist(),
                 "pose": {"wxyz": o.pose.wxyz.tolist(), "translation": o.pose.translation.tolist(), "scale": o.pose.scale}}
@@ -52,7 +52,7 @@ def serve_with_probe(sago_app) -> None:
         while True:
             if camera.exists():
                 want = json.loads(camera.read_text())
-                for tab in list(sago_app._tabs.values()):
+                for tab in sago_app.tabs():
                     with tab.client.atomic():
                         tab.client.camera.position = tuple(want["position"])
                         tab.client.camera.look_at = tuple(want["look_at"])

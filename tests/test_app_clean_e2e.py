@@ -40,11 +40,11 @@ def test_select_floaters_tints_them_and_one_click_removes_them_undoably(browser)
     app = SagoApp(session, AppOptions(port=0, up=demo.up, initial_view=view, frame=True))
     try:
         page, client = open_tab(app, browser)
-        tab = app._tabs[client.client_id]
+        tab = app.tab(client.client_id)
         before = shot(page)
         page.get_by_text("Clean up", exact=True).click()
         page.get_by_role("button", name="Select floaters").click()
-        preview = wait_for(lambda: tab.floaters, 60, "the floaters")
+        preview = wait_for(lambda: tab.floaters.preview, 60, "the floaters")
         assert set(preview.rows) == set(range(demo.scene.n - 8, demo.scene.n))
         until_pixels(page, lambda im: red_pixels(im, before) >= RED_PX, 30, "the floaters in red")
         wait_for(lambda: page.get_by_text("floaters (0.05% of the Gaussians", exact=False).count() > 0, 10, "the count in the panel")
@@ -53,7 +53,7 @@ def test_select_floaters_tints_them_and_one_click_removes_them_undoably(browser)
         wait_for(lambda: len(session.state.background) == demo.scene.n - 8, 30, "the floaters removed")
         assert session.history()[0][-1] == "delete 8 floaters"
         until_pixels(page, lambda im: red_pixels(im, before) < RED_PX, 30, "the red points gone")
-        assert tab.floaters is None
+        assert tab.floaters.preview is None
 
         page.get_by_role("button", name="Undo").click()
         wait_for(lambda: len(session.state.background) == demo.scene.n, 30, "the floaters back")

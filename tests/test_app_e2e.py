@@ -98,7 +98,7 @@ def tab(app, browser, demo, slow):
 
 
 def screen_point(app, page, client, point: np.ndarray) -> tuple[float, float]:
-    cam = app._client_camera(client)
+    cam = app.tab(client.client_id).camera()
     uv, z = cam.project(np.asarray(point, dtype=np.float64)[None])
     assert z[0] > 0 and 0 <= uv[0, 0] < cam.width and 0 <= uv[0, 1] < cam.height, "point not on screen"
     box = canvas_box(page)
@@ -160,7 +160,7 @@ def finished_job(app, client, previous=None, timeout: float = 120, click=None):
         job = new_job(app, client, previous, 20)
         if job is not None:
             break
-    status = app._tabs[client.client_id].gui["status"].content
+    status = app.tab(client.client_id).gui["status"].content
     assert job is not None, f"the prompt did not reach the server (panel: {status!r})"
     assert job.wait(timeout), "segmentation did not finish"
     return job
@@ -179,12 +179,12 @@ def test_click_segment_drag_duplicate_delete_undo_export(app, tab, demo, tmp_pat
         if other != oid:
             assert iou(rows, np.flatnonzero(demo.labels == other)) < 0.1
     assert len(job.steps) > 1 and any(s.accepted for s in job.steps if s.drone != "prompt")
-    tab_state = app._tabs[client.client_id]
-    assert len(tab_state.overlays) >= len(job.steps) - 1  # every drone view drawn as a frustum (not the prompt view)
+    tab_state = app.tab(client.client_id)
+    assert len(tab_state.overlays.frustums) >= len(job.steps) - 1  # every drone view drawn as a frustum (not the prompt view)
     wait_for(lambda: page.get_by_text("drone view(s) accepted", exact=False).count() > 0, 10, "the status line")
 
     # Drag the object by its gizmo's x arrow; the edit is committed on release.
-    gizmo = wait_for(lambda: tab_state.gizmo, 10, "the gizmo")
+    gizmo = wait_for(lambda: tab_state.nodes.gizmo, 10, "the gizmo")
     obj = app.session.state.object(job.object_id)
     start_pose = obj.pose
     axis = np.asarray(app.session.state.object(job.object_id).pose.rotation[:, 0])
@@ -231,7 +231,7 @@ def test_box_prompt(app, tab, demo):
     page, client = tab
     oid, _ = object_center(demo, "box")
     pts = demo.scene.means[demo.labels == oid]
-    cam = app._client_camera(client)
+    cam = app.tab(client.client_id).camera()
     uv, _ = cam.project(pts.astype(np.float64))
     lo, hi = np.percentile(uv, 1, axis=0), np.percentile(uv, 99, axis=0)
     pad = 0.08 * (hi - lo)
@@ -254,7 +254,7 @@ def test_box_prompt(app, tab, demo):
 
     # Ctrl-click adds a negative point to that prompt (same view) and replaces its result. Aim clear of
     # the selected object's gizmo, which would take the click.
-    gizmo = wait_for(lambda: app._tabs[client.client_id].gizmo, 10, "the gizmo")
+    gizmo = wait_for(lambda: app.tab(client.client_id).nodes.gizmo, 10, "the gizmo")
     spot = pts[np.argmax(distance_to_gizmo(cam, gizmo, pts))]
     def ctrl_click():
         page.keyboard.down("Control")
@@ -289,8 +289,9 @@ def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
     page.screenshot(path=str(shot))
     pixels = np.frombuffer(shot.read_bytes(), np.uint8)
     assert shot.stat().st_size > 50_000 and pixels.std() > 10  # not a blank page
-    tab_state = app._tabs[client.client_id]
-    assert len(tab_state.overlays) >= 5 and tab_state.candidates is not None and tab_state.path_nodes
+    tab_state = app.tab(client.client_id)
+    overlays = tab_state.overlays
+    assert len(overlays.frustums) >= 5 and overlays.candidates is not None and overlays.path_nodes
     assert not job.done.is_set()
     page.get_by_role("button", name="Cancel").click()
     assert job.wait(15), "cancel did not stop the run within a view"
@@ -298,7 +299,7 @@ def test_screenshot_mid_segmentation_and_cancel(app, tab, demo, slow, tmp_path):
     # The cancelled run still offers its prompt-view candidates: pick the second one.
     assert len(job.masks) >= 2
     slow.delay = 0.0
-    chosen = tab_state.mask_choices[1]  # the second mask offered (near-duplicates are left out)
+    chosen = overlays.mask_choices[1]  # the second mask offered (near-duplicates are left out)
     page.get_by_role("button", name="2", exact=True).click()
     again = finished_job(app, client, previous=job)
     assert again.status == "done" and again.mask_index == chosen, again.error
@@ -323,7 +324,7 @@ def test_two_tabs_click_at_once(app, tab, browser, demo):
         # Edits are shared: each tab's object list holds both objects.
         ids = {o.id for o in app.session.state.objects}
         for c in (client_a, client_b):
-            dropdown = app._tabs[c.client_id].gui["objects"]
+            dropdown = app.tab(c.client_id).gui["objects"]
             wait_for(lambda: ids <= {int(x.split(":")[0]) for x in dropdown.options if ":" in x}, 15, "both objects listed")
     finally:
         page_b.close()
@@ -345,6 +346,6 @@ def test_upload_bad_file_keeps_scene_good_file_replaces_it(app, tab, demo, tmp_p
     assert app.session.pool.n == len(range(0, demo.scene.n, 4))
     # The count this tab is shown: every Gaussian (the server-rendered view) or the splat view's share.
     n = app.session.pool.n
-    counts = lambda: app._splat_counts(app.session.state)  # noqa: E731
-    text = lambda: f"all {n:,} Gaussians" if app._tabs[client.client_id].server_view else f"{counts()[0]:,} of {n:,}"  # noqa: E731
+    counts = lambda: app.nodes.splat_counts(app.session.state)  # noqa: E731
+    text = lambda: f"all {n:,} Gaussians" if app.tab(client.client_id).view.server else f"{counts()[0]:,} of {n:,}"  # noqa: E731
     wait_for(lambda: counts()[1] == n and page.get_by_text(text(), exact=False).count() > 0, 30, "the new count")

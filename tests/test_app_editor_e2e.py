@@ -64,9 +64,9 @@ def tab(app, browser):
     console: list[str] = []
     page.on("console", lambda m: console.append(m.text))
     page._sago_console = console
-    state = app._tabs[client.client_id]
-    wait_for(lambda: state.renderer, 60, "the tab's WebGL renderer")
-    assert state.server_view == ("swiftshader" in state.renderer.lower()), state.renderer
+    state = app.tab(client.client_id)
+    wait_for(lambda: state.view.webgl, 60, "the tab's WebGL renderer")
+    assert state.view.server == ("swiftshader" in state.view.webgl.lower()), state.view.webgl
     hook_frames(page)
     time.sleep(1.0)
     yield page, client, state
@@ -83,6 +83,11 @@ def click_point(app, client, pts: np.ndarray) -> tuple[float, float]:
     uv = project(app, client, pts)
     med = np.nanmedian(uv, axis=0)
     return tuple(uv[np.nanargmin(np.linalg.norm(uv - med, axis=1))])
+
+
+def next_job(app, client, previous, what: str):
+    """The tab's job once one other than ``previous`` has started."""
+    return wait_for(lambda: (job := app.session.client(client.client_id).job) is not previous and job, 30, what)
 
 
 def tint_gain(img: np.ndarray, ref: np.ndarray, region: np.ndarray) -> float:
@@ -108,14 +113,14 @@ def test_first_view_frames_the_scene_left_of_the_panel(app, tab, demo):
 
 def full_frame(state, timeout: float = 60.0) -> None:
     """Waits until the tab's server-rendered view has sent a full-resolution frame of the newest state."""
-    wait_for(lambda: state.view.sharp, timeout, "a full-resolution frame")
+    wait_for(lambda: state.view.renderer.sharp, timeout, "a full-resolution frame")
     time.sleep(0.5)  # decoded and drawn
 
 
 def test_server_view_shows_the_scene_and_composites_nodes_by_depth(app, tab, demo):
     page, client, state = tab
-    assert state.server_view and state.view is not None
-    assert state.chunks == {} and state.nodes == {}  # no splats in this browser
+    assert state.view.server and state.view.renderer is not None
+    assert state.nodes.chunks == {} and state.nodes.objects == {}  # no splats in this browser
     full_frame(state)
     img = shot(page)
     check_background(app, client, img)
@@ -145,7 +150,7 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
     obj = app.session.state.object(job.object_id)
     assert app.session.client(client.client_id).selected == obj.id
     # The tint is on the object and nowhere else (away from the gizmo, the marker and the drone views).
-    gizmo = state.gizmo
+    gizmo = state.nodes.gizmo
     from sago_core.math3d import quat_to_rotmat
 
     t = np.linspace(0, 1.2, 25)[:, None, None]
@@ -175,9 +180,9 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
     # Drone views: small pictures beside and above the object, in front of it and never over its tint;
     # after the run they shrink and pale but stay, and the "Drone views" box stays ticked: only the
     # user unticks it, and that hides them.
-    assert state.overlays
-    c_uv = project(app, client, state.orbit_center[None])[0]
-    views_uv = project(app, client, np.array([f.position for f in state.overlays]))
+    assert state.overlays.frustums
+    c_uv = project(app, client, state.overlays.orbit_center[None])[0]
+    views_uv = project(app, client, np.array([f.position for f in state.overlays.frustums]))
     ball_uv = project(app, client, ball)
     nearest = np.min(np.linalg.norm(views_uv[:, None] - ball_uv[None], axis=2), axis=1)
     assert nearest.min() > 10, "a drone view is drawn over the object"
@@ -185,14 +190,14 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
     r_px = np.ptp(ball_uv, axis=0).max()
     assert np.all(np.linalg.norm(views_uv - c_uv, axis=1) < 4 * max(r_px, 10)), "drone views drawn far from the object"
     time.sleep(FADE_AFTER_S + 1.5)
-    assert state.gui["views"].value and all(f.visible for f in state.overlays)
+    assert state.gui["views"].value and all(f.visible for f in state.overlays.frustums)
     _, faded = until_pixels(page, lambda im: tint_gain(im, before, inside) > 25, 10, "the tint, views faded")
     views = silhouette(views_uv, faded.shape[:2], 6) & ~dilate(inside, 6)
     assert (np.abs(faded.astype(int) - before.astype(int)).max(-1) > 30)[views].mean() > 0.2, "the faded views are not shown"
     page.get_by_label("Drone views").uncheck()  # the toggle hides them
-    wait_for(lambda: not any(f.visible for f in state.overlays), 10, "the views to hide")
+    wait_for(lambda: not any(f.visible for f in state.overlays.frustums), 10, "the views to hide")
     page.get_by_label("Drone views").check()
-    wait_for(lambda: all(f.visible for f in state.overlays), 10, "the views shown again")
+    wait_for(lambda: all(f.visible for f in state.overlays.frustums), 10, "the views shown again")
     # three.js's "computeBoundingSphere ... NaN": none about a node of the app (see NAN_HOOK); viser's
     # splat mesh logs it once per splat-buffer resize, counted.
     viser_mesh, ours = nan_warnings(page._sago_console)
@@ -203,9 +208,9 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
 def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     page, client, state = tab
     box = points_of(demo, "box")
-    n_jobs = app.session._next_job
+    previous = app.session.client(client.client_id).job
     page.mouse.click(*click_point(app, client, box))  # the box is background: segments
-    job = wait_for(lambda: app.session._next_job > n_jobs and app.session.client(client.client_id).job, 30, "the box prompt")
+    job = next_job(app, client, previous, "the box prompt")
     assert job.wait(60) and job.status == "done", job.error
     box_id = job.object_id
     wait_for(lambda: app.session.client(client.client_id).selected == box_id, 10, "the box selected")
@@ -214,7 +219,7 @@ def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     ball = points_of(demo, "ball")
     inside = erode(silhouette(project(app, client, ball), before.shape[:2], 3), 3)
     assert tint_gain(before, before, inside) == 0
-    n_jobs = app.session._next_job
+    previous = app.session.client(client.client_id).job
     mark = time.perf_counter()
     base = watch_pixels(page, inside, TINT)
     t_click = time.time()
@@ -225,7 +230,7 @@ def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
           f"(server: {server_time(state, 'selected', mark) - server_time(state, 'click', mark):.3f})")
     # The same pixels and measure as the frame hook's, on a screenshot (kept for the checks below).
     _, img = until_pixels(page, lambda im: region_value(im, inside, TINT) < base - 40, 45, "the ball tinted")
-    assert app.session._next_job == n_jobs
+    assert app.session.client(client.client_id).job is previous  # no new segmentation
     # The box lost its tint.
     box_in = erode(silhouette(project(app, client, box), img.shape[:2], 3), 3)
     assert color_distance(img, TINT)[box_in].mean() > color_distance(before, TINT)[box_in].mean() + 20
@@ -234,7 +239,7 @@ def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     # view), marked red; the box is cut again in place, smaller, and drawn tinted.
     old_box = app.session.state.object(box_id)
     n_objects = len(app.session.state.objects)
-    gizmo = state.gizmo
+    gizmo = state.nodes.gizmo
     g_uv = project(app, client, np.asarray(gizmo.position)[None])[0]
     b_uv = project(app, client, box)
     far = np.linalg.norm(b_uv - g_uv, axis=1)
@@ -270,8 +275,8 @@ def test_move_duplicate_delete_undo_and_one_click_download(app, tab, demo, tmp_p
     objects = {o.id: o for o in app.session.state.objects}
     ball_rows = np.flatnonzero(demo.labels == next(k for k, v in demo.objects.items() if v == "ball"))
     ball_id = max(objects, key=lambda i: np.isin(ball_rows, objects[i].rows).mean())
-    app._select(state, ball_id)
-    gizmo = wait_for(lambda: state.gizmo_for == ball_id and state.gizmo, 10, "the gizmo")
+    app.panel.select(state, ball_id)
+    gizmo = wait_for(lambda: state.nodes.gizmo_for == ball_id and state.nodes.gizmo, 10, "the gizmo")
     before = shot(page)
     obj = app.session.state.object(ball_id)
     axis = obj.pose.rotation[:, 0]
@@ -357,21 +362,21 @@ def test_stale_prompt_marks_go_after_an_undo_and_a_move(app, tab, demo):
     g = state.gui
 
     def cut(name: str):
-        n_jobs = app.session._next_job
-        app._select(state, None)
+        previous = app.session.client(client.client_id).job
+        app.panel.select(state, None)
         page.mouse.click(*click_point(app, client, points_of(demo, name)))
-        job = wait_for(lambda: app.session._next_job > n_jobs and app.session.client(client.client_id).job, 30, f"the {name} prompt")
+        job = next_job(app, client, previous, f"the {name} prompt")
         assert job.wait(60) and job.status == "done", job.error
-        wait_for(lambda: state.markers and g["masks"].visible and state.overlays, 10, "the prompt's marks")
+        wait_for(lambda: state.overlays.markers and g["masks"].visible and state.overlays.frustums, 10, "the prompt's marks")
         return job
 
     def marks_gone():
-        return not state.markers and not g["masks"].visible and not state.overlays
+        return not state.overlays.markers and not g["masks"].visible and not state.overlays.frustums
 
     cut("mug")
-    app._select(state, None)  # a selection alone keeps them
+    app.panel.select(state, None)  # a selection alone keeps them
     time.sleep(0.5)
-    assert state.markers and g["masks"].visible
+    assert state.overlays.markers and g["masks"].visible
     page.get_by_role("button", name="Undo").click()
     wait_for(marks_gone, 10, "the marks to go after the undo")
     job = cut("mug")  # background again: cut once more
@@ -400,4 +405,4 @@ def test_upload_clears_the_old_prompt_and_a_refused_one_says_only_why(app, tab, 
     upload.set_input_files(str(good))
     wait_for(lambda: app.session.state.scene_version == version + 1, 60, "the upload to load")
     wait_for(lambda: not state.gui["masks"].visible and not state.gui["pick"].visible, 10, "the old masks to go")
-    wait_for(lambda: state.markers == [] and state.overlays == [] and state.nodes == {}, 10, "the old overlays and objects to go")
+    wait_for(lambda: state.overlays.markers == [] and state.overlays.frustums == [] and state.nodes.objects == {}, 10, "the old overlays and objects to go")

@@ -62,7 +62,7 @@ def test_serve_reopens_its_project_and_refuses_a_changed_scene(scene_file, tmp_p
         oid = cut(app.session, np.arange(100))
         app.session.move(oid, Pose(translation=np.array([0.5, 0.0, 0.0])))
         assert app.projects.autosave.flush(5.0)
-        assert "saved" in app.projects._project_line()
+        assert "saved" in app.projects.project_line()
     finally:
         app.stop()
     app = serve(scene_file, folder)
@@ -84,24 +84,24 @@ def test_save_as_new_and_open_from_the_panel(scene_file, tmp_path):
     panel = app.projects
     try:
         oid = cut(app.session, np.arange(100))
-        panel._save_project_as(fake_tab(tmp_path / "copy"))  # .sago added
+        panel.save_project_as(fake_tab(tmp_path / "copy"))  # .sago added
         assert panel.autosave.writer.folder == (tmp_path / "copy.sago").resolve()
         app.session.move(oid, Pose(translation=np.array([1.0, 0.0, 0.0])))
         assert panel.autosave.flush(5.0)
         assert objects_on_disk(tmp_path / "copy.sago") == [("object 1", [1.0, 0.0, 0.0])]
         assert objects_on_disk(tmp_path / "first.sago") == [("object 1", [0.0, 0.0, 0.0])]  # saving went on in the copy only
 
-        panel._new_project(fake_tab(tmp_path / "empty.sago"))
+        panel.new_project(fake_tab(tmp_path / "empty.sago"))
         assert app.session.state.objects == () and app.session.history() == ([], [])
         assert panel.autosave.flush(5.0) and objects_on_disk(tmp_path / "empty.sago") == []
 
-        panel._open_project(fake_tab(tmp_path / "copy.sago"))
+        panel.open_project(fake_tab(tmp_path / "copy.sago"))
         assert [o.name for o in app.session.state.objects] == ["object 1"]
         assert app.session.undo() == "move object 1"
         with pytest.raises(SagoError, match="already open"):
-            panel._open_project(fake_tab(tmp_path / "copy.sago"))
+            panel.open_project(fake_tab(tmp_path / "copy.sago"))
         with pytest.raises(SagoError, match="already exists"):
-            panel._save_project_as(fake_tab(tmp_path / "empty.sago"))
+            panel.save_project_as(fake_tab(tmp_path / "empty.sago"))
     finally:
         app.stop()
 
@@ -113,9 +113,9 @@ def test_an_uploaded_scene_is_saved_with_its_own_copy(scene_file, tmp_path):
         other, _ = make_scene(n_per=80)
         app.session.load(other)  # what an upload does
         assert panel.autosave.flush(5.0) and panel.autosave.writer is None
-        assert "another scene" in panel._project_line()
+        assert "another scene" in panel.project_line()
         cut(app.session, np.arange(50))
-        panel._save_project_as(fake_tab(tmp_path / "upload.sago"))
+        panel.save_project_as(fake_tab(tmp_path / "upload.sago"))
         assert (tmp_path / "upload.sago" / "scene.ply").is_file()
         info, history = pj.open_project(tmp_path / "upload.sago")
         assert info.scene.path == (tmp_path / "upload.sago" / "scene.ply").resolve() and history.pool.n == 240

@@ -70,7 +70,7 @@ def click_on(app, client, scene, reference: np.ndarray) -> tuple[float, float]:
     assert ok.mean() > 0.5, "the default view does not show the object"
     med = np.median(uv[ok], axis=0)
     order = np.argsort(np.linalg.norm(uv - med, axis=1) + np.where(ok, 0, 1e9))
-    cam = app._client_camera(client)
+    cam = app.tab(client.client_id).camera()
     view = app.session.view()
     k = cam.width / 1280  # page -> camera pixels (viser may draw the canvas at a lower resolution)
     for i in order[:600:10]:
@@ -96,11 +96,11 @@ def test_click_in_the_default_view_cuts_the_reference_object(browser, name, requ
         page, client = open_tab(app, browser, settle=2.0)
         console: list[str] = []
         page.on("console", lambda m: console.append(m.text))
-        state = app._tabs[client.client_id]
-        wait_for(lambda: state.renderer, 60, "the tab's WebGL renderer")
-        assert state.server_view == ("swiftshader" in state.renderer.lower()), state.renderer
+        state = app.tab(client.client_id)
+        wait_for(lambda: state.view.webgl, 60, "the tab's WebGL renderer")
+        assert state.view.server == ("swiftshader" in state.view.webgl.lower()), state.view.webgl
         hook_frames(page)
-        wait_for(lambda: state.view.sharp, 60, "a full-resolution frame")
+        wait_for(lambda: state.view.renderer.sharp, 60, "a full-resolution frame")
         time.sleep(1.0)
         before = shot(page)
         assert before[:, :PANEL_X].std() > 5, "the scene is not drawn"
@@ -142,7 +142,7 @@ def test_click_in_the_default_view_cuts_the_reference_object(browser, name, requ
             # The drone views hidden first (the user's checkbox): while their frustums with images are
             # drawn, a SwiftShader frame takes over 0.6 s and the release is drawn 4-4.6 s later.
             page.get_by_label("Drone views").uncheck()
-            wait_for(lambda: not any(f.visible for f in state.overlays), 20, "the drone views to hide")
+            wait_for(lambda: not any(f.visible for f in state.overlays.frustums), 20, "the drone views to hide")
             time.sleep(1.0)
             img = shot(page)
             move_and_measure(app, page, client, state, job.object_id, img)
@@ -163,7 +163,7 @@ def move_and_measure(app, page, client, state, oid: int, img: np.ndarray) -> Non
     drawn; the rest of the scene must stay drawn meanwhile."""
     times = []
     for sign in (1.0, -1.0):
-        gizmo = wait_for(lambda: state.gizmo_for == oid and state.gizmo, 10, "the gizmo")
+        gizmo = wait_for(lambda: state.nodes.gizmo_for == oid and state.nodes.gizmo, 10, "the gizmo")
         obj = app.session.state.object(oid)
         axis = obj.pose.rotation[:, 0]
         grab = np.asarray(gizmo.position) + 0.75 * gizmo.scale * axis

@@ -49,7 +49,7 @@ def _app(name: str) -> SagoApp:
 def test_a_word_while_the_first_picture_renders_and_it_is_at_the_start_camera(browser, name):
     app = _app(name)
     rendered = []  # (camera, perf_counter) of every frame rendered
-    render_tab = app._render_tab
+    render_tab = app.viewport.render
 
     def slow_render(tab, camera, reuse=None):
         if not rendered:
@@ -57,21 +57,21 @@ def test_a_word_while_the_first_picture_renders_and_it_is_at_the_start_camera(br
         rendered.append((camera, time.perf_counter()))
         return render_tab(tab, camera, reuse)
 
-    app._render_tab = slow_render
+    app.viewport.render = slow_render
     try:
         page = browser.new_page()
         page.goto(app.url)
         wait_for(lambda: page.get_by_text("Loading the scene", exact=False).count() > 0, 30, "the loading note")
         assert page.get_by_text("the first picture is on its way", exact=False).is_visible()
         client = wait_for(lambda: next(iter(app.server.get_clients().values()), None), 30, "the tab")
-        tab = wait_for(lambda: app._tabs.get(client.client_id), 30, "the tab's state")
+        tab = wait_for(lambda: app.tab(client.client_id), 30, "the tab's state")
         wait_for(lambda: any(e == "loaded" for e, _ in tab.timings), 60, "the first picture sent")
         wait_for(lambda: page.get_by_text("Loading the scene", exact=False).count() == 0, 15, "the loading note to go")
         # The first picture is drawn at the camera the tab starts at: the page's camera after the
         # framing, unchanged since (no jump).
         time.sleep(1.0)
         first = rendered[0][0]
-        now = app._client_camera(client)
+        now = tab.camera()
         assert np.allclose(first.world_to_camera, now.world_to_camera, atol=1e-4), "the first picture was of another camera"
 
         # The panel: its controls first, the help folded until asked for.

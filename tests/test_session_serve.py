@@ -53,9 +53,9 @@ def test_served_page_and_port_released_after_stop(tmp_path):
             assert r.status == 200 and b"<html" in r.read(2000).lower()
         np.testing.assert_allclose(app.options.up, [0, 0, 1])
         state = app.session.state
-        assert app._splat_counts(state) == (200, 200)  # no splat-view tab yet: nothing cut for one
-        app._ensure_chunks(state)
-        assert app._splat_counts(state) == (50, 200)  # decimated for the browser, counted for the user
+        assert app.nodes.splat_counts(state) == (200, 200)  # no splat-view tab yet: nothing cut for one
+        app.nodes.cut_chunks(state)
+        assert app.nodes.splat_counts(state) == (50, 200)  # decimated for the browser, counted for the user
     finally:
         app.stop()
     with socket.socket() as s:
