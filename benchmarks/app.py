@@ -155,7 +155,7 @@ def _sharp_time(page, since: float, b) -> float:
     return round(max(0.0, first - since), 2)
 
 
-def _drag_frames(page, start: float, end: float, b) -> str:
+def drag_frames(page, start: float, end: float, b) -> str:
     """How the picture followed the drag (epoch ``start`` to the release at ``end``): the background
     images the page decoded meanwhile and the longest time it showed one (from the drag's start)."""
     times = sorted({round(t, 3) for t, e, _ in b.image_log(page, start) if e == "decoded" and t < end})
@@ -166,7 +166,7 @@ def _drag_frames(page, start: float, end: float, b) -> str:
 def background_frame_without_tint(app, tab) -> np.ndarray:
     from app.render_view import background_frame
 
-    return background_frame(app.session.view().scene, app._client_camera(tab.client)).rgb
+    return background_frame(app.session.view().scene, tab.camera()).rgb
 
 
 def _tab_frame(app, tab, before: float | None = None):
@@ -175,8 +175,8 @@ def _tab_frame(app, tab, before: float | None = None):
     again here took 0.6 s at 1M Gaussians, and the page's frame could go unseen meanwhile)."""
     from .browser import to_page
 
-    sent = [f for t, full, f in tab.view.sent if full and (before is None or t < before)]
-    frame = sent[-1] if sent else app._render_tab(tab, app._client_camera(tab.client))
+    sent = [f for t, full, f in tab.view.renderer.sent if full and (before is None or t < before)]
+    frame = sent[-1] if sent else app.viewport.render(tab, tab.camera())
     return to_page(frame.rgb)
 
 
@@ -237,7 +237,7 @@ def _timeline(page, tab, since: float, what: str, seconds: float = 8.0) -> None:
 
     end = since + seconds
     rows = []
-    for t0, rs, ss, w, h in (tab.view.trace if tab.view is not None else []):
+    for t0, rs, ss, w, h in (tab.view.renderer.trace if tab.view.renderer is not None else []):
         t = b.to_epoch(t0)
         if since - 1.0 < t < end:
             rows.append((t - since, f"server render {w}x{h} {rs:.3f} s, encoded and queued in {ss:.3f} s -> sent {t + rs + ss - since:.2f}"))
@@ -281,16 +281,16 @@ def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
     page.goto(app.url)
     b.wait_for(lambda: page.evaluate(b._FRAME_HOOK), 60, "the WebGL canvas", interval=0.02)
     client = b.wait_for(lambda: next(iter(app.server.get_clients().values()), None), 60, "the tab")
-    tab = b.wait_for(lambda: app._tabs.get(client.client_id), 60, "the tab's state")
-    results["server_view"] = tab.server_view
-    if tab.server_view:
-        b.wait_for(lambda: tab.view is not None and tab.view.sharp, 120, "the first full-resolution frame", interval=0.02)
+    tab = b.wait_for(lambda: app.tab(client.client_id), 60, "the tab's state")
+    results["server_view"] = tab.view.server
+    if tab.view.server:
+        b.wait_for(lambda: tab.view.renderer is not None and tab.view.renderer.sharp, 120, "the first full-resolution frame", interval=0.02)
         _sharp_watch(page, _tab_frame(app, tab), b)
         results["load_s"] = _sharp_time(page, t_load, b)
         if trace:
             _timeline(page, tab, t_load, "load", 12.0)
-        first = tab.view.renders[0][0]
-        full = next(t for t, _, w, _ in tab.view.renders if w == tab.view.renders[-1][2])
+        first = tab.view.renderer.renders[0][0]
+        full = next(t for t, _, w, _ in tab.view.renderer.renders if w == tab.view.renderer.renders[-1][2])
         results["load_server"] = f"first frame sent {b.to_epoch(first) - t_load:.2f} s after the page load began, first full-resolution one {b.to_epoch(full) - t_load:.2f} s"
     else:
         time.sleep(3.0)
@@ -306,24 +306,24 @@ def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
         time.sleep(0.03)
     t_move = time.time()
     page.mouse.up()
-    if tab.server_view:
+    if tab.view.server:
         time.sleep(0.1)
-        b.wait_for(lambda: tab.view.sharp, 60, "the full-resolution frame after the move", interval=0.02)
+        b.wait_for(lambda: tab.view.renderer.sharp, 60, "the full-resolution frame after the move", interval=0.02)
         _sharp_watch(page, _tab_frame(app, tab), b)
         results["move_s"] = _sharp_time(page, t_move, b)
         if trace:
             _timeline(page, tab, t_move, "move", 4.0)
-        sent = [t for t, _, w, _ in tab.view.renders if w == tab.view.renders[-1][2]]
-        results["move_server"] = (f"last camera update {b.to_epoch(tab.view.last_move) - t_move:.2f} s after the release, "
+        sent = [t for t, _, w, _ in tab.view.renderer.renders if w == tab.view.renderer.renders[-1][2]]
+        results["move_server"] = (f"last camera update {b.to_epoch(tab.view.renderer.last_move) - t_move:.2f} s after the release, "
                                   f"full-resolution frame sent at {b.to_epoch(sent[-1]) - t_move:.2f} s")
-        results["drag"] = _drag_frames(page, t_drag, t_move, b)
+        results["drag"] = drag_frames(page, t_drag, t_move, b)
     time.sleep(1.0)
 
     # Click on the content's centre: a new object, drawn tinted.
     from app.nodes import TINT
     from app.view import content_bounds
 
-    cam = app._client_camera(client)
+    cam = tab.camera()
     if app.session.pool.n == 16_000 and results["scene"] == "demo":  # the ball
         from sago_core.scene.synthetic import make_scene
 
@@ -353,15 +353,15 @@ def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
     if job.status != "done":
         results["click_s"] = f"failed: {job.status} {job.error}"
         return
-    if tab.view is not None:
+    if tab.view.renderer is not None:
         # The frame that shows the result: the server's tinted full-resolution frame, watched where the
         # tint changes it, from when it has been sent (earlier frames cannot show it).
         b.wait_for(lambda: app.session.client(client.client_id).selected == job.object_id, 30, "the selection")
         time.sleep(0.05)
-        b.wait_for(lambda: tab.view.sharp, 60, "the tinted frame")
+        b.wait_for(lambda: tab.view.renderer.sharp, 60, "the tinted frame")
         tinted = _tab_frame(app, tab)
         clicked = b.server_time(tab, "click")
-        if any(full and t < clicked for t, full, _ in tab.view.sent):
+        if any(full and t < clicked for t, full, _ in tab.view.renderer.sent):
             plain = _tab_frame(app, tab, before=clicked)  # the same camera, before the click
         else:
             plain = b.to_page(background_frame_without_tint(app, tab))
@@ -374,17 +374,17 @@ def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
     else:
         results["click_s"] = round(b.until_frame(page, lambda val: val < base - 25, t_click, 60, "the tinted object"), 2)
     selected = b.to_epoch(b.server_time(tab, "selected", b.server_time(tab, "committed")))
-    if tab.view is not None:
-        sent = next((b.to_epoch(t) for t, *_ in tab.view.renders if b.to_epoch(t) > selected), float("nan"))
+    if tab.view.renderer is not None:
+        sent = next((b.to_epoch(t) for t, *_ in tab.view.renderer.renders if b.to_epoch(t) > selected), float("nan"))
         results["click_server"] = f"selected {selected - t_click:.2f} s after the click, tinted frame sent at {sent - t_click:.2f} s"
     results["object_gaussians"] = len(app.session.state.object(job.object_id).rows)
     # The drone views hidden, as a user would before a drag: drawn, each SwiftShader frame is slower.
     page.get_by_label("Drone views").uncheck()
-    b.wait_for(lambda: not any(f.visible for f in tab.overlays), 10, "the drone views to hide")
+    b.wait_for(lambda: not any(f.visible for f in tab.overlays.frustums), 10, "the drone views to hide")
     time.sleep(1.0)  # the frame without them drawn
 
     # Gizmo release: drag the selected object by its gizmo's x arrow; the moved object drawn.
-    gizmo = b.wait_for(lambda: tab.gizmo, 10, "the gizmo")
+    gizmo = b.wait_for(lambda: tab.nodes.gizmo, 10, "the gizmo")
     obj = app.session.state.object(job.object_id)
     axis = obj.pose.rotation[:, 0]
     grab = np.asarray(gizmo.position) + 0.75 * gizmo.scale * axis
@@ -411,9 +411,9 @@ def _measure_steps(app, ctx, results: dict, trace: bool) -> None:
 
 
 def _render_stats(tab) -> str:
-    if tab.view is None:
+    if tab.view.renderer is None:
         return "splat view"
-    r = tab.view.renders
+    r = tab.view.renderer.renders
     full = [s for _, s, w, _ in r if w >= max(x[2] for x in r)]
     low = [s for _, s, w, _ in r if w < max(x[2] for x in r)]
     return (f"{len(r)} server renders; full resolution {np.median(full):.2f} s median" if full else "none at full resolution") + (

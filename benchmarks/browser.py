@@ -62,7 +62,7 @@ def open_tab(app, browser, settle: float = 1.0):
     page = browser.new_page()
     page.goto(app.url)
     client = wait_for(lambda: next((c for i, c in app.server.get_clients().items() if i not in before), None), 30, "the tab to connect")
-    wait_for(lambda: client.client_id in app._tabs and client.camera.image_width > 0, 30, "the camera")
+    wait_for(lambda: app.tab(client.client_id) is not None and client.camera.image_width > 0, 30, "the camera")
     wait_for(lambda: page.get_by_role("button", name="Duplicate").count() > 0, 30, "the panel")
     last = None
 
@@ -83,7 +83,7 @@ def project(app, client, points: np.ndarray) -> np.ndarray:
     """``[N, 2]`` page pixels of world ``points`` ``[N, 3]`` with the tab's camera (the canvas fills the
     1280 x 800 page; viser may draw it at a lower resolution when frames are slow, which the camera's
     image size reports: scaled to the page); NaN behind the camera."""
-    cam = app._client_camera(client)
+    cam = app.tab(client.client_id).camera()
     uv, z = cam.project(np.asarray(points, dtype=np.float64).reshape(-1, 3))
     uv *= VIEWPORT["width"] / cam.width
     uv[z <= 0] = np.nan
@@ -149,7 +149,7 @@ def until_pixels(page, predicate, timeout: float, what: str, t0: float | None = 
 
 
 def server_time(tab, event: str, after: float = 0.0) -> float:
-    """perf_counter of the tab's first ``event`` (see ``_Tab.timings``) after ``after``."""
+    """perf_counter of the tab's first ``event`` (see ``Tab.timings``) after ``after``."""
     return wait_for(lambda: next((t for e, t in tab.timings if e == event and t > after), None), 30, f"the server's {event!r}")
 
 
@@ -171,7 +171,7 @@ def check_background(app, client, img: np.ndarray, max_diff: float = 14.0) -> No
     """The page shows the server's render of the scene at the tab's camera: not blank, in the scene's
     colours (mean absolute difference over the part left of the panel, JPEG and compositing allowed)."""
     view = app.session.view()
-    ref = to_page(background_frame(view.scene, app._client_camera(client)).rgb)
+    ref = to_page(background_frame(view.scene, app.tab(client.client_id).camera()).rgb)
     area = scene_area(img.shape[:2])
     not_white = color_distance(img, (255, 255, 255))[area] > 40
     diff = np.abs(img.astype(float) - ref.astype(float))[area].mean()
@@ -187,7 +187,7 @@ def depth_markers(app, client, surface: np.ndarray):
     """Two small discs (one-point clouds) on rays through two pixels where the server's render shows ``surface`` points
     ``[N, 3]``: magenta at 0.6 of the rendered depth, cyan 8 % behind it. Returns
     ``[(handle, (u, v) page pixel, colour), ...]``."""
-    cam = app._client_camera(client)
+    cam = app.tab(client.client_id).camera()
     frame = background_frame(app.session.view().scene, cam)
     uv = project(app, client, surface)
     ok = np.isfinite(uv).all(1) & (uv[:, 0] > 40) & (uv[:, 0] < PANEL_X - 40) & (uv[:, 1] > 40) & (uv[:, 1] < 760)
