@@ -80,6 +80,19 @@ def test_ground_is_seeded():
     np.testing.assert_array_equal(p.means, q.means)
 
 
+def test_a_clumps_leaves_meet_at_their_bulbs():
+    # A daffodil's leaves sheathe each other at the bulb: the clump is one piece of the scene graph, as in
+    # a capture (leaves each from their own point of a disc made it 9-20 pieces no cut could join).
+    from sago_core.segmenters import graph3d
+
+    for seed in (1, 2, 3):
+        p = ground.make_plant(np.random.default_rng(seed))
+        g = graph3d.build_graph(p)
+        src = np.repeat(np.arange(g.n_nodes), np.diff(g.indptr))
+        n, _ = graph3d.components(g.n_nodes, src, g.indices.astype(np.int64))
+        assert n == 1
+
+
 def test_plant_is_thin_and_elongated_and_sign_is_planar_on_buried_posts():
     p = ground.make_plant(np.random.default_rng(4), h=2.0)
     sc = p.scales

@@ -278,31 +278,34 @@ def _curve_gaussians(start: np.ndarray, direction: np.ndarray, bend: np.ndarray,
 
 def make_plant(rng: np.random.Generator, h: float = 1.0, flowers: bool = True) -> GaussianScene:
     """A daffodil-like clump ``h`` tall standing at the origin (y down; its base 0.03 h under the
-    surface): 14-22 strap leaves and 4-7 stems of thin elongated Gaussians (median anisotropy about 7),
-    green, with yellow flowers on the stems when ``flowers``. About 5-8k Gaussians."""
+    surface): 3-5 bulbs within 0.06 h of it, each sending up 4-6 strap leaves and 1-2 stems from one neck
+    (a leaf's base sheathes the next: they touch there, as a bulb's do) in thin elongated Gaussians
+    (median anisotropy about 7), green, with yellow flowers on the stems when ``flowers``. About 5-8k
+    Gaussians."""
     parts = []
-    base_r = 0.12
     up = np.array([0.0, -1.0, 0.0])
     green = np.array([0.24, 0.48, 0.14])
-    for _ in range(int(rng.integers(14, 23))):
-        a, r = rng.uniform(0, 2 * math.pi), base_r * math.sqrt(rng.uniform())
-        out = np.array([math.cos(a), 0.0, math.sin(a)])
-        lean = rng.uniform(math.radians(8), math.radians(35))
-        d = math.cos(lean) * up + math.sin(lean) * out
-        length = rng.uniform(0.55, 0.9)
-        bend = out * rng.uniform(0.15, 0.6) / length                   # leaves arch outwards
-        parts.append(_curve_gaussians(np.array([r * math.cos(a), 0.03, r * math.sin(a)]), d, bend, length,
-                                      rng.uniform(0.025, 0.04), 0.004, green, rng, flat=True))
-    for _ in range(int(rng.integers(4, 8))):
-        a, r = rng.uniform(0, 2 * math.pi), 0.6 * base_r * math.sqrt(rng.uniform())
-        out = np.array([math.cos(a), 0.0, math.sin(a)])
-        lean = rng.uniform(0, math.radians(15))
-        d = math.cos(lean) * up + math.sin(lean) * out
-        length = rng.uniform(0.8, 1.0)
-        start = np.array([r * math.cos(a), 0.03, r * math.sin(a)])
-        parts.append(_curve_gaussians(start, d, np.zeros(3), length, 0.012, 0.004, green * 1.1, rng, flat=False))
-        if flowers:
-            parts.append(_flower(start + length * d, out, rng))
+    for _ in range(int(rng.integers(3, 6))):
+        a, r = rng.uniform(0, 2 * math.pi), 0.06 * math.sqrt(rng.uniform())
+        neck = np.array([r * math.cos(a), 0.03, r * math.sin(a)])
+        for _ in range(int(rng.integers(4, 7))):
+            a = rng.uniform(0, 2 * math.pi)
+            out = np.array([math.cos(a), 0.0, math.sin(a)])
+            lean = rng.uniform(math.radians(8), math.radians(35))
+            d = math.cos(lean) * up + math.sin(lean) * out
+            length = rng.uniform(0.55, 0.9)
+            bend = out * rng.uniform(0.15, 0.6) / length                   # leaves arch outwards
+            parts.append(_curve_gaussians(neck + 0.008 * out, d, bend, length, rng.uniform(0.025, 0.04), 0.004,
+                                          green, rng, flat=True))
+        for _ in range(int(rng.integers(1, 3))):
+            a = rng.uniform(0, 2 * math.pi)
+            out = np.array([math.cos(a), 0.0, math.sin(a)])
+            lean = rng.uniform(0, math.radians(15))
+            d = math.cos(lean) * up + math.sin(lean) * out
+            length = rng.uniform(0.8, 1.0)
+            parts.append(_curve_gaussians(neck, d, np.zeros(3), length, 0.012, 0.004, green * 1.1, rng, flat=False))
+            if flowers:
+                parts.append(_flower(neck + length * d, out, rng))
     pts, tang, hint, axes, col = (np.concatenate([p[i] for p in parts]) for i in range(5))
     n = len(pts)
     opac = rng.uniform(0.6, 1.0, n)
