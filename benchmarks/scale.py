@@ -2,7 +2,7 @@
 (``sago_core.scene.arrange``: copies of the captures of the shared data folder, each a real object on its real
 support, stood on one ground). For each size it prints:
 
-- ``prepare``: the scene graph (``graph3d.prepare_scene``), in this process;
+- ``prepare``: the scene graph (``plan.prepare_scene``), in this process;
 - ``click`` / ``box``: warm prompt times of ``sago segment --repeat 2`` (the second run) on the scene
   written to a file, a copy near the middle clicked and boxed in a view framed on it;
 - ``segment peak``: the peak resident memory of that ``sago segment`` process;
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
 def _one_size(n: int, args, tmp: Path) -> dict:
     from sago_core.scene.io import load_scene, save_scene
     from sago_core.scene.up import estimate_up
-    from sago_core.segmenters.graph3d import prepare_scene
+    from sago_core.plan import prepare_scene
     from sago_core.scene.arrange import arrange_captures
 
     t = time.perf_counter()

@@ -44,7 +44,7 @@ class _CountingBackend:
 
 
 def run_segment_bench(args: argparse.Namespace) -> int:
-    from sago_core.plan import SegmentConfig, segment
+    from sago_core.plan import SegmentConfig, prepare_scene, segment
     from sago_core.prompts import Prompt
     from sago_core.render import get_backend
     from sago_core.scene.synthetic import PRESETS, make_scene
@@ -67,9 +67,10 @@ def run_segment_bench(args: argparse.Namespace) -> int:
             raise SagoError(f"bench segment: scene {preset!r} has no targets")
         config = SegmentConfig(up=tuple(float(x) for x in synth.up))
         first = synth.targets[0]
-        # Warm-up: the scene's render cache and the numba kernels, as in a session with the scene loaded.
+        # Warm-up: the scene's graph, render cache and the numba kernels, as in a session with the scene loaded.
+        prepared = prepare_scene(synth.scene)
         segment(synth.scene, first.prompt_camera, Prompt.click(*first.click), config,
-                segmenter=BuiltinSegmenter(backend=backend.inner), backend=backend.inner)  # fmt: skip
+                segmenter=BuiltinSegmenter(backend=backend.inner), prepared=prepared, backend=backend.inner)  # fmt: skip
         print(f"\n{preset}: {synth.scene.n:,} Gaussians, {len(synth.targets)} targets x {'/'.join(prompts)}")
         print(f"{'target':>12} {'prompt':>6} " + " ".join(f"{k:>8}" for k in SEGMENT_PHASES) + "  renders (by size)")
         for run in range(args.runs):
@@ -79,7 +80,7 @@ def run_segment_bench(args: argparse.Namespace) -> int:
                     prompt = Prompt.click(*target.click) if kind == "click" else Prompt(box=np.array(target.box))
                     backend.sizes = []
                     res = segment(synth.scene, target.prompt_camera, prompt, config,
-                                  segmenter=BuiltinSegmenter(backend=backend), backend=backend)  # fmt: skip
+                                  segmenter=BuiltinSegmenter(backend=backend), prepared=prepared, backend=backend)  # fmt: skip
                     rows.append((res.timings_ms, len(backend.sizes)))
                     by_size = ", ".join(f"{n}x{w}x{h}" for (w, h), n in sorted(Counter(backend.sizes).items(), reverse=True))
                     print(f"{target.name:>12} {kind:>6} " + " ".join(f"{res.timings_ms[k]:8.0f}" for k in SEGMENT_PHASES)

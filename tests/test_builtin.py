@@ -17,6 +17,11 @@ def demo():
     return make_scene("demo")
 
 
+@pytest.fixture(scope="module")
+def graph(demo):
+    return BuiltinSegmenter().prepare(demo.scene)
+
+
 def _view(synth, cam, subset=None):
     r = render(synth.scene, cam, subset=subset, want_index=True)
     return SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=synth.scene, subset=subset)
@@ -27,36 +32,36 @@ def _iou(ids, gt):
 
 
 @pytest.mark.parametrize("t", [0, 1, 2, 3])
-def test_click_finds_the_object_region_and_its_mask(demo, t):
+def test_click_finds_the_object_region_and_its_mask(demo, graph, t):
     target = demo.targets[t]
     cam = target.prompt_camera.resized(256, 256)
     seg = BuiltinSegmenter()
-    seg.set_image(_view(demo, cam))
+    view = _view(demo, cam)
     u, v = np.array(target.click) / 2
-    masks, scores = seg.predict(np.array([[u, v]]), np.array([1]))
-    assert masks.shape[1:] == (256, 256) and masks.dtype == bool and len(scores) == len(masks)
+    answer = seg.segment(graph, view, np.array([[u, v]]), np.array([1]))
+    masks, scores = answer.masks, answer.scores
+    assert masks.shape[1:] == (256, 256) and masks.dtype == bool and len(scores) == len(masks) == len(answer.regions)
     gt = demo.object_indices(target.object_id)
-    assert _iou(seg.region_of(masks[0]), gt) > 0.85, target.name
+    assert _iou(answer.regions[0], gt) > 0.85, target.name
     # The mask is the region's silhouette: it covers the object's visible pixels.
-    vis = (seg.view.index >= 0) & (demo.labels[np.maximum(seg.view.index, 0)] == target.object_id) & (seg.view.alpha > 0.5)
+    vis = (view.index >= 0) & (demo.labels[np.maximum(view.index, 0)] == target.object_id) & (view.alpha > 0.5)
     assert (masks[0] & vis).sum() / vis.sum() > 0.9
 
 
-def test_box_prompt(demo):
+def test_box_prompt(demo, graph):
     target = demo.targets[0]
     seg = BuiltinSegmenter()
-    seg.set_image(_view(demo, target.prompt_camera))
-    masks, _ = seg.predict(box=np.array(target.box))
-    assert _iou(seg.region_of(masks[0]), demo.object_indices(target.object_id)) > 0.85
+    answer = seg.segment(graph, _view(demo, target.prompt_camera), box=np.array(target.box))
+    assert _iou(answer.regions[0], demo.object_indices(target.object_id)) > 0.85
 
 
-def test_memory_carries_the_object_into_a_drone_view(demo):
+def test_memory_carries_the_object_into_a_drone_view(demo, graph):
     target = demo.targets[1]
     seg = BuiltinSegmenter()
-    seg.set_image(_view(demo, target.prompt_camera))
-    masks, _ = seg.predict(np.array([target.click]), np.array([1]))
+    prompt_view = _view(demo, target.prompt_camera)
+    answer = seg.segment(graph, prompt_view, np.array([target.click]), np.array([1]))
     memory = seg.new_memory()
-    seg.remember(memory, masks[0])
+    seg.remember(memory, prompt_view, answer.masks[0], answer.regions[0])
     gt = demo.object_indices(target.object_id)
     assert _iou(memory.inside, gt) > 0.85 and len(np.intersect1d(memory.outside, gt)) < 0.02 * len(gt)
     centre = demo.scene.means[gt].mean(0)
@@ -64,20 +69,23 @@ def test_memory_carries_the_object_into_a_drone_view(demo):
     cam = orbit_camera(frame, radius, np.radians(120), np.radians(40), width=128, height=128)
     near = np.flatnonzero(np.linalg.norm(demo.scene.means - centre, axis=1) < 0.25)
     view = _view(demo, cam, subset=near)
-    seg.set_image(view, memory)
-    masks, _ = seg.predict(np.zeros((0, 2)), np.zeros(0, np.int64))
-    assert masks.shape == (1, 128, 128)
+    checked = seg.check_view(view, memory)
+    masks = checked.masks
+    assert masks.shape == (1, 128, 128) and np.isin(checked.regions[0], near).all()
     vis = (view.index >= 0) & (demo.labels[np.maximum(view.index, 0)] == target.object_id) & (view.alpha > 0.5)
     assert (masks[0] & vis).sum() / (masks[0] | vis).sum() > 0.8
+    # An empty memory answers with an empty mask.
+    assert not seg.check_view(view, seg.new_memory()).masks.any()
 
 
-def test_protocol_order_and_views_without_index_are_refused(demo):
+def test_views_without_index_and_graphs_of_other_scenes_are_refused(demo, graph):
     seg = BuiltinSegmenter()
-    with pytest.raises(RuntimeError, match="set_image"):
-        seg.predict(np.array([[1.0, 1.0]]), np.array([1]))
     cam = demo.targets[0].prompt_camera
     with pytest.raises(RuntimeError, match="index"):
-        seg.set_image(SegmenterView(np.zeros((cam.height, cam.width, 3), np.float32), cam))
+        seg.segment(graph, SegmenterView(np.zeros((cam.height, cam.width, 3), np.float32), cam), np.array([[1.0, 1.0]]))
+    other, _ = _squares()
+    with pytest.raises(ValueError, match="another scene"):
+        seg.segment(seg.prepare(other), _view(demo, cam), np.array([demo.targets[0].click]), np.array([1]))
 
 
 def _splats(points, normals, colours, step, opacity=4.0) -> GaussianScene:
@@ -188,15 +196,6 @@ def test_support_cut_finds_nothing_under_an_object_alone():
     whole = graph3d.grow(g, seeds)
     above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]))
     assert support is None and above is whole
-
-
-def test_scene_graph_is_built_once_per_scene_object():
-    scene, _ = _squares()
-    g = graph3d.scene_graph(scene)
-    graph3d.prepare_scene(scene)
-    assert graph3d.scene_graph(scene) is g
-    other, _ = _squares()
-    assert graph3d.scene_graph(other) is not g
 
 
 def _touching_cans(rng):
@@ -350,11 +349,12 @@ def test_segmenter_separates_touching_cans_of_one_colour(prompt):
     box = np.concatenate([px.min(0) - 3, px.max(0) + 3])
     r = render(scene, cam, want_index=True)
     seg = BuiltinSegmenter()
-    seg.set_image(SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene, up=np.array([0.0, 0.0, 1.0])))
-    masks, _ = seg.predict(uv, np.array([1])) if prompt == "click" else seg.predict(box=box)
-    assert _iou(seg.region_of(masks[0]), np.flatnonzero(lab == 1)) > 0.9
+    view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene, up=np.array([0.0, 0.0, 1.0]))
+    graph = seg.prepare(scene)
+    answer = seg.segment(graph, view, uv, np.array([1])) if prompt == "click" else seg.segment(graph, view, box=box)
+    assert _iou(answer.regions[0], np.flatnonzero(lab == 1)) > 0.9
     # Both cans together stay one choice away.
-    assert any(_iou(seg.region_of(m), np.arange(scene.n)) > 0.9 for m in masks[1:])
+    assert any(_iou(reg, np.arange(scene.n)) > 0.9 for reg in answer.regions[1:])
 
 
 @pytest.mark.slow
@@ -437,28 +437,58 @@ def test_link_kernels_match_the_numpy_expressions():
     assert np.array_equal(graph3d.unit_directions(pts, src, dst), d)
 
 
-def test_a_correction_starts_from_the_first_clicks_region_and_ends_as_a_fresh_one(demo):
-    # The next click in the same view reuses the region the first click found (kept with the scene's
-    # graph); the result must be the one found from scratch.
+def _far_negative(view, click):
+    """The prompt ``click`` plus a negative one on the opaque pixel farthest from it."""
+    ys, xs = np.nonzero(view.alpha > 0.5)
+    far = np.argmax(np.hypot(xs - click[0], ys - click[1]))
+    return np.array([click, [xs[far] + 0.5, ys[far] + 0.5]]), np.array([1, 0])
+
+
+def test_a_correction_starts_from_the_first_clicks_region_and_ends_as_a_fresh_one(demo, graph):
+    # The next click in the same view reuses the region the first click found (kept in the caller's
+    # correction state); the result must be the one found from scratch.
     target = demo.targets[0]
     cam = target.prompt_camera.resized(256, 256)
     click = np.array(target.click) / 2
     view = _view(demo, cam)
     seg = BuiltinSegmenter()
-    seg.set_image(view)
-    seg.predict(click[None], np.array([1]))
-    kept = graph3d.scene_graph(demo.scene).memo["region"][1]
-    ys, xs = np.nonzero(view.alpha > 0.5)
-    far = np.argmax(np.hypot(xs - click[0], ys - click[1]))
-    points, labels = np.array([click, [xs[far] + 0.5, ys[far] + 0.5]]), np.array([1, 0])
-    masks, _ = seg.predict(points, labels)
-    assert graph3d.scene_graph(demo.scene).memo["region"][1] is kept and kept.whole_links is not None
-    fresh_scene = demo.scene.subset(np.arange(demo.scene.n))  # a new scene object: a new graph, no memo
-    r = render(fresh_scene, cam, want_index=True)
-    fresh = BuiltinSegmenter()
-    fresh.set_image(SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=fresh_scene))
-    fresh_masks, _ = fresh.predict(points, labels)
-    assert np.array_equal(seg.region_of(masks[0]), fresh.region_of(fresh_masks[0]))
+    correction = seg.new_correction()
+    seg.segment(graph, view, click[None], np.array([1]), correction=correction)
+    kept = correction.analysis
+    points, labels = _far_negative(view, click)
+    corrected = seg.segment(graph, view, points, labels, correction=correction)
+    assert correction.analysis is kept and kept.whole_links is not None
+    fresh = seg.segment(graph, view, points, labels)  # no past: found from scratch
+    assert np.array_equal(corrected.regions[0], fresh.regions[0])
+    # The state serves its own graph only: on another graph of the scene the region is found again.
+    again = seg.segment(seg.prepare(demo.scene), view, points, labels, correction=correction)
+    assert correction.analysis is not kept and np.array_equal(again.regions[0], fresh.regions[0])
+
+
+def test_two_correction_states_on_one_scene_do_not_interfere(demo, graph):
+    # Two users clicking two objects in one view: each one's correction starts from its own first click.
+    from sago_core.filter import dilate_mask
+
+    seg = BuiltinSegmenter()
+    cam = demo.targets[0].prompt_camera.resized(256, 256)
+    view = _view(demo, cam)
+    objects = [demo.targets[t].object_id for t in (0, 1)]  # the box and the ball, both in this view
+    clicks = []
+    for k in objects:
+        shown = (view.index >= 0) & (demo.labels[np.maximum(view.index, 0)] == k) & (view.alpha > 0.5)
+        ys, xs = np.nonzero(~dilate_mask(~shown, 2))
+        i = np.argmin(np.hypot(xs - np.median(xs), ys - np.median(ys)))
+        clicks.append(np.array([xs[i] + 0.5, ys[i] + 0.5]))
+    states = [seg.new_correction(), seg.new_correction()]
+    firsts = [seg.segment(graph, view, c[None], np.array([1]), correction=s) for c, s in zip(clicks, states)]
+    kept = [s.analysis for s in states]
+    assert kept[0] is not kept[1] and _iou(firsts[0].regions[0], firsts[1].regions[0]) < 0.1
+    for t in (0, 1):
+        points, labels = _far_negative(view, clicks[t])
+        corrected = seg.segment(graph, view, points, labels, correction=states[t])
+        assert states[t].analysis is kept[t] and states[1 - t].analysis is kept[1 - t]
+        assert np.array_equal(corrected.regions[0], seg.segment(graph, view, points, labels).regions[0])
+        assert _iou(corrected.regions[0], demo.object_indices(objects[t])) > 0.8
 
 
 def test_stable_argsort_is_numpys_stable_order_with_ties_and_plateaus():

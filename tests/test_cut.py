@@ -114,15 +114,15 @@ def test_a_second_positive_click_adds_the_touching_can_and_with_a_negative_on_it
 
     scene, lab, view, right, left = _cans_view()
     seg = BuiltinSegmenter()
-    seg.set_image(view)
-    both, _ = seg.predict(np.array([right, left]), np.array([1, 1]))
-    assert _iou(seg.region_of(both[0]), np.arange(scene.n)) > 0.95
+    graph = seg.prepare(scene)
+    both = seg.segment(graph, view, np.array([right, left]), np.array([1, 1]))
+    assert _iou(both.regions[0], np.arange(scene.n)) > 0.95
     # A first prompt on the right can and a negative one on the left: the left can goes, whole.
-    masks, _ = seg.predict(np.array([right, left]), np.array([1, 0]))
-    assert _iou(seg.region_of(masks[0]), np.flatnonzero(lab == 1)) > 0.9
+    answer = seg.segment(graph, view, np.array([right, left]), np.array([1, 0]))
+    assert _iou(answer.regions[0], np.flatnonzero(lab == 1)) > 0.9
     # The same from the other side: the negative is the user's word, whatever was clicked first.
-    masks, _ = seg.predict(np.array([left, right]), np.array([1, 0]))
-    assert _iou(seg.region_of(masks[0]), np.flatnonzero(lab == 0)) > 0.9
+    answer = seg.segment(graph, view, np.array([left, right]), np.array([1, 0]))
+    assert _iou(answer.regions[0], np.flatnonzero(lab == 0)) > 0.9
 
 
 def test_a_negative_click_outside_the_object_changes_nothing():
@@ -130,12 +130,11 @@ def test_a_negative_click_outside_the_object_changes_nothing():
 
     scene, lab, view, right, _ = _cans_view()
     seg = BuiltinSegmenter()
-    seg.set_image(view)
-    first, _ = seg.predict(right[None], np.array([1]))
-    before = seg.region_of(first[0])
+    graph, correction = seg.prepare(scene), seg.new_correction()
+    before = seg.segment(graph, view, right[None], np.array([1]), correction=correction).regions[0]
     corner = np.array([2.0, 2.0])  # empty background
-    again, _ = seg.predict(np.array([right, corner]), np.array([1, 0]))
-    assert _iou(seg.region_of(again[0]), before) > 0.95
+    again = seg.segment(graph, view, np.array([right, corner]), np.array([1, 0]), correction=correction)
+    assert _iou(again.regions[0], before) > 0.95
 
 
 def _random_links(rng, max_nodes: int, links_per_node: int):

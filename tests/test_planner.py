@@ -11,7 +11,9 @@ from sago_core.plan import SegmentConfig, segment
 from sago_core.plan.planner import check_value, mask_center
 from sago_core.prompts import Prompt
 from sago_core.render import render
+from sago_core.segmenters.builtin import BuiltinSegmenter
 from sago_core.segmenters.fake import FakeSegmenter, OracleSegmenter
+from sago_core.segmenters.protocol import Answer3D, Segmenter3D
 from sago_core.scene.synthetic import make_scene
 
 # Small renders keep the test fast; the logic does not depend on the resolution.
@@ -159,16 +161,84 @@ def test_prompt_on_empty_pixels_or_outside_the_image_is_a_prompt_error(demo):
 
 def test_a_picked_prompt_mask_is_used_as_m0(demo):
     from sago_core.plan import prompt_view_masks
-    from sago_core.segmenters.builtin import BuiltinSegmenter
 
     synth, target = demo
     cfg = _config(synth)
-    masks, scores, _ = prompt_view_masks(synth.scene, target.prompt_camera, Prompt.click(*target.click), cfg, BuiltinSegmenter())
-    assert masks.shape[1:] == (target.prompt_camera.height, target.prompt_camera.width) and len(scores) == len(masks)
+    masks, scores, _, regions = prompt_view_masks(synth.scene, target.prompt_camera, Prompt.click(*target.click), cfg, BuiltinSegmenter())
+    assert masks.shape[1:] == (target.prompt_camera.height, target.prompt_camera.width) and len(scores) == len(masks) == len(regions)
     res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), cfg, prompt_mask=masks[0])
     assert (res.prompt_mask == masks[0]).mean() > 0.99
     gt = synth.object_indices(target.object_id)
     assert len(np.intersect1d(res.selected, gt)) / len(np.union1d(res.selected, gt)) > 0.85
+
+
+class Labels3D:
+    """A ``Segmenter3D`` that answers with a labelled object's Gaussians (its visible pixels as the mask)
+    and records what the planner hands it."""
+
+    name = "labels3d"
+
+    def __init__(self, labels, object_id):
+        self.ids = np.flatnonzero(labels == object_id)
+        self.calls = []
+
+    def _answer(self, view, region):
+        member = np.zeros(view.scene.n + 1, bool)
+        member[region] = True
+        return Answer3D(member[view.index][None], np.ones(1), [region])
+
+    def prepare(self, scene):
+        self.calls.append(("prepare", scene))
+        return {"scene": scene}
+
+    def new_correction(self):
+        return []
+
+    def segment(self, prepared, view, points=None, labels=None, box=None, correction=None):
+        self.calls.append(("segment", prepared, correction))
+        if correction is not None:
+            correction.append(len(points))
+        return self._answer(view, self.ids)
+
+    def new_memory(self):
+        return []
+
+    def check_view(self, view, memory):
+        self.calls.append(("check_view", view))
+        return self._answer(view, np.intersect1d(np.concatenate(memory), view.subset))
+
+    def remember(self, memory, view, mask, region):
+        memory.append(self.ids if region is None else region)
+
+
+def test_a_3d_segmenter_gets_the_callers_states_and_checks_every_drone_view(demo):
+    synth, target = demo
+    seg = Labels3D(synth.labels, target.object_id)
+    assert isinstance(seg, Segmenter3D) and isinstance(BuiltinSegmenter(), Segmenter3D)
+    assert not isinstance(OracleSegmenter(synth.labels, target.object_id), Segmenter3D)
+    prepared, correction = seg.prepare(synth.scene), seg.new_correction()
+    seg.calls.clear()
+    steps = []
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth), segmenter=seg,
+                  prepared=prepared, correction=correction, on_step=steps.append)
+    assert seg.calls[0] == ("segment", prepared, correction) and correction == [1]
+    drone_steps = [s for s in steps if s.drone != "prompt"]
+    checked = [c for c in seg.calls if c[0] == "check_view"]
+    assert len(checked) == len(drone_steps) >= 4  # the drones fly, every view checked in 3D
+    assert all(c[1].subset is not None for c in checked)
+    # The candidates start from the answer's region: nothing outside it is ever selected.
+    assert np.isin(res.selected, seg.ids).all() and len(res.selected) > 0.8 * len(seg.ids)
+    # Without a prepared state the planner prepares the scene itself, once.
+    seg.calls.clear()
+    segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth, planner="none"), segmenter=seg)
+    assert [c[0] for c in seg.calls] == ["prepare", "segment"] and seg.calls[0][1] is synth.scene
+
+
+def test_prepared_and_correction_states_are_refused_for_a_2d_segmenter(demo):
+    synth, target = demo
+    with pytest.raises(ValueError, match="3D segmenter"):
+        segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth),
+                segmenter=OracleSegmenter(synth.labels, target.object_id), correction=[])
 
 
 def test_no_view_is_rendered_twice_for_the_same_candidates(demo):
@@ -188,8 +258,6 @@ def test_no_view_is_rendered_twice_for_the_same_candidates(demo):
             key = (camera.world_to_camera.tobytes(), camera.width, camera.height, None if subset is None else subset.tobytes())
             self.calls.append(key)
             return get_backend("numba").render(scene, camera, subset=subset, background=background, want_index=want_index)
-
-    from sago_core.segmenters.builtin import BuiltinSegmenter
 
     rec = Recording()
     seg = BuiltinSegmenter(backend=rec)  # its drones confirm the region rather than cut it

@@ -7,8 +7,9 @@
 
 Pixels follow the camera convention (continuous, (0, 0) the top-left corner of the image). ``--repeat N``
 runs the same prompt N times in one process, on the same scene object with the same segmenter instance,
-so runs after the first reuse any per-scene preparation; each run's wall time is printed and reported
-(``repeat_ms``), the first one including that preparation. ``--project P`` adds the cut as an object of
+so runs after the first reuse any per-scene preparation and correct its answer (one correction state, as
+one user's in the app); each run's wall time is printed and reported (``repeat_ms``), the first one
+including that preparation. ``--project P`` adds the cut as an object of
 the project P (made when absent, see ``sago project``): the prompt cuts the project's scene as edited,
 as a click in the app would.
 """
@@ -79,10 +80,11 @@ def _text_box(models: str, scene, camera, phrase: str) -> tuple[float, float, fl
 def run(args) -> int:
     from ..cameras import Camera
     from ..memory import check_memory
-    from ..plan import SegmentConfig, segment
+    from ..plan import SegmentConfig, prepare_scene, segment
     from ..prompts import Prompt
     from ..scene.io import load_scene, save_scene
     from ..segmenters import load_segmenter
+    from ..segmenters.protocol import Segmenter3D
 
     if args.expand < 0:
         raise SagoError(f"--expand: must be >= 0, got {args.expand}")
@@ -118,9 +120,15 @@ def run(args) -> int:
     config = SegmentConfig(expand=args.expand, mff=args.mff, up=up)
     segmenter = load_segmenter(args.segmenter, args.models)
     repeat_ms = []
-    for _ in range(args.repeat):
+    prepared = correction = None
+    for run in range(args.repeat):
         t0 = time.perf_counter()
-        result = segment(scene, camera, prompt, config, segmenter=segmenter)
+        if run == 0:  # the first run's time includes the per-scene preparation
+            prepared = prepare_scene(scene, segmenter)
+            # One user's state over the runs: a correction's repeats correct the first run's answer, as
+            # the app's next click corrects the last.
+            correction = segmenter.new_correction() if isinstance(segmenter, Segmenter3D) else None
+        result = segment(scene, camera, prompt, config, segmenter=segmenter, prepared=prepared, correction=correction)
         repeat_ms.append((time.perf_counter() - t0) * 1000.0)
     if len(result.selected) == 0:
         raise SagoError("segment: no Gaussian was selected; try another prompt")

@@ -102,20 +102,18 @@ def heldout_scores(scene, selected: np.ndarray, gt_masks: list[np.ndarray], came
     return float(np.mean(ious)), float(np.mean(accs))
 
 
-def grow3d_selection(scene, camera, prompt: Prompt, config: SegmentConfig, *, backend="auto") -> list[np.ndarray]:
+def grow3d_selection(scene, camera, prompt: Prompt, config: SegmentConfig, *, backend="auto",
+                     prepared=None) -> list[np.ndarray]:
     """The "3D growing, no drones" variant: the built-in segmenter's 3D region behind each of the prompt
-    view's candidate masks (best first; an empty ``[0]`` array where a mask has no region). Element 0
-    is the variant's answer; the others are what picking another candidate would give."""
+    view's candidate masks (best first; one empty ``[0]`` array when it found nothing). Element 0 is the
+    variant's answer; the others are what picking another candidate would give. ``prepared``: the
+    scene's ``plan.prepare_scene`` (None: prepared here)."""
     from ..plan import prompt_view_masks
     from ..segmenters.builtin import BuiltinSegmenter
 
-    seg = BuiltinSegmenter(backend=backend)
-    prompt_view_masks(scene, camera, prompt, config, seg, backend=backend)
-    out = []
-    for m in seg.last_masks:
-        region = seg.region_of(m)
-        out.append(np.zeros(0, np.int64) if region is None else np.asarray(region, dtype=np.int64))
-    return out or [np.zeros(0, np.int64)]
+    _, _, _, regions = prompt_view_masks(scene, camera, prompt, config, BuiltinSegmenter(backend=backend),
+                                         prepared=prepared, backend=backend)
+    return [np.asarray(r, dtype=np.int64) for r in regions]
 
 
 def _prompt(target, kind: str) -> Prompt:
@@ -124,8 +122,10 @@ def _prompt(target, kind: str) -> Prompt:
     return Prompt(box=np.array(target.box))
 
 
-def run_case(synth, target, prompt_kind: str, variant: Variant, gt_masks: list[np.ndarray], backend="auto") -> CaseResult:
-    """Runs one variant on one target of a generated scene and scores it."""
+def run_case(synth, target, prompt_kind: str, variant: Variant, gt_masks: list[np.ndarray], backend="auto",
+             prepared=None) -> CaseResult:
+    """Runs one variant on one target of a generated scene and scores it. ``prepared``: the scene's
+    ``plan.prepare_scene`` for the built-in segmenter (None: prepared in the run)."""
     from ..plan import segment
     from ..segmenters.builtin import BuiltinSegmenter
     from ..segmenters.fake import OracleSegmenter
@@ -137,11 +137,14 @@ def run_case(synth, target, prompt_kind: str, variant: Variant, gt_masks: list[n
     prompt = _prompt(target, prompt_kind)
     t0 = time.perf_counter()
     if variant.method == "grow3d":
-        selected = grow3d_selection(scene, target.prompt_camera, prompt, cfg, backend=backend)[0]
+        selected = grow3d_selection(scene, target.prompt_camera, prompt, cfg, backend=backend, prepared=prepared)[0]
         states: dict[str, int] = {}
     else:
-        seg = OracleSegmenter(synth.labels, target.object_id) if variant.segmenter == "oracle" else BuiltinSegmenter(backend=backend)
-        res = segment(scene, target.prompt_camera, prompt, cfg, segmenter=seg, backend=backend)
+        if variant.segmenter == "oracle":
+            seg, seg_prepared = OracleSegmenter(synth.labels, target.object_id), None
+        else:
+            seg, seg_prepared = BuiltinSegmenter(backend=backend), prepared
+        res = segment(scene, target.prompt_camera, prompt, cfg, segmenter=seg, prepared=seg_prepared, backend=backend)
         selected = res.selected
         states = {d: sum(1 for s in res.steps if s.drone == d and s.accepted) for d in cfg.drones}
     latency = (time.perf_counter() - t0) * 1000.0
@@ -159,23 +162,25 @@ def run_benchmark(
     backend="auto",
     progress: Callable[[CaseResult], None] | None = None,
 ) -> list[CaseResult]:
-    """Every variant on every case (``BenchmarkCase``s) with each prompt kind. Scenes are generated once
-    per (preset, seed); ground-truth masks once per target."""
+    """Every variant on every case (``BenchmarkCase``s) with each prompt kind. Scenes are generated and
+    prepared once per (preset, seed); ground-truth masks once per target."""
+    from ..plan import prepare_scene
     from ..scene.synthetic import ground_truth_mask, make_scene
 
     results = []
-    scenes: dict[tuple[str, int], object] = {}
+    scenes: dict[tuple[str, int], tuple] = {}  # (the scene, its prepare_scene)
     for case in cases:
         key = (case.preset, case.seed)
         if key not in scenes:
             scenes.clear()  # one big scene in memory at a time
-            scenes[key] = make_scene(case.preset, seed=case.seed)
-        synth = scenes[key]
+            synth = make_scene(case.preset, seed=case.seed)
+            scenes[key] = (synth, prepare_scene(synth.scene))
+        synth, prepared = scenes[key]
         target = synth.targets[case.target]
         gt_masks = [ground_truth_mask(synth, target.object_id, cam) for cam in target.heldout_cameras]
         for kind in prompts:
             for v in variants:
-                r = run_case(synth, target, kind, v, gt_masks, backend)
+                r = run_case(synth, target, kind, v, gt_masks, backend, prepared)
                 results.append(r)
                 if progress is not None:
                     progress(r)

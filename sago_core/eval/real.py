@@ -336,7 +336,7 @@ def _config_for(target: RealTarget, variant: Variant | SegmentConfig) -> Segment
 
 
 def _run_variant(scene, target: RealTarget, kind: str, variant: Variant, ref: ReferenceViews, n_ref: int,
-                 candidates: bool, backend, view: int = -1, pv: PromptView | None = None) -> RealResult:
+                 candidates: bool, backend, view: int = -1, pv: PromptView | None = None, prepared=None) -> RealResult:
     from ..plan import segment
 
     if variant.segmenter != "builtin":
@@ -347,12 +347,12 @@ def _run_variant(scene, target: RealTarget, kind: str, variant: Variant, ref: Re
     row = RealResult(target.name, kind, variant.name, view=view, n_reference=n_ref)
     t0 = time.perf_counter()
     if variant.method == "grow3d":
-        regions = grow3d_selection(scene, camera, prompt, cfg, backend=backend)
+        regions = grow3d_selection(scene, camera, prompt, cfg, backend=backend, prepared=prepared)
         row.latency_ms = (time.perf_counter() - t0) * 1000.0
         selected, others = regions[0], regions[1:]
         n_cand = len(regions)
     elif variant.method == "segment":
-        res = segment(scene, camera, prompt, cfg, backend=backend)
+        res = segment(scene, camera, prompt, cfg, prepared=prepared, backend=backend)
         row.latency_ms = (time.perf_counter() - t0) * 1000.0
         selected, others, n_cand = res.selected, None, len(res.prompt_masks)
     else:
@@ -369,7 +369,7 @@ def _run_variant(scene, target: RealTarget, kind: str, variant: Variant, ref: Re
                     others.append(selected)  # the same mask gives the same result
                     continue
                 done.append(m)
-                others.append(segment(scene, camera, prompt, cfg, prompt_mask=m, backend=backend).selected)
+                others.append(segment(scene, camera, prompt, cfg, prepared=prepared, prompt_mask=m, backend=backend).selected)
         cand += [ref.score(s)[0] for s in others]
     row.candidate_ious = [round(c, 5) for c in cand]
     row.best_candidate = int(np.argmax(cand))
@@ -410,8 +410,10 @@ def evaluate_real_target(
     ``prompts``; a target without them has the prompt view only). ``candidates``: also score each of the
     prompt view's other candidate masks (the best-of column; never for the other prompt views).
     Latency is the wall time of each top-1 run (renderer kernels should be warm: see ``render.warm_up``);
-    the runs share one scene object, so any per-scene preparation the engine caches is paid by the first.
+    the scene is prepared once (``plan.prepare_scene``) before the runs, outside their latency.
     """
+    from ..plan import prepare_scene
+
     variants = list(variants) if variants is not None else default_real_variants(False)
     views = target.prompt_views(prompt_views)
     rows: list[RealResult] = []
@@ -423,6 +425,7 @@ def evaluate_real_target(
 
     try:
         scene, ref_pos, ref = _load_target(target, backend)
+        prepared = prepare_scene(scene)
     except Exception as e:  # noqa: BLE001 - a target that cannot load is a row, not the end of the run
         for kind in prompts:
             for v in variants:
@@ -433,7 +436,8 @@ def evaluate_real_target(
         for v in variants:
             for view, pv in views:
                 try:
-                    r = _run_variant(scene, target, kind, v, ref, len(ref_pos), candidates and view < 0, backend, view, pv)
+                    r = _run_variant(scene, target, kind, v, ref, len(ref_pos), candidates and view < 0, backend, view, pv,
+                                     prepared)
                 except Exception as e:  # noqa: BLE001
                     r = RealResult(target.name, kind, v.name, view=view, n_reference=len(ref_pos), error=error_text(e))
                 emit(r)
@@ -684,6 +688,7 @@ def run_noc(
     backend="auto",
     on_step: Callable[[NocStep], None] | None = None,
     loaded: tuple[object, np.ndarray] | None = None,
+    prepared=None,
 ) -> NocResult:
     """The README's interaction protocol on ``target``'s prompt view (see the module docstring): click 1
     is ``target.click``, each later one :func:`next_click` on the masks of the current selection, all
@@ -692,9 +697,11 @@ def run_noc(
     error region is left (so the IoU after each click is known); ``noc`` comes from :func:`noc_at`.
     Never raises for a broken target or prompt: the result's ``error`` says what failed. ``loaded``:
     the scene and the reference's positions already in memory (a composite scene), instead of loading
-    ``target.source`` and ``target.reference``."""
+    ``target.source`` and ``target.reference``; ``prepared``: that scene's ``plan.prepare_scene`` (None:
+    prepared here). The clicks share one correction state, as one user's in the app."""
     from ..plan import segment
     from ..render import render
+    from ..segmenters.builtin import BuiltinSegmenter
 
     t_start = time.perf_counter()
     out = NocResult(target.name, threshold=threshold, max_clicks=max_clicks)
@@ -713,13 +720,17 @@ def run_noc(
         is_ref = np.zeros(scene.n, dtype=bool)
         is_ref[ref_pos] = True
         shown_ref = (index >= 0) & is_ref[shown]
+        seg = BuiltinSegmenter()
+        prepared = seg.prepare(scene) if prepared is None else prepared
+        correction = seg.new_correction()
         click: tuple[float, float, int] | None = (float(target.click[0]), float(target.click[1]), 1)
         while click is not None and len(out.clicks) < max_clicks:
             out.clicks.append(click)
             prompt = Prompt(points=np.array([c[:2] for c in out.clicks], dtype=np.float64),
                             labels=np.array([c[2] for c in out.clicks], dtype=np.int64))
             t0 = time.perf_counter()
-            selected = np.asarray(segment(scene, cam, prompt, cfg, backend=backend).selected, dtype=np.int64)
+            res = segment(scene, cam, prompt, cfg, segmenter=seg, prepared=prepared, correction=correction, backend=backend)
+            selected = np.asarray(res.selected, dtype=np.int64)
             out.latency_ms.append((time.perf_counter() - t0) * 1000.0)
             iou, per_view = ref.score(selected)
             out.ious.append(iou)

@@ -1,6 +1,7 @@
 """3D segmentation from one prompt: ``segment()`` runs the SAGO planner (prompt-view mask, MFF, two
-virtual drones) with any segmenter of the protocol; ``prompt_view_masks()`` gives the prompt view's
-candidate masks alone (cheap, for a UI to show)."""
+virtual drones) with a segmenter of either protocol (2D ``Segmenter``, or ``Segmenter3D``: the built-in
+one); ``prompt_view_masks()`` gives the prompt view's candidate masks alone (cheap, for a UI to show);
+``prepare_scene()`` the per-scene state that every ``segment()`` on one scene shares."""
 
 from __future__ import annotations
 
@@ -13,8 +14,7 @@ from ..cameras import Camera
 from ..prompts import Prompt
 from ..render.types import RenderOutput
 from ..scene.model import GaussianScene
-from ..segmenters.graph3d import prepare_scene
-from ..segmenters.protocol import Segmenter
+from ..segmenters.protocol import Segmenter, Segmenter3D
 from .config import SegmentConfig
 from .planner import Cancel, DronePose, DroneState, Planner, resize_mask
 from .prompts3d import DronePrompt, drone_view_prompt
@@ -45,12 +45,21 @@ def _one_blas_thread():
     return threadpool_limits(1, user_api="blas")
 
 
-def _default_segmenter(segmenter: Segmenter | None) -> Segmenter:
+def _default_segmenter(segmenter: Segmenter | Segmenter3D | None) -> Segmenter | Segmenter3D:
     if segmenter is not None:
         return segmenter
     from ..segmenters.builtin import BuiltinSegmenter
 
     return BuiltinSegmenter()
+
+
+def prepare_scene(scene: GaussianScene, segmenter: Segmenter | Segmenter3D | None = None) -> Any:
+    """What segmenting ``scene`` with ``segmenter`` (default the built-in one) needs once: a 3D
+    segmenter's ``prepare(scene)`` (the built-in one's graph: seconds at a million Gaussians), None for a
+    2D one. Pass it as ``prepared`` to every ``segment`` on this scene object. Safe to call from a
+    background thread."""
+    seg = _default_segmenter(segmenter)
+    return seg.prepare(scene) if isinstance(seg, Segmenter3D) else None
 
 
 def segment(
@@ -59,7 +68,9 @@ def segment(
     prompt: Prompt,
     config: SegmentConfig | None = None,
     *,
-    segmenter: Segmenter | None = None,
+    segmenter: Segmenter | Segmenter3D | None = None,
+    prepared: Any = None,
+    correction: Any = None,
     prompt_mask: np.ndarray | None = None,
     on_step: Callable[[Step], None] | None = None,
     cancel: Cancel = None,
@@ -72,7 +83,11 @@ def segment(
         camera: the view the prompt was given in (any resolution; rendered at ``config.prompt_size``).
         prompt: clicks and/or a box in ``camera``'s pixels.
         config: planner options (default ``SegmentConfig()``).
-        segmenter: a ``Segmenter`` (default the weight-free built-in one).
+        segmenter: a ``Segmenter`` or a ``Segmenter3D`` (default the weight-free built-in one, 3D).
+        prepared: a 3D segmenter's state for ``scene`` (``prepare_scene``); None: prepared in this call.
+        correction: a 3D segmenter's correction state (``new_correction()``), held by the caller across
+            one user's prompts: a prompt that adds clicks in the same view then corrects the last
+            answer. None: a prompt with no past.
         prompt_mask: ``[H, W]`` bool mask m_0 in ``camera`` (e.g. one of ``prompt_view_masks``' candidates
             the user picked): skips the prompt view's 2D step.
         on_step: called with each ``Step`` as soon as it is decided (the prompt view, then every
@@ -84,7 +99,8 @@ def segment(
     Raises ``PromptError`` for a prompt outside the image or on empty pixels.
     """
     config = config or SegmentConfig()
-    planner = Planner(scene, config, _default_segmenter(segmenter), backend=backend, on_step=on_step, cancel=cancel)
+    planner = Planner(scene, config, _default_segmenter(segmenter), prepared=prepared, correction=correction,
+                      backend=backend, on_step=on_step, cancel=cancel)
     with _one_blas_thread():
         return planner.run(camera, prompt, prompt_mask)
 
@@ -94,19 +110,21 @@ def prompt_view_masks(
     camera: Camera,
     prompt: Prompt,
     config: SegmentConfig | None = None,
-    segmenter: Segmenter | None = None,
+    segmenter: Segmenter | Segmenter3D | None = None,
     *,
+    prepared: Any = None,
     backend: Any = "auto",
-) -> tuple[np.ndarray, np.ndarray, RenderOutput]:
+) -> tuple[np.ndarray, np.ndarray, RenderOutput, list[np.ndarray] | None]:
     """The prompt view's candidate masks: ``masks`` ``[C, H, W]`` bool at ``camera``'s resolution (best
-    first), ``scores`` ``[C]``, and the render they were cut from (at the working resolution
-    ``config.prompt_size``). Pass one mask back to ``segment(..., prompt_mask=...)``."""
+    first), ``scores`` ``[C]``, the render they were cut from (at the working resolution
+    ``config.prompt_size``), and a 3D segmenter's region behind each mask (``[M_c]`` scene positions;
+    None for a 2D segmenter). Pass one mask back to ``segment(..., prompt_mask=...)``."""
     config = config or SegmentConfig()
-    planner = Planner(scene, config, _default_segmenter(segmenter), backend=backend)
+    planner = Planner(scene, config, _default_segmenter(segmenter), prepared=prepared, backend=backend)
     with _one_blas_thread():
         pv = planner.prompt_view(camera, prompt)
     masks = np.stack([resize_mask(m, camera.width, camera.height) for m in pv.masks])
-    return masks, pv.scores, pv.render
+    return masks, pv.scores, pv.render, pv.regions
 
 
 def warm_up(segmenter: Segmenter | None = None) -> float:

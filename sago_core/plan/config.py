@@ -46,9 +46,9 @@ class SegmentConfig:
             lost more than this share since it was rendered (0.01: a surface that lost a hundredth of its
             splats is the same to a test with a margin of a third of the object's size; with the built-in
             segmenter the drones prune tens of floaters, and the renders were a fifth of their time).
-        start_from_region: when the segmenter offers the 3D region behind m_0 (``region_of(mask)``, as
-            the built-in one does), the candidates start as that region within the prompt view's MFF
-            instead of the whole mask-shaped frustum; the drones then prune it.
+        start_from_region: with a ``Segmenter3D`` (the built-in one), which answers with the 3D region
+            behind m_0, the candidates start as that region within the prompt view's MFF instead of the
+            whole mask-shaped frustum; the drones then prune it.
         pixel_vote: also prune a candidate that is the dominant Gaussian of more opaque pixels outside
             the view's mask than inside (large background splats whose centre sits in the mask's band).
         center_update: "mean" of the candidates' centres from step 2 on (the paper), or "median".

@@ -23,7 +23,7 @@ from ..filter import dilate_mask, hidden_behind, mask_frustum_filter, resize_mas
 from ..prompts import Prompt
 from ..render.types import RenderOutput
 from ..scene.model import GaussianScene
-from ..segmenters.protocol import Segmenter, SegmenterView
+from ..segmenters.protocol import Segmenter, Segmenter3D, SegmenterView
 from .config import SegmentConfig
 from .prompts3d import drone_view_prompt
 from .types import Segmentation, Step
@@ -63,6 +63,8 @@ class PromptView:
     masks: np.ndarray  # [C, h, w] bool
     scores: np.ndarray  # [C]
     prompt: Prompt  # scaled to the working resolution
+    view: SegmenterView  # as the segmenter saw it
+    regions: list[np.ndarray] | None = None  # a 3D segmenter's [M_c] region behind each mask
 
 
 @dataclass
@@ -74,6 +76,7 @@ class _Trial:
     keep: np.ndarray  # [M] over the current candidates
     timings: dict[str, float] = field(default_factory=dict)
     check: float | None = None
+    region: np.ndarray | None = None  # a 3D segmenter's region behind the mask
 
     @property
     def n_removed(self) -> int:
@@ -158,19 +161,29 @@ def _up_axis(scene: GaussianScene, camera: Camera, config: SegmentConfig) -> np.
 
 
 class Planner:
-    """One ``segment`` call. Use ``segment()``; this holds the state the steps share."""
+    """One ``segment`` call. Use ``segment()``; this holds the state the steps share.
+
+    A ``Segmenter3D`` answers with regions (its ``prepared`` scene state and ``correction`` state are the
+    caller's; None: prepared here, no past prompt); a 2D ``Segmenter`` with masks only, and then its
+    drones are prompted from the candidates (``drone_view_prompt``)."""
 
     def __init__(
         self,
         scene: GaussianScene,
         config: SegmentConfig,
-        segmenter: Segmenter,
+        segmenter: Segmenter | Segmenter3D,
         *,
+        prepared: Any = None,
+        correction: Any = None,
         backend: Any = "auto",
         on_step: Callable[[Step], None] | None = None,
         cancel: Cancel = None,
     ):
+        self.seg3d = isinstance(segmenter, Segmenter3D)
+        if not self.seg3d and (prepared is not None or correction is not None):
+            raise ValueError(f"segmenter {segmenter.name}: prepared and correction are a 3D segmenter's states")
         self.scene, self.cfg, self.seg = scene, config, segmenter
+        self.prepared, self.correction = prepared, correction
         self.backend, self.on_step, self.cancel = backend, on_step, cancel
         self.clock = _Clock()
         self.drone_expand = config.expand if config.drone_expand is None else config.drone_expand
@@ -233,28 +246,42 @@ class Planner:
         _check_not_empty(p, r, camera.width / cam.width)
         self.up = _up_axis(self.scene, camera, self.cfg)
         view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=self.scene, subset=None, up=self.up)
-        self.clock.run("segment", local, self.seg.set_image, view, None)
         pts = p.points if len(p.points) else None
         labs = p.labels if len(p.labels) else None
-        masks, scores = self.clock.run("segment", local, self.seg.predict, pts, labs, p.box, None)
+        regions = None
+        if self.seg3d:
+            if self.prepared is None:
+                self.prepared = self.clock.run("segment", local, self.seg.prepare, self.scene)
+            answer = self.clock.run("segment", local, self.seg.segment, self.prepared, view, pts, labs, p.box, self.correction)
+            masks, scores, regions = answer.masks, answer.scores, answer.regions
+        else:
+            self.clock.run("segment", local, self.seg.set_image, view, None)
+            masks, scores = self.clock.run("segment", local, self.seg.predict, pts, labs, p.box, None)
         masks = np.asarray(masks, dtype=bool)
         if masks.ndim != 3 or masks.shape[1:] != (cam.height, cam.width):
             raise ValueError(f"segmenter {self.seg.name}: masks must be [C, {cam.height}, {cam.width}], got {list(masks.shape)}")
-        return PromptView(cam, r, masks, np.asarray(scores, dtype=np.float64), p)
+        if regions is not None and len(regions) != len(masks):
+            raise ValueError(f"segmenter {self.seg.name}: {len(regions)} regions for {len(masks)} masks")
+        return PromptView(cam, r, masks, np.asarray(scores, dtype=np.float64), p, view, regions)
 
     # -- the whole run ---------------------------------------------------------------------------------
     def run(self, camera: Camera, prompt: Prompt, prompt_mask: np.ndarray | None) -> Segmentation:
         t_start = time.perf_counter()
         cfg, scene = self.cfg, self.scene
         pv = self.prompt_view(camera, prompt)
+        region = pv.regions[0] if pv.regions is not None else None  # a 3D segmenter's region behind m_0
         if prompt_mask is not None:
             # The user's pick: the segmenter's own candidate when it is that mask (so a segmenter's 3D
             # region behind it stays known), else the mask as given.
             m0 = resize_mask(np.asarray(prompt_mask, dtype=bool), pv.camera.width, pv.camera.height)
             ious = [(m & m0).sum() / max((m | m0).sum(), 1) for m in pv.masks]
             best = int(np.argmax(ious))
-            m0 = pv.masks[best] if ious[best] > 0.9 else m0
-            pv = PromptView(pv.camera, pv.render, np.concatenate([m0[None], pv.masks]), np.concatenate([[1.0], pv.scores]), pv.prompt)
+            if ious[best] > 0.9:
+                m0, region = pv.masks[best], pv.regions[best] if pv.regions is not None else None
+            else:
+                region = None
+            pv = PromptView(pv.camera, pv.render, np.concatenate([m0[None], pv.masks]), np.concatenate([[1.0], pv.scores]),
+                            pv.prompt, pv.view)
         cam, r0, m0 = pv.camera, pv.render, pv.masks[0]
         if not m0.any():
             raise PromptError(f"prompt: the {self.seg.name} segmenter found no object at the prompt")
@@ -265,10 +292,9 @@ class Planner:
         # Hidden means behind the surface by a share of the object's size, whatever its distance.
         self.margin = max(cfg.occlusion_margin * size, 1e-6)
         local = {}
-        region_of = getattr(self.seg, "region_of", None)  # a segmenter that knows the 3D region behind m_0
-        region = self.clock.run("segment", local, region_of, m0) if cfg.start_from_region and region_of is not None else None
         # MFF of m_0 over the region alone when there is one (the same set as over all N, then within it).
-        a0 = np.arange(scene.n, dtype=np.int64) if region is None else unique(np.asarray(region, dtype=np.int64))
+        start = region if cfg.start_from_region else None
+        a0 = np.arange(scene.n, dtype=np.int64) if start is None else unique(np.asarray(start, dtype=np.int64))
         a0 = a0[self.mff(a0, cam, m0, "drop", None, local, cfg.expand)]
         if cfg.pixel_vote:
             a0 = a0[~self.clock.run("filter", local, seen_outside, r0.index, r0.alpha, m0, a0)]
@@ -291,7 +317,10 @@ class Planner:
         for name in cfg.drones:
             memory = self.seg.new_memory()
             # The prompt view is the first frame of every drone's memory.
-            self.clock.run("segment", local, self.seg.remember, memory, m0)
+            if self.seg3d:
+                self.clock.run("segment", local, self.seg.remember, memory, pv.view, m0, region)
+            else:
+                self.clock.run("segment", local, self.seg.remember, memory, m0)
             drones.append(DroneState(name, -1 if name == "cw" else 1, a0, DronePose(c0, radius, 0.0, self.theta0), memory))
         if cfg.planner == "nbv":
             self._run_nbv(drones)
@@ -354,11 +383,13 @@ class Planner:
                            width=cfg.drone_size, height=cfg.drone_size, fov_y_deg=fov)
         r = self.render(cam, self.A, local, want_index=True)
         view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=self.scene, subset=self.A)
-        self.clock.run("segment", local, self.seg.set_image, view, drone.memory)
         self.last_view = view
-        if getattr(self.seg, "answers_from_memory", False):
-            masks, _ = self.clock.run("segment", local, self.seg.predict)
+        region = None
+        if self.seg3d:  # the region from this side, as the drone's memory holds it
+            answer = self.clock.run("segment", local, self.seg.check_view, view, drone.memory)
+            masks, region = answer.masks, answer.regions[0]
         else:
+            self.clock.run("segment", local, self.seg.set_image, view, drone.memory)
             t0 = time.perf_counter()
             dp = drone_view_prompt(cam, r.alpha, r.depth, self.means_of(self.A), self.core_means,
                                    self.click_point, max_points=8, occlusion_margin=self.margin)
@@ -368,7 +399,7 @@ class Planner:
         keep = self.mff(self.A, cam, mask, "border", r.depth if cfg.occlusion_aware else None, local, self.drone_expand)
         if cfg.pixel_vote:
             keep &= ~self.clock.run("filter", local, seen_outside, r.index, r.alpha, mask, self.A)
-        return _Trial(cam, DronePose(center, self.radius, yaw, pitch), view, mask, keep, local)
+        return _Trial(cam, DronePose(center, self.radius, yaw, pitch), view, mask, keep, local, region=region)
 
     def _check(self, trial: _Trial) -> float:
         if trial.check is None:
@@ -402,6 +433,12 @@ class Planner:
     def _accept(self, drone: DroneState, trial: _Trial) -> None:
         self.A = self.A[trial.keep]
         self.accepted.append(trial)
+        if self.seg3d:
+            # The region behind the mask is the check's own while the trial is the last view answered; an
+            # earlier pitch's is read off its mask's pixels (as the 2D path's re-encoded view gives it).
+            region = trial.region if self.last_view is trial.view else None
+            self.clock.run("segment", trial.timings, self.seg.remember, drone.memory, trial.view, trial.mask, region)
+            return
         if self.last_view is not trial.view:  # a model segmenter re-encodes: only when needed
             self.clock.run("segment", trial.timings, self.seg.set_image, trial.view, drone.memory)
         self.clock.run("segment", trial.timings, self.seg.remember, drone.memory, trial.mask)

@@ -7,11 +7,13 @@ the view's reach, and reads the object off that region: the part above the suppo
 pedestal's top, a slab, a table, the ground), less the touching objects that its least cuts for their
 size part off (``split.py``), or one of the same colour touching along a concave crease. The masks are
 the rendered silhouettes of, best first: the object, the object with its support (or before a peer was
-cut off), and a finer colour region of it; a box picks among the objects under its grid the one whose
-silhouette's bounding box fits it best.
+cut off), and a finer colour region of it, each with its region (a ``Segmenter3D``'s answer); a box
+picks among the objects under its grid the one whose silhouette's bounding box fits it best.
 
-In drone views it answers from memory: the Gaussians inside the drone's accepted masks, where they are
-visible. Per-drone memory keeps those (seeds of later views) and the Gaussians seen outside them.
+State is the caller's: the graph (``prepare``, once per scene), the last click's region
+(``BuiltinCorrection``: the next click in the same view corrects it) and the drones' memories. In drone
+views it answers from memory: the Gaussians inside the drone's accepted masks, where they are visible.
+Per-drone memory keeps those (seeds of later views) and the Gaussians seen outside them.
 """
 
 from __future__ import annotations
@@ -23,12 +25,13 @@ import numpy as np
 
 from ..arrays import union, unique
 from ..filter import dilate_mask, resize_mask
+from ..scene.model import GaussianScene
 from ..scene.up import estimate_up
 from . import graph3d
 from .cut import CutConfig, cut_object
-from .graph3d import GraphConfig, scene_graph
+from .graph3d import GraphConfig, SceneGraph, build_graph
+from .protocol import Answer3D, SegmenterView
 from .split import SplitConfig, seam_weights, split_off_peers
-from .protocol import SegmenterView
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,23 @@ class RegionAnalysis:
 
 
 @dataclass
+class BuiltinCorrection:
+    """One user's prompt sequence (``new_correction``): the region the last click found, which the next
+    click in the same view (a correction) starts from instead of finding it again. The caller holds it,
+    one per user; it serves only the graph it was found on.
+
+    Attributes:
+        graph: the scene graph the region was found on (None: nothing found yet).
+        key: the view, up axis, seeds and configs it was found for.
+        analysis: the region.
+    """
+
+    graph: SceneGraph | None = None
+    key: tuple | None = None
+    analysis: RegionAnalysis | None = None
+
+
+@dataclass
 class BuiltinMemory:
     """A drone's memory: Gaussians (scene positions) inside its accepted masks, and seen outside them."""
 
@@ -94,11 +114,12 @@ class BuiltinMemory:
 
 
 class BuiltinSegmenter:
-    """The weight-free default segmenter (see the module docstring). Needs views rendered from a scene
-    with the index map (``SegmenterView.scene`` and ``.index``)."""
+    """The weight-free default segmenter (see the module docstring), a ``Segmenter3D``. It keeps no
+    state between calls: the scene graph (``prepare``), the correction state and the drone memories are
+    the caller's. Needs views rendered from a scene with the index map (``SegmenterView.scene`` and
+    ``.index``)."""
 
     name = "builtin"
-    answers_from_memory = True  # drone views: the remembered region where it is visible
 
     def __init__(self, config: BuiltinConfig | None = None, graph_config: GraphConfig | None = None,
                  cut_config: CutConfig | None = None, split_config: SplitConfig | None = None, *, backend="auto"):
@@ -107,26 +128,21 @@ class BuiltinSegmenter:
         self.cut_cfg = cut_config or CutConfig()
         self.split_cfg = split_config or SplitConfig()
         self.backend = backend
-        self.view: SegmenterView | None = None
-        self.memory: BuiltinMemory | None = None
-        self._regions: list[tuple[np.ndarray, np.ndarray]] = []  # (mask, region scene positions)
 
     # -- protocol --------------------------------------------------------------------------------------
-    def set_image(self, view: SegmenterView, memory: BuiltinMemory | None = None) -> None:
-        if view.index is None or view.scene is None:
-            raise RuntimeError("BuiltinSegmenter.set_image: needs a rendered view with its scene and index map")
-        self.view, self.memory = view, memory
-        self._regions = []
+    def prepare(self, scene: GaussianScene) -> SceneGraph:
+        """The scene's graph (``graph3d.build_graph``): pass it to every ``segment`` on this scene object."""
+        return build_graph(scene, self.graph_cfg)
+
+    def new_correction(self) -> BuiltinCorrection:
+        return BuiltinCorrection()
 
     def new_memory(self) -> BuiltinMemory:
         return BuiltinMemory()
 
-    def remember(self, memory: BuiltinMemory, mask: np.ndarray) -> None:
-        if memory is None or self.view is None:
-            return
-        v = self.view
+    def remember(self, memory: BuiltinMemory, view: SegmenterView, mask: np.ndarray, region: np.ndarray | None) -> None:
+        v = _checked(view)
         mask = np.asarray(mask, dtype=bool)
-        region = self.region_of(mask)
         if region is None:
             inner = ~dilate_mask(~mask, 2)
             region = unique(v.index[inner & (v.index >= 0)])
@@ -141,40 +157,30 @@ class BuiltinSegmenter:
         memory.inside = np.flatnonzero(inside)
         memory.outside = np.flatnonzero(outside & ~inside)
 
-    @property
-    def last_masks(self) -> list[np.ndarray]:
-        """The masks of the last ``predict``, best first."""
-        return [m for m, _ in self._regions]
-
-    def region_of(self, mask: np.ndarray) -> np.ndarray | None:
-        """``[M]`` scene positions of the 3D region behind one of the last predicted masks, or None."""
-        return next((reg for m, reg in self._regions if m is mask or np.array_equal(m, mask)), None)
-
-    def predict(self, points=None, labels=None, box=None, mask_prompt=None) -> tuple[np.ndarray, np.ndarray]:
-        if self.view is None:
-            raise RuntimeError("BuiltinSegmenter.predict: call set_image(view) first")
-        v = self.view
+    def segment(self, prepared: SceneGraph, view: SegmenterView, points=None, labels=None, box=None,
+                correction: BuiltinCorrection | None = None) -> Answer3D:
+        v = _checked(view)
+        graph = prepared
+        if graph.config != self.graph_cfg or len(graph.local) != v.scene.n:
+            raise ValueError("BuiltinSegmenter.segment: the graph was prepared for another scene or graph config")
+        correction = correction if correction is not None else BuiltinCorrection()
         h, w = v.index.shape
-        mem = self.memory
-        if mem is not None and len(mem.inside) > 0:
-            return self._drone_view()
         pts = np.zeros((0, 2)) if points is None else np.asarray(points, dtype=np.float64).reshape(-1, 2)
         labs = np.ones(len(pts), np.int64) if labels is None else np.asarray(labels).reshape(-1)
-        graph = scene_graph(v.scene, self.graph_cfg)
-        allowed = self._allowed(graph)
-        negatives = [n for n in (self._click_nodes(graph, pt, allowed) for pt in pts[labs == 0]) if len(n)]
-        clicks = [self._click_nodes(graph, pt, allowed) for pt in pts[labs == 1]]
+        allowed = self._allowed(v, graph)
+        negatives = [n for n in (self._click_nodes(v, graph, pt, allowed) for pt in pts[labs == 0]) if len(n)]
+        clicks = [self._click_nodes(v, graph, pt, allowed) for pt in pts[labs == 1]]
         # The first positive click anchors the region and its support; later ones correct it.
-        pos = self._ids_at(pts[labs == 1][:1])
+        pos = self._ids_at(v, pts[labs == 1][:1])
         if len(pos):
             seed_sets = [pos]
         elif box is not None:
-            seed_sets = self._box_seeds(np.asarray(box, dtype=np.float64))
+            seed_sets = self._box_seeds(v, np.asarray(box, dtype=np.float64))
         else:
             seed_sets = []
-        excluded = None if box is None else self._outside_box(graph, np.asarray(box, dtype=np.float64))
+        excluded = None if box is None else self._outside_box(v, graph, np.asarray(box, dtype=np.float64))
         if not seed_sets:
-            return np.zeros((1, h, w), dtype=bool), np.zeros(1)
+            return _empty(h, w)
         # Per view, not per seed set: the up axis, and which nodes this view shows (orients normals).
         up = v.up if v.up is not None else estimate_up(v.scene, v.camera)
         shown = np.zeros(v.scene.n + 1, dtype=bool)
@@ -185,7 +191,7 @@ class BuiltinSegmenter:
         objects: list[np.ndarray] = []
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
         for ids in seed_sets[: self.cfg.max_seed_sets]:
-            seeds = self._nodes_at(graph, ids, allowed)
+            seeds = self._nodes_at(v, graph, ids, allowed)
             # A box's grid point on an object already found inside the box finds it again: skipped. "On"
             # is read from the pixel's own Gaussians (the seeds add their nearest nodes, which on a thin
             # object are mostly what lies around it).
@@ -193,13 +199,14 @@ class BuiltinSegmenter:
             own = own[allowed[own]]
             if not len(seeds) or any(o[own if len(own) else seeds].all() for o in objects):
                 continue
-            within = self._within(graph, ids, allowed)
-            found = self._candidates(graph, seeds, within, up, shown, clicks or [seeds], negatives, excluded, shared)
+            within = self._within(v, graph, ids, allowed)
+            found = self._candidates(v, graph, seeds, within, up, shown, clicks or [seeds], negatives, excluded,
+                                     correction, shared)
             regions.extend(found)
             if box is None:
                 objects.append(found[0])
             else:
-                visible = [self._visible(graph.nodes[r]) for r in found]
+                visible = [_visible(v, graph.nodes[r]) for r in found]
                 if self._inside_box(visible[0], box):
                     objects.append(found[0])
                 scores.extend(self._box_score(m, box) for m in visible)
@@ -207,7 +214,7 @@ class BuiltinSegmenter:
                     break  # a region that fills the box (the object, or it with its support or peer): the
                     # other grid points would find it again
         if not regions:
-            return np.zeros((1, h, w), dtype=bool), np.zeros(1)
+            return _empty(h, w)
         if box is not None:
             order = sorted(range(len(regions)), key=lambda i: -scores[i])
         else:
@@ -220,17 +227,28 @@ class BuiltinSegmenter:
             keys.add(key)
             ids = graph.scene_ids(regions[i])
             # The first is m_0 (its MFF selects the candidates); the others are shown, at half the cost.
-            picked.append((self._silhouette(ids, 1 if not picked else 2), ids, scores[i]))
+            picked.append((self._silhouette(v, ids, 1 if not picked else 2), ids, scores[i]))
             if len(picked) == self.cfg.n_masks:
                 break
-        self._regions = [(m, reg) for m, reg, _ in picked]
-        return np.stack([m for m, _, _ in picked]), np.array([sc for _, _, sc in picked])
+        return Answer3D(np.stack([m for m, _, _ in picked]), np.array([sc for _, _, sc in picked]),
+                        [reg for _, reg, _ in picked])
 
-    def _visible(self, ids: np.ndarray) -> np.ndarray:
-        """``[H, W]`` bool: where the Gaussians ``ids`` are the dominant ones in this view."""
-        member = np.zeros(self.view.scene.n + 1, dtype=bool)
-        member[ids] = True
-        return member[self.view.index]
+    def check_view(self, view: SegmenterView, memory: BuiltinMemory) -> Answer3D:
+        """A drone view: the remembered region's Gaussians where they are visible (one mask)."""
+        v = _checked(view)
+        if not len(memory.inside):
+            return _empty(*v.index.shape)
+        scene = v.scene
+        member = np.zeros(scene.n + 1, dtype=bool)
+        member[memory.inside] = True
+        if v.subset is not None:
+            rendered = np.zeros(scene.n + 1, dtype=bool)
+            rendered[v.subset] = True
+            member &= rendered
+        region = np.flatnonzero(member)
+        mask = member[v.index] & (v.alpha > 0.3)
+        mask = ~dilate_mask(~dilate_mask(mask, 1), 1)  # close pinholes between splats
+        return Answer3D(mask[None], np.ones(1), [region])
 
     @staticmethod
     def _inside_box(visible: np.ndarray, box: np.ndarray) -> bool:
@@ -243,67 +261,68 @@ class BuiltinSegmenter:
         mx, my = 0.1 * (x1 - x0), 0.1 * (y1 - y0)
         return xs.min() >= x0 - mx and xs.max() < x1 + mx and ys.min() >= y0 - my and ys.max() < y1 + my
 
-    def _allowed(self, graph) -> np.ndarray:
-        """``[G]`` bool: the nodes a region may hold: those rendered in this view."""
-        v = self.view
+    @staticmethod
+    def _allowed(v: SegmenterView, graph) -> np.ndarray:
+        """``[G]`` bool: the nodes a region may hold: those rendered in view ``v``."""
         allowed = np.ones(graph.n_nodes, dtype=bool)
         if v.subset is not None:
             allowed[:] = False
             allowed[graph.to_local(v.subset)] = True
         return allowed
 
-    def _click_nodes(self, graph, uv: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    def _click_nodes(self, v: SegmenterView, graph, uv: np.ndarray, allowed: np.ndarray) -> np.ndarray:
         """Node ids one click ``uv`` ``[2]`` points at (see ``_nodes_at``)."""
-        ids = self._ids_at(np.asarray(uv, dtype=np.float64)[None])
-        return self._nodes_at(graph, ids, allowed) if len(ids) else np.zeros(0, np.int64)
+        ids = self._ids_at(v, np.asarray(uv, dtype=np.float64)[None])
+        return self._nodes_at(v, graph, ids, allowed) if len(ids) else np.zeros(0, np.int64)
 
-    def _nodes_at(self, graph, ids: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    def _nodes_at(self, v: SegmenterView, graph, ids: np.ndarray, allowed: np.ndarray) -> np.ndarray:
         """The ``allowed`` node ids of the Gaussians ``ids`` (non-empty) under a prompt and of the
         ``seed_neighbours`` nodes nearest their centre (the splat under a pixel may be a faint one that
         is no node)."""
-        near = graph.nearest(np.median(self.view.scene.means[ids], axis=0), self.cfg.seed_neighbours)
+        near = graph.nearest(np.median(v.scene.means[ids], axis=0), self.cfg.seed_neighbours)
         nodes = union(graph.to_local(ids), near)
         return nodes[allowed[nodes]]
 
-    def _outside_box(self, graph, box: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _outside_box(v: SegmenterView, graph, box: np.ndarray) -> np.ndarray:
         """``[G]`` bool: the nodes whose centres project outside ``box`` grown by a tenth (a hand-drawn box
         is loose by about that; a silhouette's splat centres lie inside it), or lie behind the camera."""
-        uv, z = self.view.camera.project(graph.points)
+        uv, z = v.camera.project(graph.points)
         x0, y0, x1, y1 = box
         mx, my = 0.1 * (x1 - x0), 0.1 * (y1 - y0)
         x0, y0, x1, y1 = x0 - mx, y0 - my, x1 + mx, y1 + my
         with np.errstate(invalid="ignore"):
             return ~((z > 0) & (uv[:, 0] >= x0) & (uv[:, 0] <= x1) & (uv[:, 1] >= y0) & (uv[:, 1] <= y1))
 
-    def _within(self, graph, ids: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    def _within(self, v: SegmenterView, graph, ids: np.ndarray, allowed: np.ndarray) -> np.ndarray:
         """``[G]`` bool: the ``allowed`` nodes a region grown from the Gaussians ``ids`` (non-empty) may
         reach: within ``domain_factor`` x the view's half-diagonal at their depth (big scenes stay cheap)."""
-        v, cfg = self.view, self.cfg
+        cfg = self.cfg
         centre = np.median(v.scene.means[ids], axis=0)
         cam = v.camera
         z = max(float(cam.to_camera(centre[None])[0, 2]), 1e-6)
         r = cfg.domain_factor * 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * z
         return allowed & graph3d.within_ball(graph, centre, r)
 
-    def _candidates(self, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray, shown: np.ndarray,
-                    positives: list[np.ndarray], negatives: list[np.ndarray], excluded: np.ndarray | None,
-                    shared: dict | None = None) -> list[np.ndarray]:
+    def _candidates(self, v: SegmenterView, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray,
+                    shown: np.ndarray, positives: list[np.ndarray], negatives: list[np.ndarray],
+                    excluded: np.ndarray | None, correction: BuiltinCorrection, shared: dict | None = None) -> list[np.ndarray]:
         """``[G]`` bool regions for one seed set grown ``within`` (``[G]`` bool), the object first: the
         cut of the seeds' connected region (``cut.cut_object``: the ``positives`` and ``negatives`` node
         sets, one per click, the support face below along ``up`` ``[3]``, the nodes a box leaves out
         ``excluded``; normals oriented by the nodes ``shown`` ``[G]`` bool in this view), on the object's
         side of the support less the touching objects its least cuts part off (``split.py``) and a peer
         across a concave crease (``graph3d.crease_split``); then the region above the support, the region
-        with its support, and a finer colour region. ``shared``: see ``_analysis``."""
+        with its support, and a finer colour region. ``correction`` and ``shared``: see ``_analysis``."""
         correcting = len(positives) > 1 or bool(negatives)
-        an = self._analysis(graph, seeds, within, up, shown, reuse=correcting, shared=shared)
+        an = self._analysis(v, graph, seeds, within, up, shown, correction, reuse=correcting, shared=shared)
         # A later positive click is the user's word against the split: the walk spans all above.
         bound = an.above if an.peer is None or len(positives) > 1 else an.peer
         if correcting:
             # Later clicks correct the split and the support too: the walk spans the whole region, so
             # that a positive click may take back a part below the support or a peer.
             if an.whole_links is None:
-                an.whole_links = graph3d.object_links(graph, an.whole, self.view.camera.position, shown)
+                an.whole_links = graph3d.object_links(graph, an.whole, v.camera.position, shown)
             links = an.whole_links
         else:
             links = an.links
@@ -317,23 +336,22 @@ class BuiltinSegmenter:
             out.append(finer)
         return out
 
-    def _analysis(self, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray, shown: np.ndarray,
-                  reuse: bool, shared: dict | None = None) -> RegionAnalysis:
-        """The region of ``seeds`` grown ``within`` (``[G]`` bool) in this view (see ``RegionAnalysis``):
+    def _analysis(self, v: SegmenterView, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray,
+                  shown: np.ndarray, correction: BuiltinCorrection, reuse: bool, shared: dict | None = None) -> RegionAnalysis:
+        """The region of ``seeds`` grown ``within`` (``[G]`` bool) in view ``v`` (see ``RegionAnalysis``):
         the part above the support along ``up``, less the touching objects its least cuts part off
         (``split.py``) or, of one colour touching along a line (two cans side by side), a peer across a
-        concave crease. The last one found is kept with the scene's graph; with ``reuse`` (a correction)
-        it is taken from there when it is of these seeds in this very view. ``shared`` (a dict, one per
-        prompt) keeps each region's links and least cuts for the prompt's other seed sets: a box's grid
-        points on one object find the same region above its support, and its cuts are the costly part."""
-        v = self.view
+        concave crease. The last one found is kept in ``correction``; with ``reuse`` (a correction) it is
+        taken from there when it is of these seeds in this very view and graph. ``shared`` (a dict, one
+        per prompt) keeps each region's links and least cuts for the prompt's other seed sets: a box's
+        grid points on one object find the same region above its support, and its cuts are the costly
+        part."""
         cam = v.camera
         key = (cam.world_to_camera.tobytes(), (cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy),
                np.asarray(up, np.float64).tobytes(), np.asarray(seeds).tobytes(), v.subset is None,
                self.cfg, self.graph_cfg, self.split_cfg, self.cut_cfg)
-        kept = graph.memo.get("region")
-        if reuse and kept is not None and kept[0] == key:
-            return kept[1]
+        if reuse and correction.graph is graph and correction.key == key:
+            return correction.analysis
         whole = graph3d.grow(graph, seeds, within)
         above, support = graph3d.support_cut(graph, whole, seeds, up)
         region_key = np.packbits(above).tobytes()
@@ -359,29 +377,13 @@ class BuiltinSegmenter:
             peer = creased
             links = links.within(creased)  # the peer is cut off where it touches
         an = RegionAnalysis(whole, above, support is not None, peer, links)
-        graph.memo["region"] = (key, an)
+        correction.graph, correction.key, correction.analysis = graph, key, an
         return an
 
-    def _drone_view(self) -> tuple[np.ndarray, np.ndarray]:
-        """A drone view: the remembered region's Gaussians where they are visible (one mask)."""
-        v, mem = self.view, self.memory
-        scene = v.scene
-        member = np.zeros(scene.n + 1, dtype=bool)
-        member[mem.inside] = True
-        if v.subset is not None:
-            rendered = np.zeros(scene.n + 1, dtype=bool)
-            rendered[v.subset] = True
-            member &= rendered
-        region = np.flatnonzero(member)
-        mask = member[v.index] & (v.alpha > 0.3)
-        mask = ~dilate_mask(~dilate_mask(mask, 1), 1)  # close pinholes between splats
-        self._regions = [(mask, region)]
-        return mask[None], np.ones(1)
-
     # -- pieces ----------------------------------------------------------------------------------------
-    def _ids_at(self, uv: np.ndarray) -> np.ndarray:
-        """Scene positions of the dominant Gaussians around pixels ``uv`` ``[P, 2]``."""
-        v, r = self.view, self.cfg.seed_px
+    def _ids_at(self, v: SegmenterView, uv: np.ndarray) -> np.ndarray:
+        """Scene positions of the dominant Gaussians around pixels ``uv`` ``[P, 2]`` of view ``v``."""
+        r = self.cfg.seed_px
         h, w = v.index.shape
         out = []
         for u, vv in uv:
@@ -393,32 +395,30 @@ class BuiltinSegmenter:
             out.append(win[ok])
         return unique(np.concatenate(out)).astype(np.int64) if out else np.zeros(0, np.int64)
 
-    def _box_seeds(self, box: np.ndarray) -> list[np.ndarray]:
+    def _box_seeds(self, v: SegmenterView, box: np.ndarray) -> list[np.ndarray]:
         """Seed sets on a 5x5 grid over the box, nearest first (what a box holds is in front of what shows
         through its holes and around it): each may start a different object."""
-        v = self.view
         h, w = v.index.shape
         x0, y0, x1, y1 = box
         sets = []
         for fy in (0.5, 0.3, 0.7, 0.15, 0.85):
             for fx in (0.5, 0.3, 0.7, 0.15, 0.85):
                 u, vv = x0 + fx * (x1 - x0), y0 + fy * (y1 - y0)
-                ids = self._ids_at(np.array([[u, vv]]))
+                ids = self._ids_at(v, np.array([[u, vv]]))
                 if len(ids):
                     d = float(v.depth[min(int(vv), h - 1), min(int(u), w - 1)]) if v.depth is not None else 0.0
                     sets.append((d if d > 0 else math.inf, len(sets), ids))
         return [ids for _, _, ids in sorted(sets, key=lambda t: t[:2])]
 
-    def _silhouette(self, region: np.ndarray, step: int = 1) -> np.ndarray:
-        """``[H, W]`` bool: where the region's render (at 1/``step`` of the view's resolution) is opaque,
-        plus where it is the dominant Gaussian."""
+    def _silhouette(self, v: SegmenterView, region: np.ndarray, step: int = 1) -> np.ndarray:
+        """``[H, W]`` bool: where the region's render (at 1/``step`` of view ``v``'s resolution) is
+        opaque, plus where it is the dominant Gaussian."""
         from ..render import render
 
-        v = self.view
         h, w = v.index.shape
         cam = v.camera if step == 1 else v.camera.resized(max(1, w // step), max(1, h // step))
         r = render(v.scene, cam, subset=region, backend=self.backend)
-        return resize_mask(r.alpha > self.cfg.mask_alpha, w, h) | self._visible(region)
+        return resize_mask(r.alpha > self.cfg.mask_alpha, w, h) | _visible(v, region)
 
     @staticmethod
     def _box_score(mask: np.ndarray, box: np.ndarray) -> float:
@@ -434,3 +434,21 @@ class BuiltinSegmenter:
         ih = max(0.0, min(y1, my1) - max(y0, my0))
         inter = iw * ih
         return inter / ((x1 - x0) * (y1 - y0) + (mx1 - mx0) * (my1 - my0) - inter)
+
+
+def _checked(view: SegmenterView) -> SegmenterView:
+    if view.index is None or view.scene is None:
+        raise RuntimeError("BuiltinSegmenter: needs a rendered view with its scene and index map")
+    return view
+
+
+def _empty(h: int, w: int) -> Answer3D:
+    """No object: one empty mask and region."""
+    return Answer3D(np.zeros((1, h, w), dtype=bool), np.zeros(1), [np.zeros(0, np.int64)])
+
+
+def _visible(v: SegmenterView, ids: np.ndarray) -> np.ndarray:
+    """``[H, W]`` bool: where the Gaussians ``ids`` are the dominant ones in view ``v``."""
+    member = np.zeros(v.scene.n + 1, dtype=bool)
+    member[ids] = True
+    return member[v.index]

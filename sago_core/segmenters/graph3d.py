@@ -1,9 +1,10 @@
 """The Gaussians as a graph, and the object cues the built-in segmenter reads from it.
 
-The graph is built once per scene (``prepare_scene``; the app does it in the background when a scene
-loads) and kept beside the scene object: each opaque Gaussian links to those of its k nearest neighbours
-that lie within ``link_factor`` x the smaller of the two local spacings (median distance to the 4 nearest),
-so a link never bridges a gap wider than the splats around it are spaced. Over it:
+The graph is built once per scene (``build_graph``, the built-in segmenter's ``prepare``; the caller
+keeps it, the app's session per scene object, built in the background when a scene loads): each opaque
+Gaussian links to those of its k nearest neighbours that lie within ``link_factor`` x the smaller of the
+two local spacings (median distance to the 4 nearest), so a link never bridges a gap wider than the
+splats around it are spaced. Over it:
 
 * ``grow``: the connected region of some seeds, within allowed nodes and a colour tolerance;
 * ``support_cut``: the support an object rests on (a pedestal's top face, a slab, a table, the ground)
@@ -21,8 +22,7 @@ The splats' own geometry carries the cues: a flat splat's shortest axis is its s
 from __future__ import annotations
 
 import math
-import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -104,8 +104,6 @@ class SceneGraph:
         tree: a cKDTree over ``points``.
         faint: ``[F]`` int64 scene positions of the Gaussians too faint to be nodes that lie within a
             link of one; faint_node ``[F]`` that node (they go with whatever region holds it).
-        memo: what a segmenter keeps about this scene between prompts (the built-in one: the last
-            click's region, which the next click corrects).
     """
 
     nodes: np.ndarray
@@ -121,7 +119,6 @@ class SceneGraph:
     config: GraphConfig
     faint: np.ndarray
     faint_node: np.ndarray
-    memo: dict = field(default_factory=dict)
 
     @property
     def n_nodes(self) -> int:
@@ -193,25 +190,6 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
 
 _MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
 LAYER_COVER = 0.5  # a support is a layer when, around the object, it rises above its face over half its area
-
-_GRAPHS: "weakref.WeakKeyDictionary[GaussianScene, SceneGraph]" = weakref.WeakKeyDictionary()
-
-
-def scene_graph(scene: GaussianScene, config: GraphConfig | None = None) -> SceneGraph:
-    """The graph of ``scene``, built on first use and kept while the scene object lives."""
-    cfg = config or GraphConfig()
-    g = _GRAPHS.get(scene)
-    if g is None or g.config != cfg or len(g.local) != scene.n:
-        g = build_graph(scene, cfg)
-        _GRAPHS[scene] = g
-    return g
-
-
-def prepare_scene(scene: GaussianScene) -> None:
-    """Builds what segmenting ``scene`` needs once (its graph), so that the first click is as fast as
-    the rest. Safe to call from a background thread."""
-    scene_graph(scene)
-
 
 def splat_normals(quats: np.ndarray, log_scales: np.ndarray, flat_ratio: float) -> tuple[np.ndarray, np.ndarray]:
     """Unoriented unit normals ``[N, 3]`` (each splat's shortest axis) and ``[N]`` bool: flat enough

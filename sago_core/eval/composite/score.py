@@ -44,9 +44,10 @@ def evaluate_composite(comp: Composite, prompts: Sequence[str] = ("click", "box"
                        progress: Callable[[CompositeResult], None] | None = None) -> list[CompositeResult]:
     """Every object of ``comp`` (or the 1-based ``targets``) as a target with every prompt kind, scored
     by six-view mask IoU; the segmenter is a black box (``sago_core.plan.segment``, default config)."""
-    from ...plan import SegmentConfig, segment
+    from ...plan import SegmentConfig, prepare_scene, segment
 
     config = config or SegmentConfig()
+    prepared = prepare_scene(comp.scene)  # once for all its targets
     rows = []
     for k in (targets or range(1, len(comp.parts))):
         ref = comp.reference(k)
@@ -65,7 +66,7 @@ def evaluate_composite(comp: Composite, prompts: Sequence[str] = ("click", "box"
             row = CompositeResult(comp.name, label, k, kind, n_reference=len(ref), kind=comp.kind)
             try:
                 t0 = time.perf_counter()
-                res = segment(comp.scene, tv.camera, tv.prompt(kind), config, backend=backend)
+                res = segment(comp.scene, tv.camera, tv.prompt(kind), config, prepared=prepared, backend=backend)
                 row.latency_ms = (time.perf_counter() - t0) * 1000.0
                 row.iou, row.view_ious = rv.score(res.selected)
                 row.view_ious = [round(v, 5) for v in row.view_ious]
@@ -103,12 +104,14 @@ def run_composite_noc(n: int = len(ARRANGEMENTS), seed: int = 0, *, config=None,
     """The simulated user of ``sago eval --real --noc`` (``eval.real.run_noc``, ``kw`` goes to it)
     on every target of the composites of :func:`iter_composites`, in each target's prompt view. Returns
     (kind, NocResult) pairs; a target is named ``arrangement: object``."""
+    from ...plan import prepare_scene
     from ...render import warm_up
 
     warm_up(backend)
     lib = load_library(targets_path, data_dir)
     out = []
     for comp in iter_composites(kinds, only, seed, n, lib):
+        prepared = prepare_scene(comp.scene)  # once for all its targets
         for k in range(1, len(comp.parts)):
             label = f"{comp.name}: {comp.parts[k]}" + (f" #{k}" if comp.parts.count(comp.parts[k]) > 1 else "")
             try:
@@ -118,7 +121,7 @@ def run_composite_noc(n: int = len(ARRANGEMENTS), seed: int = 0, *, config=None,
             else:
                 target = RealTarget(label, comp.sources[k - 1].source, Path(f"{comp.name}/{k}"), tv.camera, tv.click,
                                     tv.box, tv.views, text=comp.describe())
-                r = run_noc(target, config, backend=backend, loaded=(comp.scene, comp.reference(k)), **kw)
+                r = run_noc(target, config, backend=backend, loaded=(comp.scene, comp.reference(k)), prepared=prepared, **kw)
             out.append((comp.kind, r))
             if progress is not None:
                 progress(comp.kind, r)
