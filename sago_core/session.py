@@ -5,9 +5,12 @@ Shared and per-client state (the app documents the same in docs/app.md):
 * one ``EditState`` per session, shared by every browser tab: the background Gaussians and the list of
   objects. Every change goes through ``Session._commit`` under one lock and is undoable; undo/redo act
   on the shared history (the last edit, whoever made it).
-* per client (``ClientState``): its settings and its running segmentation. A new prompt from a client
-  cancels that client's running job only; jobs of different clients run side by side and commit under
-  the lock against whatever the shared state is by then.
+* per client (``ClientState``): its settings, its running segmentation and its correction state (the
+  last prompt, which a click added in the same view corrects). A new prompt from a client cancels that
+  client's running job only; jobs of different clients run side by side and commit under the lock
+  against whatever the shared state is by then.
+* per scene object, shared by every client: what the 3D segmenters prepared for it (the built-in one's
+  graph), kept while the scene lives.
 
 Storage: Gaussians live in an append-only *pool* (a ``GaussianScene``). The background and each object
 hold row numbers into it, and an object has a ``Pose`` (pool coordinates -> world). Duplicating an
@@ -23,6 +26,7 @@ import logging
 import tempfile
 import threading
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +42,7 @@ from .plan.types import Segmentation, Step
 from .prompts import Prompt
 from .scene.model import GaussianScene
 from .scene.transform import Pose, transform_scene
+from .segmenters.protocol import Segmenter3D
 
 log = logging.getLogger(__name__)
 
@@ -143,6 +148,7 @@ class SegmentJob:
         prompt_rgb: ``[h, w, 3]`` uint8 render of the prompt view, once known.
         steps: the views tried so far (the drones' flights), appended live.
         view: the scene as it was drawn when the job started (what it segments).
+        correction: the client's correction state for its segmenter (a 3D one's; None for a 2D one).
         status: "queued", "running", "done", "cancelled" or "failed" (then ``error`` says why).
         object_id: the object created or refined, once committed.
         committed: the state its commit produced (to tell whether it is still the latest edit).
@@ -161,6 +167,7 @@ class SegmentJob:
     prompt_rgb: np.ndarray | None = None
     steps: list[Step] = field(default_factory=list)
     view: SceneView | None = None
+    correction: Any = None
     result: Segmentation | None = None
     status: str = "queued"
     error: str | None = None
@@ -188,11 +195,13 @@ class JobListener:
 
 @dataclass
 class ClientState:
-    """Per-tab state: settings, the selected object, and the latest job."""
+    """Per-tab state: settings, the selected object, the latest job, and per 3D segmenter (by name) the
+    tab's correction state: its last prompt, which a click added in the same view corrects."""
 
     settings: SegmentSettings = field(default_factory=SegmentSettings)
     selected: int | None = None
     job: SegmentJob | None = None
+    corrections: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -305,21 +314,6 @@ def _default_segment(*args, **kwargs) -> Segmentation:
     return segment(*args, **kwargs)
 
 
-def _prepare_scene(scene: GaussianScene) -> None:
-    """Runs ``sago_core.plan.prepare_scene(scene)`` (a one-time per-scene preparation, such as a k-NN
-    graph) if the planner has one; failures are logged, never raised."""
-    try:
-        from . import plan
-
-        prepare = getattr(plan, "prepare_scene", None)
-        if prepare is not None:
-            t = time.perf_counter()
-            prepare(scene)
-            log.info("prepared the scene (%d Gaussians) in %.2f s", scene.n, time.perf_counter() - t)
-    except Exception:
-        log.exception("preparing the scene failed; segmentation prepares on demand")
-
-
 def _default_config(settings: SegmentSettings, up: np.ndarray | None) -> Any:
     from .plan import SegmentConfig
 
@@ -330,10 +324,14 @@ class Session:
     """One scene being edited by any number of clients. All public methods are thread-safe.
 
     ``segment_fn`` and ``config_fn`` default to ``sago_core.plan``'s ``segment`` and ``SegmentConfig``;
-    tests pass fakes. ``segmenters`` maps a name to a loaded 2D segmenter (``"built-in"`` -> None lets
-    the planner use its own). ``up`` ``[3]`` is the scene's world up axis when known (None: the planner
-    estimates it). With ``prepare``, every scene loaded (the first and each upload) gets the planner's
-    one-time preparation in a background thread (``sago_core.plan.prepare_scene``, where it exists).
+    tests pass fakes. ``segmenters`` maps a name to a loaded segmenter (``"built-in"``, the built-in 3D
+    one, is always there). ``up`` ``[3]`` is the scene's world up axis when known (None: the planner
+    estimates it).
+
+    The session owns the 3D segmenters' states: per scene object, what their ``prepare`` made (the
+    built-in one's graph), kept while the scene lives; per client, a correction state. With ``prepare``,
+    every scene loaded (the first and each upload) is prepared in a background thread; a view of a
+    moved object is a new scene object, prepared by its first job.
     """
 
     def __init__(
@@ -346,9 +344,11 @@ class Session:
         up: np.ndarray | None = None,
         prepare: bool = True,
     ) -> None:
+        from .segmenters.builtin import BuiltinSegmenter
+
         self._lock = threading.RLock()
         self._segment_fn, self._config_fn = segment_fn, config_fn
-        self.segmenters: dict[str, Any] = {BUILTIN: None, **(segmenters or {})}
+        self.segmenters: dict[str, Any] = {BUILTIN: BuiltinSegmenter(), **(segmenters or {})}
         # A model segmenter keeps per-image state between set_image and predict: one run at a time each.
         self._segmenter_locks = {name: threading.Lock() for name in self.segmenters}
         self._clients: dict[int, ClientState] = {}
@@ -356,6 +356,9 @@ class Session:
         self._next_job = 1
         self._prepare = prepare
         self.preparing: threading.Thread | None = None
+        # segmenter name -> scene object -> its prepare(scene); one preparation at a time
+        self._scene_states: dict[str, weakref.WeakKeyDictionary[GaussianScene, Any]] = {}
+        self._prepare_lock = threading.Lock()
         self._reset(scene, version=0, up=up)
 
     # -- state -----------------------------------------------------------------------------------------
@@ -367,9 +370,33 @@ class Session:
         self._undo: list[tuple[str, EditState]] = []
         self._redo: list[tuple[str, EditState]] = []
         self._view_cache: SceneView | None = None
+        for client in self._clients.values():
+            client.corrections.clear()  # corrections of the last scene's prompts
         if self._prepare and prepare:
-            self.preparing = threading.Thread(target=_prepare_scene, args=(scene,), name="sago-prepare", daemon=True)
+            self.preparing = threading.Thread(target=self._prepare_all, args=(scene,), name="sago-prepare", daemon=True)
             self.preparing.start()
+
+    def _prepare_all(self, scene: GaussianScene) -> None:
+        """Prepares ``scene`` for every 3D segmenter; failures are logged (a job prepares on demand)."""
+        for name, segmenter in self.segmenters.items():
+            if not isinstance(segmenter, Segmenter3D):
+                continue
+            try:
+                t = time.perf_counter()
+                self._scene_state(name, scene)
+                log.info("prepared the scene (%d Gaussians) for %s in %.2f s", scene.n, name, time.perf_counter() - t)
+            except Exception:
+                log.exception("preparing the scene for %s failed; segmentation prepares on demand", name)
+
+    def _scene_state(self, name: str, scene: GaussianScene) -> Any:
+        """The 3D segmenter ``name``'s ``prepare(scene)``, made once per scene object. A job waits for a
+        preparation in progress (the background one of a scene just loaded) rather than repeat it."""
+        with self._prepare_lock:
+            states = self._scene_states.setdefault(name, weakref.WeakKeyDictionary())
+            state = states.get(scene)
+            if state is None:
+                state = states[scene] = self.segmenters[name].prepare(scene)
+            return state
 
     @property
     def state(self) -> EditState:
@@ -678,7 +705,14 @@ class Session:
             if client.settings.mode != "new" and target is None:
                 raise EditError(f"mode {client.settings.mode!r} needs a selected object")
             previous = client.job
-            job = SegmentJob(self._next_job, client_id, camera, prompt, client.settings, target, mask_index, masks=masks, prompt_rgb=prompt_rgb)
+            segmenter = self.segmenters[client.settings.segmenter]
+            correction = None
+            if isinstance(segmenter, Segmenter3D):
+                correction = client.corrections.get(client.settings.segmenter)
+                if correction is None:
+                    correction = client.corrections[client.settings.segmenter] = segmenter.new_correction()
+            job = SegmentJob(self._next_job, client_id, camera, prompt, client.settings, target, mask_index, masks=masks,
+                             prompt_rgb=prompt_rgb, correction=correction)
             self._next_job += 1
             client.job = job
         if previous is not None:
@@ -726,6 +760,7 @@ class Session:
             name = job.settings.segmenter
             config = self._config_fn(job.settings, self.up)
             segmenter = self.segmenters[name]
+            prepared = self._scene_state(name, view.scene) if isinstance(segmenter, Segmenter3D) else None
             picked = job.mask_index is not None
 
             def on_step(step: Step) -> None:
@@ -741,6 +776,8 @@ class Session:
                     job.prompt,
                     config,
                     segmenter=segmenter,
+                    prepared=prepared,
+                    correction=job.correction,
                     on_step=on_step,
                     cancel=job.cancel,
                     # Unpicked, the planner cuts the prompt view itself (the built-in segmenter keeps

@@ -54,10 +54,12 @@ class FakePlanner:
         self.calls = 0
         self.views_after_cancel = 0
         self.prompt_masks: list[np.ndarray | None] = []
+        self.states: list[tuple] = []  # (scene, prepared, correction) of each call
 
-    def segment(self, scene, camera, prompt, config, *, segmenter, on_step, cancel, prompt_mask):
+    def segment(self, scene, camera, prompt, config, *, segmenter, prepared, correction, on_step, cancel, prompt_mask):
         self.calls += 1
         self.prompt_masks.append(prompt_mask)
+        self.states.append((scene, prepared, correction))
         h, w = camera.height, camera.width
         candidates = np.ones((2, h, w), bool)
         candidates[1, :, : w // 2] = False
@@ -300,6 +302,30 @@ def test_resegment_with_a_negative_click_replaces_the_last_result():
     assert len(session.state.object(job.object_id).rows) < len(first.result.selected)
     assert job.prompt.labels.tolist() == [1, 0]
     assert session.history()[0] == [f"segment object {job.object_id}"]
+
+
+def test_the_session_prepares_each_scene_once_and_holds_one_correction_state_per_client():
+    from sago_core.segmenters.builtin import BuiltinCorrection
+    from sago_core.segmenters.graph3d import SceneGraph
+
+    session, _, planner = make_session()
+    first = run(session, 1, click_on(CENTERS[0]))
+    uv, _ = CAMERA.project(CENTERS[0][None] + [[0.0, -0.2, 0.0]])
+    assert session.resegment(1, extra_point=(uv[0, 0], uv[0, 1], 0)).wait(10)
+    run(session, 2, click_on(CENTERS[1]))
+    (scene_a, graph_a, corr_a), (scene_b, graph_b, corr_b), (scene_c, graph_c, corr_c) = planner.states
+    assert isinstance(graph_a, SceneGraph) and scene_a is scene_b is scene_c and graph_a is graph_b is graph_c
+    assert isinstance(corr_a, BuiltinCorrection) and corr_a is corr_b and corr_c is not corr_a
+    # A moved object makes a new scene object: its own graph. The client's correction state stays.
+    session.move_pivot_to(first.object_id, np.array([1.0, 0, 0, 0]), np.array([-1.0, 3.0, 0.0]))
+    run(session, 1, click_on(CENTERS[1]))
+    scene_d, graph_d, corr_d = planner.states[-1]
+    assert scene_d is not scene_a and graph_d is not graph_a and len(graph_d.local) == scene_d.n and corr_d is corr_a
+    # A new scene: new graphs, and corrections of the old scene's prompts are dropped.
+    session.load(make_scene(n_per=50)[0])
+    run(session, 1, click_on(CENTERS[0]))
+    _, graph_e, corr_e = planner.states[-1]
+    assert graph_e is not graph_a and corr_e is not corr_a
 
 
 def test_export_bakes_transforms_and_round_trips(tmp_path):
