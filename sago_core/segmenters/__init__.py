@@ -6,14 +6,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ModelError
-from .protocol import Segmenter, SegmenterView
+from .protocol import Answer3D, Segmenter, Segmenter3D, SegmenterView
 
 MODEL_FAMILIES = ("sam2", "sam", "efficientsam")
 
-__all__ = ["MODEL_FAMILIES", "Segmenter", "SegmenterView", "load_segmenter"]
+__all__ = ["MODEL_FAMILIES", "Answer3D", "Segmenter", "Segmenter3D", "SegmenterView", "load_segmenter"]
 
 
-def load_segmenter(name: str = "builtin", models_dir: str | Path | None = None) -> Segmenter:
+def load_segmenter(name: str = "builtin", models_dir: str | Path | None = None) -> Segmenter | Segmenter3D:
     """The segmenter called ``name``: "builtin" (no files), or a model family ("sam2", "sam",
     "efficientsam") read from ``models_dir`` with ``sago_core.segmenters.onnx.load_segmenter``."""
     if name == "builtin":
