@@ -22,8 +22,8 @@ if TYPE_CHECKING:
 
 FLOATER_TINT = (230, 30, 30)  # red: what would go, unlike the amber of a selection
 FLOATER_STRENGTH = 0.8  # the tint where a floater is what the pixel shows, fully opaque...
-SEEN_ALPHA = 0.5  # ... scaled by the pixel's opacity up to this: a faint haze (alpha 0.02 over a sky's
-# worth of pixels on the seal) tints as faintly as it is seen, not as a red sky
+SEEN_ALPHA = 0.5  # ... scaled by the pixel's opacity up to this: a faint haze (alpha ~0.02 over a whole
+# sky) tints as faintly as it is seen, not as a red sky
 MAX_POINTS = 20_000  # red points drawn at most (a sample beyond): enough to show where they are
 POINT_SPACINGS = 3.0  # each point's radius, in the scene's median spacings: a dot, not a blob
 

@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
 
     import threading
 
-    # The renderer's first compile after an install took 14-16 s here: done while the user looks around,
+    # The renderer's first compile after an install takes seconds: done while the user looks around,
     # and said, so that a silent first click is not a mystery.
     threading.Thread(target=warm_up_and_tell, name="sago-warm-up", daemon=True).start()
     args.scene, args.project = project_of(args.scene, args.project, args.no_project)
@@ -145,7 +145,7 @@ def project_of(scene: Path | None, project: Path | None, no_project: bool = Fals
 
 def warm_up_and_tell(out=None) -> float:
     """Compiles (or loads from numba's cache) the renderer's kernels, then the segmentation's (one click
-    on a small generated scene: a fresh process's first click took twice as long as the next ones),
+    on a small generated scene, so that the user's first click is not the one that loads them),
     saying so on ``out`` (stdout): a line before, and how long each took after. Returns the seconds."""
     import sys
 

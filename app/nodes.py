@@ -36,8 +36,8 @@ GIZMO_SHARE = 0.16  # the gizmo's arms: this share of the view's height...
 GIZMO_MIN_PX, GIZMO_OVER = 48.0, 1.6  # ... or 1.6 object radii on screen if smaller, at least 48 px
 HIDE_AFTER_S = 1.5
 DRAG_SPLATS = 4_000  # most Gaussians of a dragged object in a server-rendered tab: a software-WebGL page
-# drew 15,000 of the seal's at over 0.6 s a frame (the moved object showed 4.5 s after the release), 4,000
-# at 0.1-0.25 s; the server's frame shows the whole object once the move is committed
+# draws each splat of every frame while dragging (docs/app.md); the server's frame shows the whole object
+# once the move is committed
 
 
 @dataclass(eq=False)
@@ -207,7 +207,7 @@ class Nodes:
         """A splat-view tab's chunk nodes to the shared buffers of ``state``'s background (default: the
         session's; re-sent only where they changed, replaced under the same name so that the old one is
         drawn until the new one arrives); a server-rendered tab has none. The chunks are cut only for a
-        splat-view tab: at 3M Gaussians cutting them took 0.4 s of every edit, under the draw lock."""
+        splat-view tab: at millions of Gaussians cutting them is a large part of an edit, under the draw lock."""
         scene, mine = tab.client.scene, tab.nodes.chunks
         if tab.view.server:
             return self.clear_chunks(tab)
@@ -372,8 +372,8 @@ class Nodes:
     def frame_sent(self, tab: Tab, frame: Frame, full: bool) -> None:
         """After a server-rendered frame: the page's splat sorter is set up after the first full frame;
         once a full-resolution frame that draws the dragged object at its committed pose has been sent,
-        its splats hide again, ``HIDE_AFTER_S`` later (a loaded software-WebGL page took up to 0.8 s to
-        decode and draw a frame; hidden earlier, the object vanished for a frame)."""
+        its splats hide again, ``HIDE_AFTER_S`` later (a loaded software-WebGL page can take most of a
+        second to decode and draw a frame; hidden earlier, the object would vanish for a frame)."""
         mine = tab.nodes
         if full and not mine.splats_warm:
             # One invisible splat, so that the page sets up its splat sorter (a WASM module) now and

@@ -128,11 +128,11 @@ def ring_position(center: np.ndarray, half: np.ndarray, camera: Camera, up: np.n
     object's half-width and half-height out plus a picture's size, at the angle of the view's bearing: a
     view beside the prompt's bearing level with the centre, the view from behind on top, a view right of
     the prompt's bearing on the right (``side`` +1 / -1 says which side when the bearing is the prompt's
-    own). An ellipse, not a circle: around a tall guitar a circle's top views left the window; where the
-    ellipse's top would still leave it, the views run along the window's top, and up the object's sides
+    own). An ellipse, not a circle: around a tall object a circle's top views would leave the window; where
+    the ellipse's top would still leave it, the views run along the window's top, and up the object's sides
     when it reaches that high. The arc is a radius in front of the centre, so the object stands behind it and
-    nothing of it lies between the camera and the object. (Drawn on their real bearing, close around the
-    object, the first views of each drone lay on the line from the camera to it, over the tint.)"""
+    nothing of it lies between the camera and the object. (On their real bearing, close around the object,
+    the first views of each drone would lie on the line from the camera to it, over the tint.)"""
     center, up = np.asarray(center, np.float64), np.asarray(up, np.float64) / np.linalg.norm(up)
     right, down, forward = camera.rotation
     flat = lambda v: v - up * float(v @ up)  # noqa: E731

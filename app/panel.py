@@ -115,7 +115,7 @@ class Panel:
             g["download_scene"] = gui.add_button("Download edited scene", icon="download", hint="every visible object and the background, moves baked in")
         with gui.add_folder("Project", expand_by_default=False):
             app.projects.build(tab)
-        # The gestures, folded last: they were 12 lines above the first control.
+        # The gestures, folded last, so that the controls come first.
         with gui.add_folder("Help", expand_by_default=False):
             g["help"] = gui.add_markdown(self._help)
 

@@ -141,7 +141,7 @@ class SagoApp:
         self.server = viser.ViserServer(host=options.host, port=options.port, verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         # No image-based lighting: the first lit node (a prompt marker) would make the page build the
-        # environment map's PMREM, which froze a software-WebGL page for 15-18 s (no frame drawn).
+        # environment map's PMREM, which freezes a software-WebGL page for seconds (no frame drawn).
         self.server.scene.configure_environment_map(None)
         self.draw_lock = threading.RLock()  # the drawn nodes follow the session one state at a time
         self._drawn: EditState | None = None

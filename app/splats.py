@@ -82,7 +82,7 @@ def splat_buffers(scene: GaussianScene, origin: np.ndarray | None = None) -> Spl
 
 def _log_footprint(scene: GaussianScene) -> np.ndarray:
     """``[N]`` log of the product of each Gaussian's two largest standard deviations: the sum of its log
-    scales less the smallest (no sort: 3x faster at 3M)."""
+    scales less the smallest (a sum, no sort)."""
     ls = scene.log_scales
     a, b, c = ls[:, 0], ls[:, 1], ls[:, 2]
     return a + b + c - np.minimum(np.minimum(a, b), c)

@@ -13,7 +13,7 @@ from sago_core.scene.model import GaussianScene
 # viser's control panel with control_width="large": 25 em plus its margins, on the right.
 PANEL_PX = 400
 # The front search: probe views around the bulk, their size, and the most Gaussians they render
-# (a uniform sample keeps the views comparable; 12 probes of 300k take about 2 s here).
+# (a uniform sample keeps the views comparable and the search's time bounded in large scenes).
 PROBES = 12
 PROBE_PX = 256
 PROBE_MAX = 300_000
@@ -121,7 +121,7 @@ def beside_offset(corners: np.ndarray, camera, *, gap: float = 1.2, margin_px: f
     it where ``camera`` sees it whole: ``gap`` x the box's width on screen to the right, else to the left,
     above or below; the first side where the copy's projected box lies inside the window left of the
     panel (``margin_px`` in from its edges), else the side that keeps most of it inside. (Always to the
-    right, a copy of an object right of centre landed under the panel.)"""
+    right, a copy of an object right of centre would land under the panel.)"""
     corners = np.asarray(corners, np.float64).reshape(-1, 3)
     right, down = camera.rotation[0], camera.rotation[1]
     w_free = free_width(camera.width, panel_px)

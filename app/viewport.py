@@ -32,8 +32,8 @@ if TYPE_CHECKING:
     from .server import SagoApp, Tab
 
 ECHO_WAIT_S = 5.0  # after framing a new tab's camera, wait this long at most for the page's own camera
-# (a loading page echoed the seal's framing 1.1 s late: with 1 s the first two frames showed the camera
-# before the framing, then the view jumped)
+# (a page still loading can echo the framing over a second late; frames of the camera before the framing
+# would be shown meanwhile, then the view would jump)
 ECHO_MIN_S = 0.03  # ... an update sooner than this was on its way before the framing
 ECHO_TOL = 1e-3  # ... and one whose position is farther than this x the view distance from the framed eye
 LOADED_NOTE_S = 1.0  # the loading note stays this long after the first picture is sent (decode, draw)
@@ -97,7 +97,7 @@ class Viewport:
         """A new tab's camera framed and its server-rendered view started, before its panel is built
         (that takes 0.5-1 s of the server's time and the page draws the scene meanwhile)."""
         client, opts, view = tab.client, self.options, tab.view
-        # Said at once: a large scene's first picture takes seconds (3.25M: 11 s of a white page).
+        # Said at once: a large scene's first picture takes seconds, a white page meanwhile.
         n = self.session.view().scene.n
         view.loading = client.add_notification("Loading the scene", f"{n:,} Gaussians: the first picture is on its way...",
                                                loading=True, with_close_button=False)

@@ -172,7 +172,7 @@ def background_frame_without_tint(app, tab) -> np.ndarray:
 def _tab_frame(app, tab, before: float | None = None):
     """The last full-resolution frame the tab was sent (before perf_counter ``before``), as the page
     shows it: the frame itself, so that the watch is set before the page can draw it (rendering it
-    again here took 0.6 s at 1M Gaussians, and the page's frame could go unseen meanwhile)."""
+    again here takes a render's time, and the page's frame could go unseen meanwhile)."""
     from .browser import to_page
 
     sent = [f for t, full, f in tab.view.renderer.sent if full and (before is None or t < before)]
