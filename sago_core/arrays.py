@@ -1,9 +1,8 @@
 """Set operations on index arrays, done by sorting.
 
 NumPy 2.4's ``np.unique`` (and ``np.union1d``, which calls it) hashes an integer array before sorting
-the distinct values: on these machines 20-50x slower than sorting (3M indices: 2.2-3.4 s against 70 ms;
-150k: 40-90 ms against 3 ms), and the session unions millions of rows at an edit. The results are
-``np.unique``'s (sorted distinct values, same dtype).
+the distinct values, many times slower than a plain sort (docs/eval.md, Speed), and the session unions
+millions of rows at an edit. The results are ``np.unique``'s (sorted distinct values, same dtype).
 """
 
 from __future__ import annotations

@@ -51,8 +51,8 @@ class FloaterConfig:
         link_factor: a link is kept when shorter than this x the smaller local spacing of its ends (3, as
             the segmenter's scene graph: neighbours on one surface, not across a gap).
         cluster_share: a component holding less than this share of the Gaussians may be a floater (0.01:
-            the largest floater cloud on the real captures held 95 of 101,780 Gaussians; a part of the
-            subject is kept by the gap test whatever its size).
+            about ten times the share of the largest floater cloud on the real captures, docs/app.md;
+            a part of the subject is kept by the gap test whatever its size).
         gap_factor: ... and is one when its nearest Gaussian lies farther than this x S from every
             larger component (10: the captures' detached fringe Gaussians sit within 10 S of their
             surface, their floaters 30-100 S away).
@@ -60,12 +60,13 @@ class FloaterConfig:
             something for a blob to be near).
         blob_factor: a faint blob is large when its largest standard deviation exceeds this x S (5).
         ground_share: the densest slab across the up axis is a ground when it holds at least this
-            share of the opaque Gaussians (0.2: the seal's plaza holds about half; a statue's densest
-            slab, its pedestal's top, a few percent).
+            share of the opaque Gaussians (0.2: a captured floor holds about half of them; an object
+            capture's densest slab, a pedestal's top, a few percent).
         ground_margin: a Gaussian is under the ground when its centre lies more than this x S below the
             ground slab (10: a ground's own splats spread a few spacings about its surface).
         max_below_share: a slab with more than this share of the opaque Gaussians under it is no ground
-            (0.02: the seal has 0.3 % under its plaza; a table in a room has its legs and the floor).
+            (0.02: a captured floor has a fraction of a percent under it; a table in a room has its legs
+            and the floor).
         opaque: Gaussians at least this opaque make the ground histogram (0.3, as the up-axis guess).
     """
 

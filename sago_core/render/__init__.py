@@ -111,7 +111,7 @@ def render(
 def warm_up(backend: BackendName | RenderBackend = "auto") -> float:
     """Renders a tiny generated scene once so that the backend's kernels are compiled (or loaded from
     numba's disk cache) before the first real render; returns the seconds it took. The first numba
-    compile after an install took 14-16 s here: the app runs this in the background at start."""
+    compile after an install takes seconds: the app runs this in the background at start."""
     import time
 
     from ..cameras import look_at

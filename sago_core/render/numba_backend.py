@@ -7,21 +7,20 @@ Pipeline per render (float32 storage, float64 scalars in the projection):
 2. ``_bin_count`` / ``_bin_fill`` (parallel over chunks of Gaussians): a counting sort of the (tile,
    Gaussian) pairs into tiles of ``TILE_W`` x ``TILE_H`` pixels; each tile's list comes out in scene index order.
 3. ``_raster`` (parallel over tiles, handed out one at a time): sorts a tile's list by depth, stably
-   (``numba_helpers.sort_by_key``), then walks it front to back. Sorting ~1000 entries per tile in cache beat one
-   global sort of all visible Gaussians followed by a stable binning (sort + bin 25 -> 19 ms at 1M),
-   and doing it here rather than in a pass of its own costs one parallel region (and 3 s of first
-   compile) less. Each Gaussian touches only the pixels of its ellipse inside the tile, row by row (the
-   row's span solved from the quadratic; exp(-d^2/2) along the row by a two-multiply recurrence). A bit
-   mask per tile row marks the pixels still open, so saturated rows cost one test; the tile is left once
-   all are done.
+   (``numba_helpers.sort_by_key``), then walks it front to back. Sorting ~1000 entries per tile in cache
+   beats one global sort of all visible Gaussians followed by a stable binning, and doing it here rather
+   than in a pass of its own saves a parallel region (and its compile). Each Gaussian touches only the
+   pixels of its ellipse inside the tile, row by row (the row's span solved from the quadratic;
+   exp(-d^2/2) along the row by a two-multiply recurrence). A bit mask per tile row marks the pixels
+   still open, so saturated rows cost one test; the tile is left once all are done.
 
 The large work arrays are kept between renders (``_Workspace``; ``release_workspace()`` frees them).
 Renders of at most ``SERIAL_MAX`` Gaussians (the planner's candidate renders) run on the calling thread
 alone: a parallel region wakes the other threads and waits for all of them, which on a loaded machine
 costs a scheduler slice per region, several times the work of a small render. Larger renders run on one
 thread too while the machine is oversubscribed (load average above ``BUSY_LOAD`` per core): the other
-threads then cannot get a core, and waiting for them was slower than working alone (a 1M-Gaussian
-512x512 render: median 0.81 s with two threads, 0.59 s with one, at load 4 on 2 cores).
+threads then cannot get a core, and waiting for them is slower than working alone. The measurements
+behind these choices are in docs/app.md (The CPU renderer's choices).
 numba's on-disk cache does not notice edits to the constants imported from ``common.py``: delete
 ``__pycache__/numba_backend*.nb*`` after changing them.
 """
@@ -59,15 +58,14 @@ _FAST_FINITE = {"contract", "arcp", "reassoc", "nsz", "afn"}
 # reassociated the exp(-d^2/2) recurrence (gauss * (ratio * (ratio * step2)) per pair of pixels in
 # place of two steps) in one of the two copies of the loop it made (unswitched on want_index) and not
 # in the other, so the same Gaussian gave pixels ~1e-6 apart with and without the index map (unroll
-# choices follow the CPU the kernel is compiled for: presumably why CI passed elsewhere). Without
-# "reassoc" every fragment follows the written order of operations in any copy or unroll of the loop.
-# Cost: raster phase about 2% slower (best of 21-31 interleaved renders, 300k and 1M at 512x512). The
+# choices follow the CPU the kernel is compiled for). Without "reassoc" every fragment follows the
+# written order of operations in any copy or unroll of the loop, for a slightly slower raster phase. The
 # projection keeps "reassoc": it has no recurrence across Gaussians, and its rows were checked to be
 # bit-identical for a Gaussian wherever it sits in the scene or subset.
 _FAST_RASTER = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 # Tiles of 32x16 pixels: a splat's row inside a tile is one span to solve, so wider tiles split fewer
-# rows (9-12% faster than 16x16 on both bench scenes at 300k and 1M; 64x8 and 32x8 gained less). A
-# tile row is an int64 bit mask, so TILE_W is at most 64.
+# rows (32x16 beat 16x16, 64x8 and 32x8 on the bench scenes). A tile row is an int64 bit mask, so
+# TILE_W is at most 64.
 TILE_W = 32
 TILE_H = 16
 _CHUNK = 4096  # Gaussians per projection work item (one SH scratch buffer each)
@@ -354,7 +352,7 @@ def _raster(start, lists, depth, rows, idx, width, height, tiles_x, bg, want_ind
 
 class _Workspace:
     """Work arrays kept between renders: fresh multi-megabyte arrays cost a page fault per 4 KiB on
-    every render (glibc maps them anew), which was about 10% of a 1M-Gaussian render."""
+    every render (glibc maps them anew), about a tenth of a 1M-Gaussian render."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
@@ -447,8 +445,8 @@ def render_numba(
         tiles = ws.get("tiles", (m, 4), np.int16)
         ok = ws.get("ok", (m,), np.bool_)
         # Projection chunks and tiles are handed out one at a time: with numba's default static split, a
-        # thread descheduled on a shared machine holds up the whole region (1M projection: median 43 ms
-        # -> 35 ms), and tiles differ a lot in cost. (The binning passes run slower that way.)
+        # thread descheduled on a shared machine holds up the whole region, and tiles differ a lot in
+        # cost. (The binning passes run slower that way.)
         with numba.parallel_chunksize(1):
             _project(
                 scene.means, cache.cov3d, cache.cutoff, cache.opacity, scene.sh, colors0, idx,

@@ -2,13 +2,12 @@
 (the CPU renderer's) and a stable radix sort by unsigned keys (the renderer's per-tile depth sort, the
 split's sweeps).
 
-Why they exist (measured on the 1M-Gaussian 512x512 ``sago bench render`` scene, 2 cores):
+Why they exist (the measurements are in docs/app.md, The CPU renderer's choices):
 
 * ``prefetch_row``: the rasteriser reads the Gaussians of a tile in depth order, i.e. at random places
-  in a 64 MB array; asking for the row a few list entries ahead overlaps those cache misses (raster
-  phase 117 ms -> 72 ms).
-* ``fast_exp``: ``math.exp`` is a libm call that the projection made once per Gaussian (about 9 ms of
-  its 40 ms); the polynomial below is inlined and accurate to about 2 ulp.
+  in a 64 MB array; asking for the row a few list entries ahead overlaps those cache misses.
+* ``fast_exp``: ``math.exp`` is a libm call that the projection would make once per Gaussian, a good
+  share of its time; the polynomial below is inlined and accurate to about 2 ulp.
 """
 
 from __future__ import annotations

@@ -84,6 +84,23 @@ class TargetSpec:
 
 @dataclass(frozen=True)
 class SceneSpec:
+    """What :func:`make_scene` generates, in the canonical frame (z up, the table top at z = 0, units
+    about metres).
+
+    Attributes:
+        objects: the labelled objects and the background furniture on the table.
+        targets: the prompts that test them.
+        n_gaussians: Gaussians in all, floaters included.
+        table_half: the table top's half extents along x and y (default (0.9, 0.6)).
+        room: a floor and four walls around the table (default True).
+        n_floaters: large faint Gaussians in the air (default 40; at most one in 50 of ``n_gaussians``).
+        n_clutter: random objects added on free table space, out of the prompt views' sight lines
+            (default 0).
+        sh_degree: SH degree of every Gaussian (default 3; small higher bands on about a third of them).
+        up: the world up the canonical frame is turned to: ``"z"``, ``"-y"`` or any signed axis
+            (default ``"z"``).
+    """
+
     objects: tuple[ObjectSpec, ...]
     targets: tuple[TargetSpec, ...]
     n_gaussians: int

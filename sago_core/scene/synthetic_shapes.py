@@ -23,6 +23,9 @@ KINDS = ("box", "cylinder", "tube", "sphere", "torus")
 
 @dataclass(frozen=True, eq=False)
 class Primitive:
+    """One solid: ``kind`` and ``size`` as in the module docstring, placed by ``rotation`` and
+    ``center``; ``faces`` the faces sampled (None: all of them)."""
+
     kind: str
     size: tuple[float, ...]
     rotation: np.ndarray  # [3, 3] local-to-world

@@ -1,5 +1,6 @@
-"""2D segmenters behind one protocol (``protocol.py``): the weight-free built-in one (the default), ONNX
-models (``onnx.py``, loaded lazily) and test fakes (``fake.py``)."""
+"""Segmenters behind the two protocols of ``protocol.py``: the weight-free built-in one (a
+``Segmenter3D``, the default), ONNX models (2D ``Segmenter``s, the ``onnx`` package, loaded lazily) and
+test fakes (``fake.py``)."""
 
 from __future__ import annotations
 

@@ -19,7 +19,7 @@ scene shows most of the target), a click at the most interior pixel of the pixel
 what the full scene shows, and a box (the reference's alpha > 0.5 silhouette's bounding box plus 3 px).
 Scored like ``sago eval --real``: the mean over the six views of the IoU of the alpha > 0.5 masks.
 
-Objects on the ground (:data:`GROUND_ARRANGEMENTS`, issue 20; each has a ``kind`` of :data:`KINDS`, the
+Objects on the ground (:data:`GROUND_ARRANGEMENTS`; each has a ``kind`` of :data:`KINDS`, the
 22 above are ``"pedestal"``): dev objects stand, alone, touching in a row (the same slide, along the
 row) or apart, on
 - **paving**: the seal capture's real plaza floor (with shadows, cracks and its fuzzy rim), the seal

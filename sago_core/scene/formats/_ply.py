@@ -186,7 +186,7 @@ def float_columns(rows: np.ndarray, names: list[str]) -> np.ndarray:
     fields = rows.dtype.names
     if all(rows.dtype[f] == np.float32 for f in fields) and rows.dtype.itemsize == 4 * len(fields):
         matrix = rows.view(np.float32).reshape(len(rows), len(fields))
-        return np.take(matrix, [fields.index(n) for n in names], axis=1)  # ~7x faster than matrix[:, list]
+        return np.take(matrix, [fields.index(n) for n in names], axis=1)  # one gather, much faster than matrix[:, list]
     out = np.empty((len(rows), len(names)), dtype=np.float32)
     for j, name in enumerate(names):
         out[:, j] = rows[name]
