@@ -368,9 +368,10 @@ def test_a_click_on_one_of_twin_boxes_leaves_the_twin_and_the_ball_on_it():
     from sago_core.scene import synthetic as S
 
     h = 0.07
-    objs = (S._box("target", (h, h, h), (0.0, 0.0, 0), (0.2, 0.35, 0.75)),
-            S._box("twin", (h, h, h), (2.08 * h, 0.0, 0), (0.22, 0.37, 0.72)),
-            S._ball("ball", 0.04, (0.0, 0.0, 2 * h), (0.85, 0.2, 0.25)))
+    cube = (S.PartSpec("box", (h, h, h), (0, 0, h)),)  # its base on the table
+    objs = (S.ObjectSpec("target", cube, (0.0, 0.0, 0), (0.2, 0.35, 0.75)),
+            S.ObjectSpec("twin", cube, (2.08 * h, 0.0, 0), (0.22, 0.37, 0.72)),
+            S.ObjectSpec("ball", (S.PartSpec("sphere", (0.04,), (0, 0, 0.04)),), (0.0, 0.0, 2 * h), (0.85, 0.2, 0.25)))
     spec = S.SceneSpec(objs, (S.TargetSpec("target", "touching-twin", -90, 25),), 60_000, table_half=(0.5, 0.4))
     synth = S.make_scene(spec, seed=0)
     target = synth.targets[0]

@@ -149,7 +149,7 @@ def test_reached_over_links_is_the_start_nodes_components():
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    from sago_core.segmenters.cut import _reached
+    from sago_core.segmenters.cut import reached
 
     rng = np.random.default_rng(6)
     for trial in range(20):
@@ -157,7 +157,7 @@ def test_reached_over_links_is_the_start_nodes_components():
         e = len(src)
         start = rng.random(n) < 0.01
         _, comp = connected_components(coo_matrix((np.ones(e, np.int8), (src, dst)), shape=(n, n)), directed=False)
-        assert np.array_equal(_reached(n, src, dst, start), np.isin(comp, comp[start])), trial
+        assert np.array_equal(reached(n, src, dst, start), np.isin(comp, comp[start])), trial
 
 
 def test_symmetric_adjacency_is_scipys_csr():

@@ -44,12 +44,12 @@ def test_compressed_ply_sorting_makes_chunks_tight(tmp_path):
 
 
 def test_compressed_ply_bit_layout():
-    identity = compressed_ply._pack_rotation(np.array([[1.0, 0, 0, 0], [0, 0, 0, -1.0]]))
+    identity = compressed_ply.pack_rotation(np.array([[1.0, 0, 0, 0], [0, 0, 0, -1.0]]))
     assert identity[0] == (0 << 30) | (512 << 20) | (512 << 10) | 512
     assert identity[1] >> 30 == 3
-    np.testing.assert_allclose(compressed_ply._unpack_rotation(identity), [[1, 0, 0, 0], [0, 0, 0, 1]], atol=2e-3)
-    assert compressed_ply._pack_111011(np.array([[1.0, 0.0, 1.0]]))[0] == (2047 << 21) | 2047
-    np.testing.assert_allclose(compressed_ply._unpack_8888(np.array([0xFF008040], dtype=np.uint32)), [[1, 0, 128 / 255, 64 / 255]])
+    np.testing.assert_allclose(compressed_ply.unpack_rotation(identity), [[1, 0, 0, 0], [0, 0, 0, 1]], atol=2e-3)
+    assert compressed_ply.pack_111011(np.array([[1.0, 0.0, 1.0]]))[0] == (2047 << 21) | 2047
+    np.testing.assert_allclose(compressed_ply.unpack_8888(np.array([0xFF008040], dtype=np.uint32)), [[1, 0, 128 / 255, 64 / 255]])
 
 
 def test_compressed_ply_broken_files(tmp_path):
@@ -102,7 +102,7 @@ def test_spz_stores_rub_axes(tmp_path):
     fixed = np.where(fixed & 0x800000, fixed - (1 << 24), fixed)
     assert list(fixed / 4096) == [1.0, -2.0, -3.0]
     rot_at = 16 + 3 * 9 + 3 + 9 + 9
-    xyzw = spz._unpack_smallest_three(np.frombuffer(raw[rot_at : rot_at + 12], dtype="<u4"))
+    xyzw = spz.unpack_smallest_three(np.frombuffer(raw[rot_at : rot_at + 12], dtype="<u4"))
     np.testing.assert_allclose(np.abs(xyzw[0]), [0.5, 0.5, 0.5, 0.5], atol=2e-3)
     assert np.sign(xyzw[0, 0] * xyzw[0, 3]) > 0 and np.sign(xyzw[0, 1] * xyzw[0, 3]) < 0
 
@@ -112,7 +112,7 @@ def test_spz_sh_sign_table_matches_the_half_turn_about_x():
     d = rng.normal(size=(50, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     flipped = d * [1, -1, -1]
-    np.testing.assert_allclose(_sh_basis(flipped), _sh_basis(d) * spz._FLIP_SH, atol=1e-12)
+    np.testing.assert_allclose(_sh_basis(flipped), _sh_basis(d) * spz.FLIP_SH, atol=1e-12)
 
 
 def test_spz_v4_reads_like_v3(tmp_path):
@@ -183,7 +183,7 @@ def test_spz_huge_coordinates_use_fewer_fraction_bits(tmp_path):
 def _v3_to_v4(raw: bytes) -> bytes:
     """Repackages an ungzipped v3 body as v4: 32-byte header, table of contents, zstd streams."""
     _, _, n, degree, bits, flags, _ = struct.unpack_from("<IIIBBBB", raw)
-    sizes = [9 * n, n, 3 * n, 3 * n, 4 * n] + ([n * spz._SH_DIMS[degree] * 3] if degree else [])
+    sizes = [9 * n, n, 3 * n, 3 * n, 4 * n] + ([n * spz.SH_DIMS[degree] * 3] if degree else [])
     streams, at = [], 16
     for s in sizes:
         streams.append(raw[at : at + s])

@@ -156,11 +156,11 @@ def test_quaternion_bytes():
     from sago_core.scene.formats import sog
 
     q = np.array([[1, 0, 0, 0], [0, 0, 0, -1], [0.5, -0.5, 0.5, 0.5], [0.1, 0.9, -0.3, 0.2]], dtype=np.float64)
-    b, tags = sog._pack_quats(q)
+    b, tags = sog.pack_quats(q)
     assert tags.tolist() == [252, 255, 252, 253]  # the first of tied components wins
     assert b[0].tolist() == [128, 128, 128]
     rgba = np.concatenate([b, tags[:, None]], axis=1)
-    back = sog._unpack_quats("x.sog", rgba)
+    back = sog.unpack_quats("x.sog", rgba)
     # 0 has no exact byte (127.5): the identity comes back 0.0096 rad off, inherent to the format.
     assert quat_angle(back, q / np.linalg.norm(q, axis=1, keepdims=True)).max() < 0.02
 
@@ -383,12 +383,11 @@ def test_cli_convert_real_statue(tmp_path, capsys):
     assert load_scene(tmp_path / "n.ply").n == STATUES["narcissus"]
 
 
-def test_struct_of_small_scene_is_valid():
+def test_struct_of_small_scene_is_valid(tmp_path):
     """A one-Gaussian scene still gets 4x4 images (the writer's multiple-of-4 rule)."""
-    from sago_core.scene.formats import sog
-
     one = GaussianScene(means=[[1, 2, 3]], quats=[[1, 0, 0, 0]], log_scales=[[0, 0, 0]], opacity_logits=[0.0], sh=np.zeros((1, 1, 3)))
-    files, meta = sog._encode(one)
+    files = _files(_save(one, tmp_path, "bundle"))
+    meta = files["meta.json"]
     assert _rgba(files["means_l.webp"]).shape == (4, 4, 4)
     assert json.loads(meta)["means"]["mins"] == json.loads(meta)["means"]["maxs"]
     assert struct.unpack("<4s", files["quats.webp"][:4])[0] == b"RIFF"

@@ -23,8 +23,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("sago_core", "app", "benchmarks")  # the project's top-level packages
 FRONT = ("app", "benchmarks")  # what the library must not import
@@ -193,19 +191,7 @@ def test_the_private_name_check_sees_both_spellings():
     assert _private_names(source, known) == {"pkg.mod._a", "pkg.sub._c", "pkg.mod._d", "pkg.sub.deep._e"}
 
 
-# What this rule cannot see: a private attribute of an object (the app's ``app._tabs``) or a public one
-# reached into (the segmenters' ``graph.memo``); other parts of issue 23 take those out.
-MINE = ("sago_core.eval.", "sago_core.cli.", "benchmarks.")
-OTHERS = ("benchmarks.app._drag_frames",)  # the app's part of issue 23 renames it
-
-
-def test_no_test_takes_a_private_name_of_the_evaluations_the_cli_or_the_benchmarks():
-    taken = [p for p in _private_imports() if p.split(": ")[1].startswith(MINE) and not p.endswith(OTHERS)]
-    assert taken == []
-
-
-@pytest.mark.xfail(strict=False, reason="still taken by tests: benchmarks.app._drag_frames (the app's part of issue 23) "
-                   "and helpers of scene.formats, scene.synthetic, render.numba_backend, segmenters.cut and "
-                   "segmenters.onnx.sam2_export")
+# What this rule cannot see: a private attribute of an object (such as ``app._tabs``) or internal state
+# reached through a public one (such as a graph's ``memo``); a review has to catch those.
 def test_no_test_takes_a_private_name_of_a_project_module():
     assert _private_imports() == []

@@ -414,12 +414,19 @@ def test_tile_sort_is_stable_by_key(n, spread):
 
 
 def test_warm_up_compiles_the_kernels_that_real_scenes_use():
+    from numba.extending import is_jitted
+
     from sago_core.render import numba_backend, warm_up
     from sago_core.scene.synthetic import make_scene
 
+    def signatures() -> dict[str, int]:
+        """Per numba kernel of the backend, the signatures compiled or loaded from the disk cache."""
+        return {name: len(f.signatures) for name, f in vars(numba_backend).items() if is_jitted(f)}
+
     assert warm_up("numba") > 0
-    signatures = len(numba_backend._raster.signatures)
-    assert signatures >= 1
+    warm = signatures()
+    assert sum(warm.values()) >= 1
     demo = make_scene("demo")
-    render(demo.scene, demo.targets[0].prompt_camera.resized(64, 48), backend="numba", want_index=True)
-    assert len(numba_backend._raster.signatures) == signatures  # nothing left to compile
+    out = render(demo.scene, demo.targets[0].prompt_camera.resized(64, 48), backend="numba", want_index=True)
+    assert out.alpha.max() > 0  # the render went through every pass, the rasteriser's included
+    assert signatures() == warm  # nothing left to compile

@@ -99,7 +99,7 @@ def test_memory_attention_takes_any_bank(export):
                  "memory_pos_embed": rng.normal(size=(frames * e * e + 4 * ptrs, 1, 64)).astype(np.float32)}
         got = seg.models.graphs["memory_attention"].run(feeds)["fused_feat"]
         with torch.no_grad():
-            ref = se.MemoryAttention(model)(*(torch.from_numpy(feeds[k]) for k in se._NAMES["memory_attention"][0]))
+            ref = se.MemoryAttention(model)(*(torch.from_numpy(feeds[k]) for k in se.NAMES["memory_attention"][0]))
         np.testing.assert_allclose(got, ref.numpy(), atol=2e-4, err_msg=f"{frames} frames, {ptrs} pointers")
 
 
@@ -125,7 +125,7 @@ def test_loads_through_models_and_each_bank_grows(export):
 
 
 def _room_scene(d):
-    spec = replace(synthetic._preset("demo"), room=True, n_gaussians=8000)  # walls behind: full masks are kept
+    spec = replace(synthetic.preset("demo"), room=True, n_gaussians=8000)  # walls behind: full masks are kept
     synth = synthetic.make_scene(spec)
     save_scene(synth.scene, d / "room.ply")
     target = synth.targets[0]

@@ -70,9 +70,9 @@ def test_nothing_below_the_table_or_inside_other_solids(tabletop):
     s = tabletop
     obj = s.labels > 0
     assert s.scene.means[obj, 2].min() > -1e-3  # up is +z, the table top is z = 0
-    spec = syn._preset("tabletop")
-    objects = spec.objects + syn._furniture(spec)
-    prims, owner = syn._primitives(objects)
+    spec = syn.preset("tabletop")
+    objects = spec.objects + syn.furniture(spec)
+    prims, owner = syn.primitives(objects)
     label_of = {o.name: _oid(s, o.name) if o.label else 0 for o in objects}
     means = s.scene.means.astype(np.float64)
     for p, k in zip(prims, owner):
@@ -220,7 +220,7 @@ def test_benchmark_targets_cover_the_kinds():
     kinds = {c.kind for c in cases}
     assert {"occluded", "touching", "similar-colour", "thin", "holed", "small-far", "stacked"} <= kinds
     assert {"cluttered_300k", "cluttered_1m"} <= {c.preset for c in cases}
-    spec_targets = {p: syn._preset(p).targets for p in {c.preset for c in cases}}
+    spec_targets = {p: syn.preset(p).targets for p in {c.preset for c in cases}}
     for c in cases:
         assert spec_targets[c.preset][c.target].kind == c.kind
 

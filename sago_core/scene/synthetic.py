@@ -10,7 +10,8 @@ software-WebGL browser), ``tabletop`` (100k, twelve objects and a target of ever
 and ``cluttered_1m`` (the tabletop objects plus 24 random ones on a larger table), and ``bench`` (the
 cluttered layout at any ``n_gaussians``, without targets, for render benchmarks).
 
-Front door: :func:`make_scene`. :func:`benchmark_targets` lists the cases ``sago eval`` runs, and
+Front door: :func:`make_scene`, from a preset's name or a :class:`SceneSpec` (:func:`preset` returns a
+preset's spec, to vary). :func:`benchmark_targets` lists the cases ``sago eval`` runs, and
 :func:`ground_truth_mask` / :func:`visible_labels` give per-camera ground truth (rendered, so they need
 the renderer's kernels).
 """
@@ -232,7 +233,9 @@ _TABLETOP_TARGETS = (
 )
 
 
-def _preset(name: str) -> SceneSpec:
+def preset(name: str) -> SceneSpec:
+    """The :class:`SceneSpec` of preset ``name`` (one of ``PRESETS``), for :func:`make_scene` as it is or
+    varied with ``dataclasses.replace``."""
     if name == "demo":
         objects = (
             _box("box", (0.09, 0.07, 0.08), (-0.18, -0.06, 0), (0.2, 0.35, 0.8)),
@@ -260,8 +263,8 @@ def benchmark_targets() -> list[BenchmarkCase]:
     """The evaluation cases: every tabletop target, plus occlusion, touching/similar colour and holed
     targets in the 300k and 1M cluttered scenes."""
     cases = [BenchmarkCase("tabletop", 0, i, t.kind) for i, t in enumerate(_TABLETOP_TARGETS)]
-    for preset in ("cluttered_300k", "cluttered_1m"):
-        cases += [BenchmarkCase(preset, 0, i, t.kind) for i, t in enumerate(_preset(preset).targets)]
+    for name in ("cluttered_300k", "cluttered_1m"):
+        cases += [BenchmarkCase(name, 0, i, t.kind) for i, t in enumerate(preset(name).targets)]
     return cases
 
 
@@ -281,7 +284,7 @@ def make_scene(
     surfaces eat more than the oversampling margin); ``up`` is ``"z"``, ``"-y"`` or any signed axis.
     The same arguments always give the same scene.
     """
-    spec = _preset(name_or_spec) if isinstance(name_or_spec, str) else name_or_spec
+    spec = preset(name_or_spec) if isinstance(name_or_spec, str) else name_or_spec
     if n_gaussians is not None:
         if n_gaussians < 100:
             raise SagoError(f"make_scene: n_gaussians must be at least 100, got {n_gaussians}")
@@ -291,7 +294,7 @@ def make_scene(
     rot_up = up_rotation(spec.up)
     rng = np.random.default_rng(seed)
 
-    objects = spec.objects + _clutter(spec, rng) + _furniture(spec)
+    objects = spec.objects + _clutter(spec, rng) + furniture(spec)
     names = [o.name for o in objects]
     if len(set(names)) != len(names):
         raise SagoError("make_scene: object names must be unique")
@@ -299,7 +302,7 @@ def make_scene(
     for o in objects:
         if o.label:
             ids[o.name] = len(ids) + 1
-    prims, owner = _primitives(objects)
+    prims, owner = primitives(objects)
 
     n_floaters = min(spec.n_floaters, spec.n_gaussians // 50)
     pts, nrm, who, density = _sample_visible_surfaces(prims, owner, objects, spec.n_gaussians - n_floaters, rng)
@@ -360,7 +363,7 @@ def up_rotation(up: str) -> np.ndarray:
 # -- building blocks ----------------------------------------------------------------------------------------
 
 
-def _furniture(spec: SceneSpec) -> tuple[ObjectSpec, ...]:
+def furniture(spec: SceneSpec) -> tuple[ObjectSpec, ...]:
     """Table (top, edges, legs) and, for ``spec.room``, a floor and four walls; all background."""
     hx, hy = spec.table_half
     top = PartSpec("box", (hx, hy, 0.02), (0, 0, -0.02), faces=(True, True, True, True, True, False))
@@ -461,7 +464,7 @@ _AXIS_MATRIX = {
 }
 
 
-def _primitives(objects: tuple[ObjectSpec, ...]) -> tuple[list[Primitive], np.ndarray]:
+def primitives(objects: tuple[ObjectSpec, ...]) -> tuple[list[Primitive], np.ndarray]:
     """World primitives of all objects and ``[P]`` the index of each one's object."""
     prims, owner = [], []
     for k, o in enumerate(objects):

@@ -256,7 +256,7 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
         return p
     a = symmetric_adjacency(n, src, dst, weight) if adjacency is None else adjacency
     # Free nodes with no path to a fixed one have no defined probability: they stay 0.
-    free = free[_reached(n, np.repeat(np.arange(n), np.diff(a.indptr)), a.indices, fixed)[free]]
+    free = free[reached(n, np.repeat(np.arange(n), np.diff(a.indptr)), a.indices, fixed)[free]]
     if not len(free):
         return p
     if not bg.any():  # nothing pulls the other way: whatever the object reaches is the object
@@ -275,8 +275,8 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     return p
 
 
-def _reached(n: int, src: np.ndarray, dst: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """``[n]`` bool: the nodes linked (``src``/``dst``) to a ``start`` (``[n]`` bool) node."""
+def reached(n: int, src: np.ndarray, dst: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """``[n]`` bool: the nodes that the links ``src``/``dst`` ``[E]`` join to a ``start`` node (``[n]`` bool)."""
     from .graph3d import components
 
     count, labels = components(n, src, dst)
@@ -362,7 +362,7 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
 def _keep_reached(n: int, src: np.ndarray, dst: np.ndarray, obj: np.ndarray, start: np.ndarray) -> np.ndarray:
     """``[n]`` bool: the nodes of ``obj`` linked to a ``start`` node through ``obj`` nodes."""
     inner = obj[src] & obj[dst]
-    return obj & _reached(n, src[inner], dst[inner], start & obj) if (start & obj).any() else np.zeros(n, dtype=bool)
+    return obj & reached(n, src[inner], dst[inner], start & obj) if (start & obj).any() else np.zeros(n, dtype=bool)
 
 
-__all__ = ["CutConfig", "aggregate", "color_d2", "cores", "cut_object", "fold_of", "link_weights", "random_walk", "symmetric_adjacency"]
+__all__ = ["CutConfig", "aggregate", "color_d2", "cores", "cut_object", "fold_of", "link_weights", "random_walk", "reached", "symmetric_adjacency"]

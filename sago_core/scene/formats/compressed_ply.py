@@ -69,9 +69,9 @@ def read(path: str | Path) -> GaussianScene:
     packed = elements["vertex"]
     ci = np.arange(n) // CHUNK
     b = bounds[ci]
-    means = _lerp(b[:, 0:3], b[:, 3:6], _unpack_111011(packed["packed_position"]))
-    log_scales = _lerp(b[:, 6:9], b[:, 9:12], _unpack_111011(packed["packed_scale"]))
-    rgba = _unpack_8888(packed["packed_color"])
+    means = _lerp(b[:, 0:3], b[:, 3:6], unpack_111011(packed["packed_position"]))
+    log_scales = _lerp(b[:, 6:9], b[:, 9:12], unpack_111011(packed["packed_scale"]))
+    rgba = unpack_8888(packed["packed_color"])
     colors = _lerp(b[:, 12:15], b[:, 15:18], rgba[:, :3])
     k = 1 if sh_el is None else _SH_COUNTS[len(sh_el.properties)]
     sh = np.empty((n, k, 3), dtype=np.float32)
@@ -80,7 +80,7 @@ def read(path: str | Path) -> GaussianScene:
         raw = elements["sh"].view(np.uint8).reshape(n, 3 * (k - 1)).astype(np.float32)
         unit = np.where(raw == 0, 0.0, np.where(raw == 255, 1.0, (raw + 0.5) / 256.0))
         sh[:, 1:] = ((unit - 0.5) * 8.0).reshape(n, 3, k - 1).transpose(0, 2, 1)
-    quats = _unpack_rotation(packed["packed_rotation"])
+    quats = unpack_rotation(packed["packed_rotation"])
     return finish_scene(path, NAME, means, quats, log_scales, prob_to_logit(rgba[:, 3]), sh)
 
 
@@ -107,11 +107,11 @@ def write(scene: GaussianScene, f: BinaryIO) -> None:
         flat = span < 1e-5  # a flat range decodes to its minimum
         t = np.where(flat, 0.0, (values - lo_i) / np.where(flat, 1.0, span))
         packed.append(np.clip(t, 0.0, 1.0))
-    vertex["packed_position"] = _pack_111011(packed[0])
-    vertex["packed_scale"] = _pack_111011(packed[1])
+    vertex["packed_position"] = pack_111011(packed[0])
+    vertex["packed_scale"] = pack_111011(packed[1])
     alpha = sigmoid(s.opacity_logits)[:, None]
-    vertex["packed_color"] = _pack_8888(np.concatenate([packed[2], alpha], axis=1))
-    vertex["packed_rotation"] = _pack_rotation(s.quats)
+    vertex["packed_color"] = pack_8888(np.concatenate([packed[2], alpha], axis=1))
+    vertex["packed_rotation"] = pack_rotation(s.quats)
     elements = [("chunk", chunk_rows), ("vertex", vertex)]
     if k > 1:
         rest = s.sh[:, 1:].transpose(0, 2, 1).reshape(n, -1)
@@ -136,27 +136,31 @@ def _lerp(lo: np.ndarray, hi: np.ndarray, t: np.ndarray) -> np.ndarray:
     return (lo * (1.0 - t) + hi * t).astype(np.float32)
 
 
-def _unpack_111011(v: np.ndarray) -> np.ndarray:
+def unpack_111011(v: np.ndarray) -> np.ndarray:
+    """``[N]`` u32 -> ``[N, 3]`` in [0, 1]: 11, 10 and 11 bits (x in the top bits)."""
     v = v.astype(np.uint32)
     return np.stack([(v >> 21) / 2047.0, ((v >> 11) & 0x3FF) / 1023.0, (v & 0x7FF) / 2047.0], axis=1)
 
 
-def _pack_111011(t: np.ndarray) -> np.ndarray:
+def pack_111011(t: np.ndarray) -> np.ndarray:
+    """``[N, 3]`` in [0, 1] -> ``[N]`` u32, the inverse of :func:`unpack_111011` (rounded)."""
     x, y, z = (np.floor(t[:, i] * m + 0.5).astype(np.uint32) for i, m in enumerate((2047, 1023, 2047)))
     return (x << 21) | (y << 11) | z
 
 
-def _unpack_8888(v: np.ndarray) -> np.ndarray:
+def unpack_8888(v: np.ndarray) -> np.ndarray:
+    """``[N]`` u32 -> ``[N, 4]`` RGBA in [0, 1], 8 bits each (R in the top byte)."""
     v = v.astype(np.uint32)
     return np.stack([((v >> s) & 0xFF) / 255.0 for s in (24, 16, 8, 0)], axis=1)
 
 
-def _pack_8888(t: np.ndarray) -> np.ndarray:
+def pack_8888(t: np.ndarray) -> np.ndarray:
+    """``[N, 4]`` in [0, 1] -> ``[N]`` u32, the inverse of :func:`unpack_8888` (rounded, clipped)."""
     b = np.clip(np.floor(t * 255 + 0.5), 0, 255).astype(np.uint32)
     return (b[:, 0] << 24) | (b[:, 1] << 16) | (b[:, 2] << 8) | b[:, 3]
 
 
-def _unpack_rotation(v: np.ndarray) -> np.ndarray:
+def unpack_rotation(v: np.ndarray) -> np.ndarray:
     """``[N]`` u32 -> ``[N, 4]`` w-first quaternions."""
     v = v.astype(np.uint32)
     abc = np.stack([((v >> s) & 0x3FF) / 1023.0 for s in (20, 10, 0)], axis=1)
@@ -169,7 +173,8 @@ def _unpack_rotation(v: np.ndarray) -> np.ndarray:
     return q
 
 
-def _pack_rotation(quats: np.ndarray) -> np.ndarray:
+def pack_rotation(quats: np.ndarray) -> np.ndarray:
+    """``[N, 4]`` w-first quaternions (any norm, any sign) -> ``[N]`` u32, the inverse of :func:`unpack_rotation`."""
     q = unit_quats(quats)
     largest = np.argmax(np.abs(q), axis=1)
     q *= np.where(np.take_along_axis(q, largest[:, None], axis=1) < 0, -1.0, 1.0)

@@ -211,7 +211,7 @@ def _read(path: Path, src: _Source) -> GaussianScene:
         t = mins + (maxs - mins) * q16
         means = (np.sign(t) * np.expm1(np.abs(t))).astype(np.float32)  # overflow -> inf, dropped later
 
-    quats = _unpack_quats(path, texels("quats"))
+    quats = unpack_quats(path, texels("quats"))
     log_scales = scale_cb[texels("scales")[:, :3]]
     sh0 = texels("sh0")
     opacity_logits = prob_to_logit(sh0[:, 3].astype(np.float64) / 255.0)
@@ -274,8 +274,9 @@ def _image(path: Path, src: _Source, meta: dict, key: str, i: int, size: tuple[i
     return rgba
 
 
-def _unpack_quats(path: Path, rgba: np.ndarray) -> np.ndarray:
-    """``[N, 4]`` RGBA texels -> ``[N, 4]`` float32 w-first quaternions."""
+def unpack_quats(path: Path, rgba: np.ndarray) -> np.ndarray:
+    """``[N, 4]`` RGBA texels -> ``[N, 4]`` float32 w-first quaternions; ``path`` names the file in the
+    warning about tags outside 252-255."""
     abc = (rgba[:, :3].astype(np.float64) / 255.0 * 2.0 - 1.0) / _SQRT2
     tag = rgba[:, 3].astype(np.int64) - 252
     bad = (tag < 0) | (tag > 3)
@@ -374,7 +375,7 @@ def _encode(scene: GaussianScene) -> tuple[dict[str, bytes], bytes]:
     q = np.clip(q, 0, 65535).astype(np.uint32)
     files["means_l.webp"] = image(q & 0xFF)
     files["means_u.webp"] = image(q >> 8)
-    quat_bytes, tags = _pack_quats(scene.quats)
+    quat_bytes, tags = pack_quats(scene.quats)
     files["quats.webp"] = image(quat_bytes, tags)
     scale_cb, scale_idx = _fit_codebook(scene.log_scales)
     files["scales.webp"] = image(scale_idx)
@@ -415,7 +416,7 @@ def _webp(rgba: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _pack_quats(quats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pack_quats(quats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``([N, 3] uint8 smallest three, [N] uint8 tag 252 + k)`` of w-first quaternions."""
     q = unit_quats(quats)
     k = np.argmax(np.abs(q), axis=1)  # the first index wins a tie

@@ -36,13 +36,13 @@ MAGIC = 0x5053474E  # "NGSP"
 _GZIP_MAGIC = b"\x1f\x8b"
 _COLOR_SCALE = 0.15
 _SQRT1_2 = np.float64(np.sqrt(0.5))
-_SH_DIMS = {0: 0, 1: 3, 2: 8, 3: 15, 4: 24}  # SH degree -> coefficients per channel beyond DC
+SH_DIMS = {0: 0, 1: 3, 2: 8, 3: 15, 4: 24}  # SH degree -> coefficients per channel beyond DC
 
 # RUB <-> RDF: a half-turn about x. Signs of position, of quaternion (x, y, z), and of SH coefficients
 # 1..15 (each basis polynomial's parity in y and z).
-_FLIP_P = np.array([1.0, -1.0, -1.0], dtype=np.float32)
-_FLIP_Q = np.array([1.0, -1.0, -1.0], dtype=np.float32)
-_FLIP_SH = np.array([-1, -1, 1, -1, 1, 1, -1, 1, -1, 1, -1, -1, 1, -1, 1], dtype=np.float32)
+FLIP_P = np.array([1.0, -1.0, -1.0], dtype=np.float32)
+FLIP_Q = np.array([1.0, -1.0, -1.0], dtype=np.float32)
+FLIP_SH = np.array([-1, -1, 1, -1, 1, 1, -1, 1, -1, 1, -1, -1, 1, -1, 1], dtype=np.float32)
 
 
 def sniff(head: bytes, size: int) -> bool:
@@ -98,14 +98,14 @@ def _inflate_up_to(inflater, limit: int) -> bytes:
 def _body_size(path, version: int, n: int, degree: int) -> int:
     """Bytes after the header, once the header's count and SH degree are checked."""
     check_count(path, n)
-    if degree not in _SH_DIMS:
+    if degree not in SH_DIMS:
         raise fail(path, f"spz: SH degree {degree} outside 0-4")
     return sum(_stream_sizes(version, n, degree))
 
 
 def _stream_sizes(version: int, n: int, degree: int) -> list[int]:
     """Bytes of positions, alphas, colours, scales, rotations and SH."""
-    return [n * (6 if version == 1 else 9), n, 3 * n, 3 * n, n * (4 if version >= 3 else 3), n * _SH_DIMS[degree] * 3]
+    return [n * (6 if version == 1 else 9), n, 3 * n, 3 * n, n * (4 if version >= 3 else 3), n * SH_DIMS[degree] * 3]
 
 
 def _decode_legacy_body(path, data: bytes) -> GaussianScene:
@@ -127,7 +127,7 @@ def _decode_legacy_body(path, data: bytes) -> GaussianScene:
 def _read_v4(path, data: bytes) -> GaussianScene:
     n, degree, bits, flags, count, toc = struct.unpack_from("<IBBBBI", data, 8)
     _body_size(path, 4, n, degree)  # checks n and degree
-    want = 6 if _SH_DIMS[degree] else 5
+    want = 6 if SH_DIMS[degree] else 5
     if count < want:
         raise fail(path, f"spz: {count} streams, expected {want} for SH degree {degree}")
     if toc < 32 or toc + 16 * count > len(data):
@@ -188,12 +188,12 @@ def _decode(path, version: int, n: int, degree: int, bits: int, streams: list[by
     colors = np.frombuffer(color_b, dtype=np.uint8).reshape(n, 3).astype(np.float32)
     log_scales = np.frombuffer(scale_b, dtype=np.uint8).reshape(n, 3).astype(np.float32) / 16.0 - 10.0
     if version >= 3:
-        xyzw = _unpack_smallest_three(np.frombuffer(rot_b, dtype="<u4"))
+        xyzw = unpack_smallest_three(np.frombuffer(rot_b, dtype="<u4"))
     else:
         xyz = np.frombuffer(rot_b, dtype=np.uint8).reshape(n, 3).astype(np.float32) / 127.5 - 1.0
         w = np.sqrt(np.maximum(0.0, 1.0 - np.sum(xyz * xyz, axis=1)))
         xyzw = np.concatenate([xyz, w[:, None]], axis=1)
-    dim = _SH_DIMS[degree]
+    dim = SH_DIMS[degree]
     keep = min(dim, 15)
     if dim > 15:
         warnings.warn(f"{path}: spz SH degree 4 truncated to degree 3", SceneWarning, stacklevel=3)
@@ -201,12 +201,12 @@ def _decode(path, version: int, n: int, degree: int, bits: int, streams: list[by
     sh[:, 0] = ((colors / 255.0) - 0.5) / _COLOR_SCALE
     if keep:
         rest = np.frombuffer(sh_b, dtype=np.uint8).reshape(n, dim, 3)[:, :keep].astype(np.float32)
-        sh[:, 1:] = (rest - 128.0) / 128.0 * _FLIP_SH[:keep, None]
-    quats = np.concatenate([xyzw[:, 3:4], xyzw[:, :3] * _FLIP_Q], axis=1)
-    return finish_scene(path, NAME, means * _FLIP_P, quats, log_scales, prob_to_logit(alphas), sh)
+        sh[:, 1:] = (rest - 128.0) / 128.0 * FLIP_SH[:keep, None]
+    quats = np.concatenate([xyzw[:, 3:4], xyzw[:, :3] * FLIP_Q], axis=1)
+    return finish_scene(path, NAME, means * FLIP_P, quats, log_scales, prob_to_logit(alphas), sh)
 
 
-def _unpack_smallest_three(comp: np.ndarray) -> np.ndarray:
+def unpack_smallest_three(comp: np.ndarray) -> np.ndarray:
     """``[N]`` u32 -> ``[N, 4]`` xyzw: the largest component's index in the top 2 bits, then the other
     three (x first) as sign bit + 9-bit magnitude of ``|q_i| / sqrt(1/2)``."""
     comp = comp.astype(np.uint32)
@@ -224,7 +224,8 @@ def _unpack_smallest_three(comp: np.ndarray) -> np.ndarray:
     return q.astype(np.float32)
 
 
-def _pack_smallest_three(xyzw: np.ndarray) -> np.ndarray:
+def pack_smallest_three(xyzw: np.ndarray) -> np.ndarray:
+    """``[N, 4]`` nonzero xyzw quaternions (any sign) -> ``[N]`` u32, the inverse of :func:`unpack_smallest_three`."""
     q = xyzw.astype(np.float64)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     largest = np.argmax(np.abs(q), axis=1)
@@ -242,7 +243,7 @@ def write(scene: GaussianScene, f: BinaryIO) -> None:
     """Version 3 (gzip), 12 fractional bits for positions (fewer when coordinates exceed +-2048)."""
     require_finite(scene, NAME)
     n, k = scene.n, scene.sh.shape[1]
-    means = scene.means.astype(np.float64) * _FLIP_P
+    means = scene.means.astype(np.float64) * FLIP_P
     extent = float(np.abs(means).max()) if n else 0.0
     bits = 12
     while bits > 0 and extent * (1 << bits) >= (1 << 23) - 1:
@@ -255,8 +256,8 @@ def write(scene: GaussianScene, f: BinaryIO) -> None:
     colors = np.clip(np.round(scene.sh[:, 0] * (_COLOR_SCALE * 255.0) + 127.5), 0, 255).astype(np.uint8)
     scales = np.clip(np.round((scene.log_scales + 10.0) * 16.0), 0, 255).astype(np.uint8)
     q = unit_quats(scene.quats)
-    rot = _pack_smallest_three(np.concatenate([q[:, 1:] * _FLIP_Q, q[:, :1]], axis=1)).astype("<u4")
-    sh = scene.sh[:, 1:] * _FLIP_SH[: k - 1, None]
+    rot = pack_smallest_three(np.concatenate([q[:, 1:] * FLIP_Q, q[:, :1]], axis=1)).astype("<u4")
+    sh = scene.sh[:, 1:] * FLIP_SH[: k - 1, None]
     sh_b = np.clip(np.round(sh * 128.0 + 128.0), 0, 255).astype(np.uint8)
     header = struct.pack("<IIIBBBB", MAGIC, 3, n, {1: 0, 4: 1, 9: 2, 16: 3}[k], bits, 0, 0)
     body = b"".join([header, pos.tobytes(), alphas.tobytes(), colors.tobytes(), scales.tobytes(), rot.tobytes(), sh_b.tobytes()])

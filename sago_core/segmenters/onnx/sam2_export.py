@@ -318,7 +318,8 @@ def _example_inputs(model: nn.Module) -> dict[str, tuple[torch.Tensor, ...]]:
     }
 
 
-_NAMES = {
+# Per role: the exported graph's input names (in the module's argument order), output names and dynamic axes.
+NAMES = {
     "image_encoder": (["input"], ["image_embeddings", "high_res_features1", "high_res_features2",
                                   "current_vision_feat", "vision_pos_embed"], {}),
     "image_decoder": (["point_coords", "point_labels", "image_embed", "high_res_feats_0", "high_res_feats_1"],
@@ -341,7 +342,7 @@ def export_graphs(model: nn.Module, out_dir: Path, log=print) -> list[ExportedGr
     examples = _example_inputs(model)
     done = []
     for role in ROLES:
-        inputs, outputs, dynamic = _NAMES[role]
+        inputs, outputs, dynamic = NAMES[role]
         module = _MODULES[role](model).eval()
         path = out_dir / f"{role}.onnx"
         tmp = out_dir / f".{role}.onnx.tmp"
@@ -426,7 +427,7 @@ def check_export(model: nn.Module, out_dir: Path) -> CheckResult:
             backbone = model.forward_image(torch.from_numpy(img))
             _, feats, pos, sizes = model._prepare_backbone_features(backbone)
             fpn = backbone["backbone_fpn"]
-            for name, ref in zip(_NAMES["image_encoder"][1], (backbone["vision_features"], fpn[0], fpn[1],
+            for name, ref in zip(NAMES["image_encoder"][1], (backbone["vision_features"], fpn[0], fpn[1],
                                                               feats[-1] + model.no_mem_embed, pos[-1])):
                 if name == "current_vision_feat":  # [HW, 1, C] -> [1, C, h, w]
                     ref = ref.permute(1, 2, 0).reshape(enc[name].shape)
