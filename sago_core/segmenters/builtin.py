@@ -39,20 +39,26 @@ class BuiltinConfig:
     """Constants of the built-in segmenter (those of the scene graph are ``GraphConfig``'s).
 
     Attributes:
-        n_masks: masks returned in the prompt view.
-        seed_px: pixels around a click (each way) whose dominant Gaussians become seeds.
-        seed_neighbours: the nodes nearest the seeds' centre join them (the splat under a pixel may be a
-            faint one that is no node).
+        n_masks: masks returned in the prompt view (default 3, as SAM's three granularities; which
+            regions they are: the module docstring).
+        seed_px: pixels around a click (each way) whose dominant Gaussians become seeds (default 1: a 3 x 3
+            window, so that a click between splats still lands on some).
+        seed_neighbours: the nodes nearest the seeds' centre join them (default 8; the splat under a pixel
+            may be a faint one that is no node).
         domain_factor: a region stays within a ball around the seeds of this x the view's half-diagonal at
-            their depth (an object the user points at shows whole in the view; 1.5 leaves room for a
-            click off its centre). Keeps big scenes cheap.
-        max_seed_sets: most grid points of a box that start a region of their own.
+            their depth (default 1.5: an object the user points at shows whole in the view, and 1.5 leaves
+            room for a click off its centre). Keeps big scenes cheap.
+        max_seed_sets: most grid points of a box that start a region of their own, nearest first
+            (default 8 of the 5 x 5 grid: bounds a box's cost).
         box_fit: a grid point's region (the object, or it with its support or a peer) whose bounding box
-            fits the box this well (IoU) ends the search.
-        finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate.
-        side_vote: the nodes nearest the click that say which side of a split is the click's (256: a
-            patch 16 splats across, wider than a detail the click may land on).
-        mask_alpha: alpha above which the region's render counts as mask.
+            fits the box this well (IoU) ends the search (default 0.8: the box's object; the other grid
+            points would find it again).
+        finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate (default 0.12, under
+            the cut's ``color_sigma``: a part of one colour within the object).
+        side_vote: the nodes nearest the click that say which side of a split is the click's (default 256:
+            a patch 16 splats across, wider than a detail the click may land on).
+        mask_alpha: alpha above which the region's render counts as mask (default 0.5, the evaluation's
+            threshold for a rendered object).
     """
 
     n_masks: int = 3
@@ -117,7 +123,11 @@ class BuiltinSegmenter:
     """The weight-free default segmenter (see the module docstring), a ``Segmenter3D``. It keeps no
     state between calls: the scene graph (``prepare``), the correction state and the drone memories are
     the caller's. Needs views rendered from a scene with the index map (``SegmenterView.scene`` and
-    ``.index``)."""
+    ``.index``).
+
+    ``config``, ``graph_config``, ``cut_config``, ``split_config``: the constants of each stage (default:
+    each dataclass's defaults); ``backend``: the renderer backend its silhouettes are rendered with
+    (``sago_core.render.render``)."""
 
     name = "builtin"
 
@@ -159,6 +169,8 @@ class BuiltinSegmenter:
 
     def segment(self, prepared: SceneGraph, view: SegmenterView, points=None, labels=None, box=None,
                 correction: BuiltinCorrection | None = None) -> Answer3D:
+        """``Segmenter3D.segment``: ``prepared`` is this scene's graph (``prepare``), ``correction`` one
+        user's ``BuiltinCorrection`` (None: a prompt with no past)."""
         v = _checked(view)
         graph = prepared
         if graph.config != self.graph_cfg or len(graph.local) != v.scene.n:

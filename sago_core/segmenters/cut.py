@@ -8,15 +8,17 @@ Every prompt pulls nodes to one of two labels at once:
 * to the background: the Gaussians under negative clicks and the nodes a box leaves out.
 
 The support face the object rests on bounds the labelling, as the view's reach does: what lies below it
-takes no part (a later positive click may claim a part there). A pull from the support or the far
-boundary was tried and dropped: a click's core on a creased, shaded object (a white statue's drapery) is
-a few nodes, and a walk against a large background set shrinks the object to them.
+takes no part (a later positive click may claim a part there). Neither the support nor the far boundary
+pulls to the background: a click's core on a creased, shaded object (drapery) may be a few nodes, and a
+walk against a large background set shrinks the object to them (docs/eval.md).
 
 Each link conducts by how likely its two Gaussians are one object (``link_weights``): colour likeness,
 and a concave crease (two surfaces folding towards each other, as where objects touch) conducts little.
-The rest is labelled by a random walk (Grady 2006): a node's probability of reaching an object node
-before a background one, the harmonic function of the weighted graph Laplacian with the pulled nodes
-fixed; the object is what holds above one half and links to the positives.
+The rest is labelled by a random walk (L. Grady, "Random Walks for Image Segmentation", IEEE TPAMI
+28(11), 2006; scikit-image's ``random_walker`` does it over pixels, this over the splats' graph): a
+node's probability of reaching an object node before a background one, the harmonic function of the
+weighted graph Laplacian with the pulled nodes fixed; the object is what holds above one half and links
+to the positives.
 
 A correction runs a second walk inside that object between the clicks alone, positive and negative, as
 sets of equal size: the split falls where the object conducts least between them (a walk from a whole
@@ -40,19 +42,19 @@ class CutConfig:
 
     Attributes:
         color_sigma: colour difference (Euclidean RGB in [0, 1]) at which a link conducts exp(-1/2) as well
-            as between identical colours (0.2: the spread of one material's splats under baked lighting
-            and shading; at 0.1 the white statues' cores broke up and their walks lost 30-80% of them).
+            as between identical colours (default 0.2: the spread of one material's splats under baked
+            lighting and shading; a narrower one breaks a shaded material's core apart, docs/eval.md).
         crease_gain: a link's conductance falls by exp(-crease_gain x fold), fold being how much the
             oriented normals turn towards each other along it (0 flat or convex, about 1 at a right-angle
-            concave fold; 3: such a fold conducts 5% of a smooth link).
-        core_weight: links conducting at least this share of a perfect one carry a click's core (0.5:
-            colour within about 1.2 sigma, no crease).
-        core_band: cores keep this many links away from a crease (``GraphConfig.crease``).
-        min_weight: no link conducts less than this share of a perfect one (1e-3: three colour
+            concave fold; default 3: such a fold conducts 5% of a smooth link).
+        core_weight: links conducting at least this share of a perfect one carry a click's core (default
+            0.5: colour within about 1.2 sigma, no crease).
+        core_band: cores keep this many links away from a crease (``GraphConfig.crease``; default 1).
+        min_weight: no link conducts less than this share of a perfect one (default 1e-3: three colour
             sigmas and a fold; a floor keeps the linear system well conditioned, and a thousandth of a
             link still weighs less than any contact between objects).
-        tol: relative residual at which the linear solve stops (1e-3: the probabilities are only compared
-            with one half).
+        tol: relative residual at which the linear solve stops (default 1e-3: the probabilities are only
+            compared with one half).
     """
 
     color_sigma: float = 0.2
@@ -175,8 +177,8 @@ def cores(n: int, src: np.ndarray, dst: np.ndarray, length: np.ndarray, strong: 
 def symmetric_adjacency(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray):
     """``[n, n]`` CSR: the weighted adjacency of links ``src``/``dst``/``weight`` ``[E]`` (each once), both ways,
     column indices sorted in each row: scipy's ``coo_matrix(...).tocsr()``, built in one compiled pass
-    (54 -> 12 ms on the biker's region); links given twice or to themselves go through scipy, which
-    sums the duplicates."""
+    (a fraction of scipy's time); links given twice or to themselves go through scipy, which sums the
+    duplicates."""
     from scipy.sparse import coo_matrix, csr_matrix
 
     w = np.asarray(weight, dtype=np.float64)
@@ -240,11 +242,11 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     The harmonic function: L_uu x_u = -L_uf x_f over the free nodes u, solved by conjugate gradients
     with a classical (Ruge-Stuben) AMG preconditioner: a handful of steps where Jacobi needs hundreds,
     and a cheaper setup than smoothed aggregation's on these graphs (with direct interpolation: the
-    same steps as the default's, in 60% of its setup time on the guitar's and biker's regions).
+    same steps as the default's, for less setup).
     ``guess`` ``[n]``: a first guess of the probabilities (else the walk solved on the graph aggregated to
-    about ``coarse_nodes``, prolonged: CG then needs 13 steps where it needed 21 from each node's share
-    of weight to object nodes, on the guitar's correction); ``adjacency``: the links'
-    ``symmetric_adjacency`` when the caller has it."""
+    about ``coarse_nodes``, prolonged: CG then needs fewer steps than from each node's share of weight to
+    object nodes); ``adjacency``: the links' ``symmetric_adjacency`` when the caller has it; ``tol``: CG's
+    relative residual (``CutConfig.tol``). The figures behind these choices are in docs/eval.md (Speed)."""
     import pyamg
     from scipy.sparse import diags
     from scipy.sparse.linalg import cg

@@ -32,42 +32,50 @@ from ..scene.model import GaussianScene
 
 @dataclass(frozen=True)
 class GraphConfig:
-    """Constants of the scene graph and its cues.
+    """Constants of the scene graph and its cues. Lengths are in units of the local splat spacing (the
+    median distance to a splat's 4 nearest neighbours), so that one configuration serves any scene scale
+    and sampling density; angles are in degrees.
 
     Attributes:
-        knn: neighbours queried per Gaussian.
+        knn: neighbours queried per Gaussian (default 10: a splat's neighbours on its own surface all
+            round, of which ``link_factor`` keeps the near ones).
         link_factor: a link is kept when shorter than this x the smaller local spacing of its two ends
-            (3: neighbours on one surface, not across a gap).
-        min_opacity: Gaussians below it are not nodes (floaters, haze).
+            (default 3: neighbours on one surface, not across a gap).
+        min_opacity: Gaussians at or below this opacity are not nodes (default 0.1: floaters and haze);
+            those within a link of a node go with it (``SceneGraph.faint``).
         slab_factor: height slabs and grid cells of the support search are this x the local spacing
-            (the finer of the seeds' and the region's median; 2.5: a face's splats fill neighbouring cells
-            without gaps).
+            (the finer of the seeds' and the region's median; default 2.5: a face's splats fill
+            neighbouring cells without gaps).
         face_ratio: a support face covers at least this x the median cells of the object's slabs above it
-            (a face fills its area, a wall only outlines it; 3 leaves an object's own narrow ledges).
-        face_min_cells: and at least this many cells (4 x 4: a face is wider than a thin object).
+            (default 3: a face fills its area, a wall only outlines it; 3 leaves an object's own narrow
+            ledges).
+        face_min_cells: and at least this many cells (default 16, 4 x 4: a face is wider than a thin
+            object).
         face_up_share: and at least this share of its cells hold a flat splat facing up, at face_ratio x
-            the cells above; fewer the wider it spreads, in proportion:
-        ground_ratio: at this x the median cells of the slabs above none need to: the ground around an
-            object, whatever its splats' shapes (grass).
+            the cells above (default 0.5: most of a face looks up, a wall's or a body's side does not);
+            fewer the wider it spreads, in proportion:
+        ground_ratio: at this x the median cells of the slabs above none need to (default 10: the ground
+            around an object, whatever its splats' shapes: grass).
         plinth_ratio: a face with a larger one less than this share of the object's height below it is a
-            plinth standing on that one (a statue's own base on its pedestal): the lower one is the support.
-        up_cone_deg: a flat splat faces up when its normal is within this angle of up.
+            plinth standing on that one (default 0.1: a statue's own base on its pedestal is a low step):
+            the lower one is the support.
+        up_cone_deg: a flat splat faces up when its normal is within this angle of up (default 25).
         flat_ratio: a splat is flat (its shortest axis is a normal) when that scale is below this share of
-            the middle one.
+            the middle one (default 0.5: a disc at least twice as wide as it is thick).
         peer_cut: a side of a crease split is cut off from the rest when fewer links leave it than this
-            share of its inner links.
+            share of its inner links (default 0.06).
         peer_max_share: a side holding more than this share of the object is the object less crease
-            noise, not a touching peer.
+            noise, not a touching peer (default 0.85).
         crease: a link is concave when its oriented normals turn towards each other by more than this
-            (``(n_a - n_b) . unit(p_a - p_b) < -crease``; 0.5 is about a 30 degree fold).
+            (``(n_a - n_b) . unit(p_a - p_b) < -crease``; default 0.5, about a 30 degree fold).
         smooth_deg: normals within this angle, on a link within this angle of both tangent planes, lie on
-            one smooth surface (orientation is shared over such links).
+            one smooth surface (default 30; orientation is shared over such links).
         part_ratio: a piece across a crease smaller than this share of the seeds' piece is a part of the
-            object (a mug's handle), not a touching peer.
-        crease_band: the crease is cut as a band this many splats wide (a few links along it look smooth:
-            normal noise).
+            object (default 0.3: a mug's handle), not a touching peer.
+        crease_band: the crease is cut as a band this many splats wide (default 3: a few links along it
+            look smooth, normal noise).
         crease_cut_share: a crease split is offered only when at least this share of the links between
-            its two sides run along the crease.
+            its two sides run along the crease (default 0.9: two objects meet only there).
     """
 
     knn: int = 10
@@ -158,7 +166,7 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
         return SceneGraph(nodes, local, np.zeros(g + 1, np.int64), z.astype(np.int32), points, scene.base_colors[nodes],
                           np.zeros(g, np.float32), np.zeros((g, 3), np.float32), np.zeros(g, bool), tree, cfg, z, z)
     k = min(cfg.knn, g - 1)
-    # Queried in the tree's own order (neighbours in memory): 10-15% faster than in file order.
+    # Queried in the tree's own order (neighbours in memory): faster than in file order.
     order = tree.indices
     d_sorted, n_sorted = tree.query(points[order], k=k + 1, workers=-1)
     dist = np.empty((g, k), np.float32)
@@ -420,8 +428,8 @@ _KERNELS: dict = {}
 def components(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarray]:
     """``(count, labels)``: the connected components of ``n`` nodes under links ``src``/``dst`` ``[E]``,
     ``labels`` ``[n]`` int32 numbered as scipy's ``connected_components`` numbers them (in the order of
-    each component's first node), in one compiled union-find (scipy's, through a sparse matrix, took
-    15-27 ms of a 100k-node region)."""
+    each component's first node), in one compiled union-find (scipy's goes through a sparse matrix, which
+    costs several times as much on a region's links)."""
     if "components" not in _KERNELS:
         _KERNELS["components"] = _components_kernel()
     return _KERNELS["components"](int(n), np.asarray(src, np.int64), np.asarray(dst, np.int64))
@@ -534,8 +542,8 @@ def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: 
         up = m / max(np.linalg.norm(m), 1e-12)
         cone *= 0.9  # narrowing slowly, each window settles before the next: starts from any side agree
     # A face is a cluster: at least twice as many normals within the last window as normals spread
-    # evenly over the sphere would put there (measured: 3.5-15x on the statue and seal captures, 0.2x
-    # on grass blades and leaves, which have no such direction).
+    # evenly over the sphere would put there (grass blades and leaves have no such direction and fall
+    # well short; docs/eval.md, Objects on the ground).
     near = float(np.mean(np.abs(normals @ up) > math.cos(math.radians(cone)))) if len(normals) else 0.0
     return up if near >= 2.0 * (1.0 - math.cos(math.radians(cone))) else start
 
@@ -643,8 +651,8 @@ def _sweep_kernel():
     from numba import njit
 
     # ``find`` a module global, not a closure variable of ``sweep``: numba keys a closure's disk cache by
-    # its pickled variables, and a pickled dispatcher differs in every process, so ``sweep`` recompiled
-    # (1-2 s) at every start.
+    # its pickled variables, and a pickled dispatcher differs in every process, so ``sweep`` would be
+    # compiled anew (1-2 s) at every start.
     global find
 
     @njit(cache=True, nogil=True)

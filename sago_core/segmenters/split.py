@@ -15,6 +15,10 @@ the graph's low eigenvectors of the normalized Laplacian (Shi-Malik's normalized
 aggregated graph, prolonged and smoothed, then swept again over a random walk between the sides' far
 halves: the sweep's cut is only as sharp as the vector). Below ``max_h`` the region is two objects and the
 click's side is kept; that side is searched again (three objects in a row).
+
+References: J. Shi and J. Malik, "Normalized Cuts and Image Segmentation", IEEE TPAMI 22(8), 2000;
+L. Grady and E. L. Schwartz, "Isoperimetric Graph Partitioning for Image Segmentation", IEEE TPAMI
+28(3), 2006; F. Chung, "Spectral Graph Theory", AMS 1997 (Cheeger's inequality and the sweep).
 """
 
 from __future__ import annotations
@@ -33,14 +37,15 @@ class SplitConfig:
     """Constants of the split.
 
     Attributes:
-        max_h: a cut with a smaller isoperimetric number parts two objects (0.03: the dev captures' objects
-            set touching measured 0.0000-0.016 where they parted, whole objects' least cuts 0.06-0.37, the
-            guitar's neck and the seal's ball included; the threshold is their geometric middle).
-        min_share: the smaller side holds at least this share of the region (0.05: a twentieth; smaller
-            pieces are splat noise or an object's own small parts).
+        max_h: a cut with a smaller isoperimetric number parts two objects (default 0.03: two objects
+            touching over a small contact cut far lower than a whole object at its own narrowest part, a
+            neck or a ball held on a body; 0.03 lies between the two, docs/eval.md).
+        min_share: the smaller side holds at least this share of the region (default 0.05, a twentieth;
+            smaller pieces are splat noise or an object's own small parts).
         coarse_nodes: the eigenvectors are solved on the graph aggregated to about this many nodes
-            (a dense-enough sketch of shapes of tens of thousands of splats, solved in milliseconds).
-        max_splits: most splits in a row (objects touching in a row).
+            (default 1500: a dense-enough sketch of shapes of tens of thousands of splats, solved in
+            milliseconds).
+        max_splits: most splits in a row (default 4: objects touching in a row).
     """
 
     max_h: float = 0.03
@@ -179,8 +184,8 @@ def _argsort_kernel():
     from numba import njit
 
     # ``sort_by_key`` a module global, not a closure variable: numba keys a closure's disk cache by its
-    # pickled variables, and a pickled dispatcher differs in every process, so this kernel recompiled
-    # (5 s) at every start.
+    # pickled variables, and a pickled dispatcher differs in every process, so this kernel would be
+    # compiled anew (5 s) at every start.
     global sort_by_key
     from ..render.numba_helpers import sort_by_key
 
@@ -206,8 +211,8 @@ def _argsort_kernel():
 def stable_argsort(values: np.ndarray) -> np.ndarray:
     """``[n]``: ``np.argsort(values, kind="stable")`` of finite ``values`` ``[n]``, by the compiled radix
     sort (``numba_helpers.sort_by_key``): as fast as numpy's vectorised unstable sort, where numpy's
-    stable one took 2-4x as long on these vectors (a walk's plateaus at 0 and 1, an eigenvector's runs
-    of equal values)."""
+    stable one is several times slower on these vectors (a walk's plateaus at 0 and 1, an eigenvector's
+    runs of equal values; docs/eval.md, Speed)."""
     if "argsort" not in _KERNELS:
         _KERNELS["argsort"] = _argsort_kernel()
     return _KERNELS["argsort"](np.ascontiguousarray(values, dtype=np.float64))
@@ -250,7 +255,7 @@ def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, conf
         x = -x
     hi, lo = np.median(x[side]), np.median(x[~side])
     fg, bg = side & (x > hi), ~side & (x < lo)
-    guess = (x - lo) / max(hi - lo, 1e-300)  # the vector rescaled: CG starts near the answer (3 steps, not 8)
+    guess = (x - lo) / max(hi - lo, 1e-300)  # the vector rescaled: CG starts near the answer, in fewer steps
     walked = sweep_cut(random_walk(n, src, dst, weight, fg, bg, guess=guess, adjacency=adjacency), src, dst, weight, min_side)
     return min((h, side), walked, key=lambda t: t[0])
 
