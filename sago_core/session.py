@@ -126,10 +126,11 @@ class SegmentSettings:
     """Per-client options of the segmentation panel.
 
     Attributes:
-        expand: pixels the 2D mask is dilated by before the 3D filter (the paper's e).
-        mff: mask-to-Gaussian filter: "center" (projected centres) or "splat" (3-sigma ellipses).
-        segmenter: name of the 2D segmenter ("built-in" or a loaded model's name).
-        mode: "new" object, or "add" to / "subtract" from the selected object.
+        expand: pixels the 2D mask is dilated by before the 3D filter (the paper's e; default 3).
+        mff: mask-to-Gaussian filter: "center" (projected centres, the default) or "splat" (3-sigma
+            ellipses).
+        segmenter: name of the segmenter (default "built-in", the 3D one; else a loaded model's name).
+        mode: "new" object (the default), or "add" to / "subtract" from the selected object.
     """
 
     expand: int = 3
@@ -241,7 +242,7 @@ def object_extent(scene: GaussianScene) -> float:
 class DrawnMaps:
     """A render of the scene as drawn, at a camera's own resolution, kept by whoever drew it (the app's
     last server-rendered frame): ``Session.pick`` reads its window there instead of rendering one (a
-    render projects every Gaussian: 70-80 ms at 3M).
+    render projects every Gaussian of the scene; docs/app.md has the cost).
 
     Attributes:
         scene: the scene rendered (a ``SceneView.scene``; the maps are read only while it is the one drawn).

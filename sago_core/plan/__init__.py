@@ -1,7 +1,10 @@
 """3D segmentation from one prompt: ``segment()`` runs the SAGO planner (prompt-view mask, MFF, two
 virtual drones) with a segmenter of either protocol (2D ``Segmenter``, or ``Segmenter3D``: the built-in
 one); ``prompt_view_masks()`` gives the prompt view's candidate masks alone (cheap, for a UI to show);
-``prepare_scene()`` the per-scene state that every ``segment()`` on one scene shares."""
+``prepare_scene()`` the per-scene state that every ``segment()`` on one scene shares.
+
+The method is SAGO's (Segment Any Gaussians Online, ECCV 2026); where the defaults differ from the
+paper, and why: ``SegmentConfig`` and README's "What differs from the paper"."""
 
 from __future__ import annotations
 
@@ -38,8 +41,8 @@ __all__ = [
 def _one_blas_thread():
     """A context in which OpenBLAS & co. run on one thread. Their workers spin for a while after each call
     and take the cores from numba's kernels (the renderer, the graph passes), while the BLAS calls here
-    are small (3x3 products, an eigensolve on 1,500 nodes): the split's eigenvectors on the biker's
-    region took 151 ms with them, 102 ms without."""
+    are small (3x3 products, an eigensolve on 1,500 nodes), so one thread is faster (docs/eval.md,
+    Speed)."""
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(1, user_api="blas")
@@ -130,10 +133,11 @@ def prompt_view_masks(
 def warm_up(segmenter: Segmenter | None = None) -> float:
     """Runs one click on a small generated scene (3,000 Gaussians) so that the segmentation's compiled
     kernels are loaded (from numba's disk cache, or compiled after an install) and its modules imported
-    before the first real prompt; returns the seconds it took (about 1 s from the cache). In a fresh
-    process the first click on the seal, its scene already prepared, took 1.54-1.87 s against 0.65-0.83 s
-    for the next ones, and 0.71-0.78 s after this: the app runs it in the background at start, so that
-    the user's first click is a warm one."""
+    before the first real prompt; returns the seconds it took (about 1 s from the cache). Without it, a
+    fresh process's first click pays for both and takes about twice as long as the next (docs/eval.md,
+    Speed): the app runs this in the background at start, so that the user's first click is a warm one.
+
+    ``segmenter``: the one to warm (default the built-in one)."""
     import time
 
     from ..scene.synthetic import make_scene

@@ -4,6 +4,10 @@ Mask-shaped Frustum Filtering from views chosen by Exploration-Evaluation.
 State per drone ``S_t = {A_t, v_t, M_t, tau_t}`` (``DroneState``): candidates, pose in the object-centric
 spherical frame, the segmenter's memory, coverage. The two drones share the candidate set and take turns,
 so an occluder one drone prunes is gone for the other's next view.
+
+After SAGO (Segment Any Gaussians Online, ECCV 2026); where this departs from the paper (the coverage
+check, occlusion-aware pruning, the drones' confirmation, candidates from a 3D segmenter's region):
+``SegmentConfig``.
 """
 
 from __future__ import annotations

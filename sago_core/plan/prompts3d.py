@@ -70,7 +70,10 @@ def drone_view_prompt(
         candidate_means: ``[M, 3]`` centres of the current candidates.
         core_means: ``[C, 3]`` centres of the core, the Gaussians confidently seen inside m_0.
         click_point: ``[3]`` the 3D point under the user's click, or None (a box prompt).
-        occlusion_margin: how far behind the rendered surface (world units) a point counts as hidden.
+        max_points: most positive points, the click's included (default 8).
+        n_negatives: most negative points (default 4).
+        occlusion_margin: how far behind the rendered surface (world units) a point counts as hidden
+            (default 0.01; the planner passes its own, a share of the object's size).
 
     Returns the box of the projected candidates (2nd-98th percentiles), positives at the projected click
     and at visible core Gaussians spread over the object, negatives at empty pixels inside the box (the
