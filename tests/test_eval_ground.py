@@ -302,6 +302,8 @@ GROUND_FLOORS = {
     ("narcissus on soil", 1, "click"): 0.93,  # 0.954
     ("seal on a rug", 1, "click"): 0.90,  # 0.925
     ("a sign beside a bust on grass", 1, "click"): 0.91,  # 0.933
+    ("a clump on grass", 1, "click"): 0.97,  # 0.997 (0.15 when its leaves rose each from its own point)
+    ("a sign with a clump on grass", 2, "click"): 0.75,  # 0.774, the clump between the sign's posts
 }
 
 
