@@ -79,8 +79,6 @@ class SegmentConfig:
         center_update: "mean" of the candidates' centres from step 2 on (the paper, the default), or
             "median".
         up: world up axis, or None to estimate it (ground plane and prompt camera; default None).
-        max_core: not read by the planner (default 24); the drone-view prompts take at most 8 points
-            (``drone_view_prompt``).
     """
 
     mff: MffMode = "center"
@@ -111,7 +109,6 @@ class SegmentConfig:
     pixel_vote: bool = True
     center_update: Literal["mean", "median"] = "mean"
     up: tuple[float, float, float] | None = None
-    max_core: int = 24
 
     def with_(self, **changes) -> "SegmentConfig":
         """A copy with some fields changed."""
