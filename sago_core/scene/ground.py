@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..math3d import normalize, quat_multiply
+from ..math3d import normalize
 from .model import SH_C0, GaussianScene
 
 __all__ = ["MATERIALS", "GroundLayer", "GroundMaterial", "make_ground", "make_plant", "make_sign"]
@@ -289,20 +289,12 @@ def make_plant(rng: np.random.Generator, h: float = 1.0, flowers: bool = True) -
         a, r = rng.uniform(0, 2 * math.pi), 0.06 * math.sqrt(rng.uniform())
         neck = np.array([r * math.cos(a), 0.03, r * math.sin(a)])
         for _ in range(int(rng.integers(4, 7))):
-            a = rng.uniform(0, 2 * math.pi)
-            out = np.array([math.cos(a), 0.0, math.sin(a)])
-            lean = rng.uniform(math.radians(8), math.radians(35))
-            d = math.cos(lean) * up + math.sin(lean) * out
-            length = rng.uniform(0.55, 0.9)
+            out, d, length = _shoot(rng, up, (math.radians(8), math.radians(35)), (0.55, 0.9))
             bend = out * rng.uniform(0.15, 0.6) / length                   # leaves arch outwards
             parts.append(_curve_gaussians(neck + 0.008 * out, d, bend, length, rng.uniform(0.025, 0.04), 0.004,
                                           green, rng, flat=True))
         for _ in range(int(rng.integers(1, 3))):
-            a = rng.uniform(0, 2 * math.pi)
-            out = np.array([math.cos(a), 0.0, math.sin(a)])
-            lean = rng.uniform(0, math.radians(15))
-            d = math.cos(lean) * up + math.sin(lean) * out
-            length = rng.uniform(0.8, 1.0)
+            out, d, length = _shoot(rng, up, (0, math.radians(15)), (0.8, 1.0))
             parts.append(_curve_gaussians(neck, d, np.zeros(3), length, 0.012, 0.004, green * 1.1, rng, flat=False))
             if flowers:
                 parts.append(_flower(neck + length * d, out, rng))
@@ -310,6 +302,17 @@ def make_plant(rng: np.random.Generator, h: float = 1.0, flowers: bool = True) -
     n = len(pts)
     opac = rng.uniform(0.6, 1.0, n)
     return gaussians(pts * h, tang, hint, axes * h, col, opac)
+
+
+def _shoot(rng: np.random.Generator, up: np.ndarray, lean: tuple[float, float],
+           length: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(out [3], direction [3], length)`` of a leaf or stem from a bulb's neck: a random horizontal
+    ``out``, leaning from ``up`` towards it by an angle drawn from ``lean`` (radians), its length drawn
+    from ``length`` (h)."""
+    a = rng.uniform(0, 2 * math.pi)
+    out = np.array([math.cos(a), 0.0, math.sin(a)])
+    tilt = rng.uniform(*lean)
+    return out, math.cos(tilt) * up + math.sin(tilt) * out, rng.uniform(*length)
 
 
 def _flower(head: np.ndarray, out: np.ndarray, rng: np.random.Generator):
