@@ -84,6 +84,51 @@ def test_a_negative_click_takes_the_part_under_it_up_to_the_crease():
     assert both.all()
 
 
+def test_a_later_positive_click_below_the_support_takes_all_its_strong_links_reach():
+    """One surface of one colour from above the support far down below it: a later positive click low
+    on it takes back all of it, also the part nearer to the first click (whose core stops at the
+    support: what lay nearer to it belonged to no click)."""
+    from types import SimpleNamespace
+
+    from sago_core.segmenters.cut import cut_object
+    from sago_core.segmenters.graph3d import ObjectLinks
+
+    n = 40
+    src, dst = _chain(n)
+    graph = SimpleNamespace(n_nodes=n, colors=np.full((n, 3), 0.5, np.float32),
+                            points=np.column_stack([np.arange(n), np.zeros(n), np.zeros(n)]).astype(np.float32))
+    links = ObjectLinks(np.arange(n), src, dst, np.zeros(n - 1), np.zeros(n - 1, dtype=bool), np.zeros(n - 1, dtype=bool))
+    above = np.arange(n) < 12
+    assert np.array_equal(cut_object(graph, links, above, [np.array([0])], []), above)
+    assert cut_object(graph, links, above, [np.array([0]), np.array([39])], []).all()
+
+
+def test_a_later_positive_click_runs_along_its_smooth_surface_down_through_the_layer_not_under_it():
+    """A shaded surface (neighbours' colours far apart: no strong link) that runs from above the support
+    down through the layer the object stands in, and on under it (as a seal's belly lies in grass, or as
+    a slab's side leads down to the floor): a later positive click in the layer brings back the surface
+    down to the layer's bottom, not what lies under the layer; a rough surface (blades at every angle)
+    only its splat."""
+    from types import SimpleNamespace
+
+    from sago_core.segmenters.cut import cut_object
+    from sago_core.segmenters.graph3d import ObjectLinks
+
+    n = 40
+    src, dst = _chain(n)
+    shade = np.where(np.arange(n) % 2 == 0, 0.2, 0.8)
+    graph = SimpleNamespace(n_nodes=n, colors=np.repeat(shade[:, None], 3, axis=1).astype(np.float32),
+                            points=np.column_stack([np.arange(n), np.zeros(n), np.zeros(n)]).astype(np.float32))
+    above, under = np.arange(n) < 12, np.arange(n) >= 28
+    no_fold, no_crease = np.zeros(n - 1), np.zeros(n - 1, dtype=bool)
+    smooth = ObjectLinks(np.arange(n), src, dst, no_fold, no_crease, np.ones(n - 1, dtype=bool))
+    clicks = [np.array([0]), np.array([20])]
+    assert np.array_equal(cut_object(graph, smooth, above, clicks[:1], []), above)
+    assert np.array_equal(cut_object(graph, smooth, above, clicks, [], under=under), ~under)
+    rough = ObjectLinks(np.arange(n), src, dst, no_fold, no_crease, np.zeros(n - 1, dtype=bool))
+    assert np.flatnonzero(cut_object(graph, rough, above, clicks, [], under=under)).tolist() == list(range(12)) + [20]
+
+
 def test_check_shape_reports_a_wrong_colour_array():
     with pytest.raises(Exception, match="colors"):
         link_weights(np.zeros((3, 4)), np.zeros(1), np.array([0]), np.array([1]), CutConfig())
@@ -123,6 +168,19 @@ def test_a_second_positive_click_adds_the_touching_can_and_with_a_negative_on_it
     # The same from the other side: the negative is the user's word, whatever was clicked first.
     answer = seg.segment(graph, view, np.array([left, right]), np.array([1, 0]))
     assert _iou(answer.regions[0], np.flatnonzero(lab == 0)) > 0.9
+
+
+def test_a_second_positive_click_on_the_clicked_can_keeps_its_neighbour_out():
+    """A later positive click overrides the split only where it lands on what the split cut off: one
+    more click on the clicked can (a user adding a missed part) leaves the touching can out."""
+    from sago_core.segmenters.builtin import BuiltinSegmenter
+
+    scene, lab, view, right, left = _cans_view()
+    seg = BuiltinSegmenter()
+    graph = seg.prepare(scene)
+    lower = right + np.array([0.0, 12.0])  # lower on the same can
+    answer = seg.segment(graph, view, np.array([right, lower]), np.array([1, 1]))
+    assert _iou(answer.regions[0], np.flatnonzero(lab == 1)) > 0.9
 
 
 def test_a_negative_click_outside_the_object_changes_nothing():

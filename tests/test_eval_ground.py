@@ -293,6 +293,28 @@ def test_noc_runs_on_a_composite_target(ec):
         assert r.error is None and 1 <= len(r.ious) <= 2 and r.n_reference > 0
 
 
+# Corrections on the ground, a little under today's `--composite --noc` IoU after each click.
+NOC_FLOORS = {
+    # Later positive clicks on the seal's belly and tail lying in the grass bring them back along its
+    # skin (0.774, 0.787, 0.842; 0.776 and 0.779 when a later click took only its strong links' core).
+    ("seal on grass", 1): [0.76, 0.77, 0.82],
+    # A later positive click on narcissus's foot in the grass keeps his neighbours out (0.859, 0.865,
+    # 0.895; the second click took both neighbours back, 0.407, when any later positive undid the split).
+    ("three statues in a row on grass", 1): [0.84, 0.85, 0.88],
+}
+
+
+@needs_data
+@pytest.mark.slow
+@pytest.mark.parametrize("name,k", sorted(NOC_FLOORS))
+def test_corrections_on_the_ground_stay_above_their_floors(ec, name, k):
+    res = ec.run_composite_noc(only=[name], max_clicks=len(NOC_FLOORS[name, k]))
+    _kind, r = res[k - 1]  # in the order of the composite's objects
+    assert r.error is None, r.error
+    assert len(r.ious) == len(NOC_FLOORS[name, k]) and all(
+        iou >= floor for iou, floor in zip(r.ious, NOC_FLOORS[name, k])), (r.ious, r.clicks)
+
+
 # Floors a little under today's `sago eval --real --composite` figures (docs/eval.md, "Objects on the
 # ground"): one object per kind of ground that a click takes without the ground under it.
 GROUND_FLOORS = {

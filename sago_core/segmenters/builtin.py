@@ -80,7 +80,7 @@ class RegionAnalysis:
     Attributes:
         whole: ``[G]`` bool the seeds' connected region within the view's reach.
         above: ``[G]`` bool its part above the support face (``whole`` when there is none).
-        has_support: whether a support face was found.
+        support: the support face found below the seeds (``graph3d.Support``), None when none was.
         peer: ``[G]`` bool the seeds' object once touching ones were split off; None when none was.
         links: the links the first click's cut walks over (within ``peer`` when there is one).
         whole_links: the links over ``whole`` (a correction's), built by the first correction.
@@ -88,7 +88,7 @@ class RegionAnalysis:
 
     whole: np.ndarray
     above: np.ndarray
-    has_support: bool
+    support: graph3d.Support | None
     peer: np.ndarray | None
     links: graph3d.ObjectLinks
     whole_links: graph3d.ObjectLinks | None = None
@@ -328,20 +328,31 @@ class BuiltinSegmenter:
         with its support, and a finer colour region. ``correction`` and ``shared``: see ``_analysis``."""
         correcting = len(positives) > 1 or bool(negatives)
         an = self._analysis(v, graph, seeds, within, up, shown, correction, reuse=correcting, shared=shared)
-        # A later positive click is the user's word against the split: the walk spans all above.
-        bound = an.above if an.peer is None or len(positives) > 1 else an.peer
+        # The split holds when the click's object lies on its side. A later positive click on what it cut
+        # off (most of its seeds there) is the user's word against it: the walk spans all above then. One
+        # elsewhere (on the object, or a missed foot below the support) keeps it, and the cut-off part
+        # takes no part in the correction.
+        cut_off = None
+        if an.peer is not None and positives and an.peer[positives[0]].any():
+            cut_off = an.above & ~an.peer
+            if any(len(p) and cut_off[p].mean() > 0.5 for p in positives[1:]):
+                cut_off = None
+        bound = an.above if cut_off is None else an.peer
         if correcting:
-            # Later clicks correct the split and the support too: the walk spans the whole region, so
-            # that a positive click may take back a part below the support or a peer.
+            # Later clicks correct the support too: the walk spans the whole region, so that a positive
+            # click may take back a part below the support.
             if an.whole_links is None:
                 an.whole_links = graph3d.object_links(graph, an.whole, v.camera.position, shown)
-            links = an.whole_links
+            links = an.whole_links if cut_off is None else an.whole_links.within(~cut_off)
         else:
             links = an.links
-        obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg)
+        under = None
+        if len(positives) > 1 and an.support is not None:
+            under = graph3d.under_layer(graph, an.whole, an.support)
+        obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg, under)
         out = [obj] if obj.any() else []
         out.append(an.above)
-        if an.has_support:
+        if an.support is not None:
             out.append(an.whole)
         finer = graph3d.grow(graph, seeds, out[0], self.cfg.finer_tol)
         if 0 < finer.sum() < out[0].sum():
@@ -388,7 +399,7 @@ class BuiltinSegmenter:
         if creased is not None:
             peer = creased
             links = links.within(creased)  # the peer is cut off where it touches
-        an = RegionAnalysis(whole, above, support is not None, peer, links)
+        an = RegionAnalysis(whole, above, support, peer, links)
         correction.graph, correction.key, correction.analysis = graph, key, an
         return an
 

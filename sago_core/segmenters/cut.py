@@ -3,8 +3,7 @@
 Every prompt pulls nodes to one of two labels at once:
 
 * to the object: the Gaussians under positive clicks (and under the chosen point of a box), each with its
-  *core*, the nodes it reaches over strong links (similar colour, away from a crease), split between
-  clicks by geodesic distance;
+  *core*, the nodes it reaches over strong links (similar colour, away from a crease);
 * to the background: the Gaussians under negative clicks and the nodes a box leaves out.
 
 The support face the object rests on bounds the labelling, as the view's reach does: what lies below it
@@ -293,13 +292,16 @@ def fold_of(turn: np.ndarray) -> np.ndarray:
 
 
 def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], negatives: list[np.ndarray],
-               excluded: np.ndarray | None = None, config: CutConfig | None = None) -> np.ndarray:
+               excluded: np.ndarray | None = None, config: CutConfig | None = None,
+               under: np.ndarray | None = None) -> np.ndarray:
     """``[G]`` bool: the object in a region (the seeds' connected region, its ``links``:
     ``graph3d.ObjectLinks``), labelled by random walks (see the module docstring).
 
     ``above`` ``[G]`` bool: the object's side of the region: above the support face, less a touching
     peer (the rest takes no part, except what a later positive click reaches); ``positives`` /
-    ``negatives``: node-id arrays, one per click; ``excluded`` ``[G]`` bool: nodes a box leaves out."""
+    ``negatives``: node-id arrays, one per click; ``excluded`` ``[G]`` bool: nodes a box leaves out;
+    ``under`` ``[G]`` bool: what lies under the layer the object stands in, where a later click's
+    surface does not run."""
     cfg = config or CutConfig()
     g = graph.n_nodes
     check_shape(above, [g], "above")
@@ -321,12 +323,18 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
         band[src[ring]] = band[dst[ring]] = True
     strong = (weight >= cfg.core_weight) & ~band[src] & ~band[dst]
     length = np.linalg.norm(graph.points[ids[src]] - graph.points[ids[dst]], axis=1)
-    # Each positive click pulls its core: what its strong links reach, split with the other clicks'
-    # cores by geodesic distance; the first click's stays above the support (a later one may add a
-    # part below it: the user says so).
+    # Each positive click pulls its core: what its strong links reach. The first click's stays above
+    # the support. A later one may add a part below it (the user says so): all that its strong links
+    # reach, also where the first click's would reach nearer (that one stops at the support), and, down
+    # through the layer the object stands in but not under it, what those and the smooth surface it
+    # lies on reach (a seal's belly lying in grass, whose shading and contact with the blades break the
+    # strong links; under the layer, a seal lying on a slab touches the slab's side, which leads down to
+    # the floor).
     kept = cores(m, src, dst, length, strong & up_side[src] & up_side[dst], pos[:1])
     if len(pos) > 1:
-        later = cores(m, src, dst, length, strong, pos)[1:]
+        over = ~under[ids] if under is not None else np.ones(m, dtype=bool)
+        surface = cores(m, src, dst, length, (strong | links.smooth) & over[src] & over[dst], pos[1:])
+        later = [a | b for a, b in zip(cores(m, src, dst, length, strong, pos[1:]), surface)]
         kept = [kept[0] & ~np.any(later, axis=0)] + later
     fg = np.any(kept, axis=0) if pos else np.zeros(m, dtype=bool)
     # The first walk: the positives against what a box leaves out. Negative clicks act in the second.

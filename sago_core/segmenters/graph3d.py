@@ -860,6 +860,15 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     return cut, sup
 
 
+def under_layer(graph: SceneGraph, region: np.ndarray, sup: Support) -> np.ndarray:
+    """``[G]`` bool: the nodes of ``region`` (``[G]`` bool) under the layer the object stands in: lower
+    than ``sup.depth`` under its level (under a face's level, on a face)."""
+    ids = np.flatnonzero(region)
+    out = np.zeros(graph.n_nodes, dtype=bool)
+    out[ids[graph.points[ids].astype(np.float64) @ sup.normal < sup.level - sup.depth]] = True
+    return out
+
+
 def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height: np.ndarray, sup: Support,
                  cell: float) -> np.ndarray:
     """``[G]`` bool: the object ``obj`` (``[G]`` bool, the region's part above the support) where it
