@@ -4,7 +4,7 @@ generated scene (a negative click removes a touching part, a positive one adds i
 import numpy as np
 import pytest
 
-from sago_core.segmenters.cut import CutConfig, cores, fold_of, link_weights, random_walk
+from sago_core.segmenters.cut import CutConfig, fold_of, link_weights, random_walk
 
 
 def _chain(n):
@@ -28,18 +28,6 @@ def test_random_walk_without_background_takes_what_the_object_reaches_and_leaves
     fg = np.array([True, False, False, False, False])
     p = random_walk(5, src, dst, np.ones(3), fg, np.zeros(5, bool))
     assert p.tolist() == [1.0, 1.0, 1.0, 0.0, 0.0]
-
-
-def test_cores_split_a_shared_surface_between_clicks_by_geodesic_distance():
-    src, dst = _chain(10)
-    length = np.ones(9)
-    strong = np.ones(9, bool)
-    strong[6] = False  # nodes 7..9 lie beyond a weak link
-    a, b = cores(10, src, dst, length, strong, [np.array([0]), np.array([5])])
-    assert np.flatnonzero(a).tolist() == [0, 1, 2] and np.flatnonzero(b).tolist() == [3, 4, 5, 6]
-    # A click alone takes all it reaches over strong links.
-    (only,) = cores(10, src, dst, length, strong, [np.array([0])])
-    assert np.flatnonzero(only).tolist() == list(range(7))
 
 
 def test_link_weights_fall_with_colour_difference_and_fold_and_keep_a_floor():

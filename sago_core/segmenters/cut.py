@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..arrays import unique
 from ..checks import check_shape
 
 
@@ -143,34 +142,6 @@ def link_weights(colors: np.ndarray, fold: np.ndarray, src: np.ndarray, dst: np.
     d2 = color_d2(colors, src, dst)
     w = np.exp(-0.5 * d2 / config.color_sigma**2 - config.crease_gain * np.asarray(fold, dtype=np.float64))
     return np.maximum(w, config.min_weight)
-
-
-def cores(n: int, src: np.ndarray, dst: np.ndarray, length: np.ndarray, strong: np.ndarray,
-          seeds: list[np.ndarray]) -> list[np.ndarray]:
-    """``[n]`` bool per seed set of ``seeds`` (local node ids): the nodes it reaches over the ``strong``
-    ``[E]`` links (of ``length`` ``[E]``) nearer to it than to any other set (a geodesic Voronoi split:
-    where a positive and a negative click reach one surface, each keeps its own side)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
-
-    owner = np.full(n, -1, np.int64)
-    starts = [unique(s) for s in seeds]
-    flat = np.concatenate(starts) if starts else np.zeros(0, np.int64)
-    if len(flat):
-        # Zero-length links would read as missing in a sparse matrix.
-        ln = np.maximum(np.asarray(length, dtype=np.float64)[strong], 1e-12)
-        adj = coo_matrix((ln, (src[strong], dst[strong])), shape=(n, n)).tocsr()
-        dist, _, source = dijkstra(adj, directed=False, indices=flat, min_only=True, return_predecessors=True)
-        of_seed = np.full(n, -1, np.int64)
-        of_seed[flat] = np.repeat(np.arange(len(starts)), [len(s) for s in starts])
-        reached = np.isfinite(dist)
-        owner[reached] = of_seed[source[reached]]
-    out = []
-    for k, s in enumerate(starts):
-        own = owner == k
-        own[s] = True
-        out.append(own)
-    return out
 
 
 def symmetric_adjacency(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray):
@@ -322,21 +293,21 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
         ring = band[src] | band[dst]
         band[src[ring]] = band[dst[ring]] = True
     strong = (weight >= cfg.core_weight) & ~band[src] & ~band[dst]
-    length = np.linalg.norm(graph.points[ids[src]] - graph.points[ids[dst]], axis=1)
     # Each positive click pulls its core: what its strong links reach. The first click's stays above
     # the support. A later one may add a part below it (the user says so): all that its strong links
-    # reach, also where the first click's would reach nearer (that one stops at the support), and, down
-    # through the layer the object stands in but not under it, what those and the smooth surface it
-    # lies on reach (a seal's belly lying in grass, whose shading and contact with the blades break the
-    # strong links; under the layer, a seal lying on a slab touches the slab's side, which leads down to
-    # the floor).
-    kept = cores(m, src, dst, length, strong & up_side[src] & up_side[dst], pos[:1])
+    # reach, and, down through the layer the object stands in but not under it, what those and the
+    # smooth surface it lies on reach (a seal's belly lying in grass, whose shading and contact with the
+    # blades break the strong links; under the layer, a seal lying on a slab touches the slab's side,
+    # which leads down to the floor).
+    fg = np.zeros(m, dtype=bool)
+    if pos:
+        on = strong & up_side[src] & up_side[dst]
+        fg = reached(m, src[on], dst[on], _marked(m, pos[0]))
     if len(pos) > 1:
+        later = _marked(m, np.concatenate(pos[1:]))
         over = ~under[ids] if under is not None else np.ones(m, dtype=bool)
-        surface = cores(m, src, dst, length, (strong | links.smooth) & over[src] & over[dst], pos[1:])
-        later = [a | b for a, b in zip(cores(m, src, dst, length, strong, pos[1:]), surface)]
-        kept = [kept[0] & ~np.any(later, axis=0)] + later
-    fg = np.any(kept, axis=0) if pos else np.zeros(m, dtype=bool)
+        on = (strong | links.smooth) & over[src] & over[dst]
+        fg |= reached(m, src[strong], dst[strong], later) | reached(m, src[on], dst[on], later)
     # The first walk: the positives against what a box leaves out. Negative clicks act in the second.
     bg = excluded[ids] if excluded is not None else np.zeros(m, dtype=bool)
     for s in neg:
@@ -369,10 +340,17 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
     return out
 
 
+def _marked(n: int, nodes: np.ndarray) -> np.ndarray:
+    """``[n]`` bool: True at ``nodes``."""
+    out = np.zeros(n, dtype=bool)
+    out[nodes] = True
+    return out
+
+
 def _keep_reached(n: int, src: np.ndarray, dst: np.ndarray, obj: np.ndarray, start: np.ndarray) -> np.ndarray:
     """``[n]`` bool: the nodes of ``obj`` linked to a ``start`` node through ``obj`` nodes."""
     inner = obj[src] & obj[dst]
     return obj & reached(n, src[inner], dst[inner], start & obj) if (start & obj).any() else np.zeros(n, dtype=bool)
 
 
-__all__ = ["CutConfig", "aggregate", "color_d2", "cores", "cut_object", "fold_of", "link_weights", "random_walk", "reached", "symmetric_adjacency"]
+__all__ = ["CutConfig", "aggregate", "color_d2", "cut_object", "fold_of", "link_weights", "random_walk", "reached", "symmetric_adjacency"]
