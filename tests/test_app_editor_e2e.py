@@ -208,6 +208,8 @@ def test_click_selects_with_tint_gizmo_and_marker_and_views_fade(app, tab, demo)
 def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     page, client, state = tab
     box = points_of(demo, "box")
+    untinted = shot(page)
+    box_in = erode(silhouette(project(app, client, box), untinted.shape[:2], 3), 3)
     previous = app.session.client(client.client_id).job
     page.mouse.click(*click_point(app, client, box))  # the box is background: segments
     job = next_job(app, client, previous, "the box prompt")
@@ -215,7 +217,8 @@ def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     box_id = job.object_id
     wait_for(lambda: app.session.client(client.client_id).selected == box_id, 10, "the box selected")
     ball_id = next(o.id for o in app.session.state.objects if o.id != box_id)
-    before = shot(page)
+    # The reference is the box drawn tinted: the server's state says selected before the browser draws it.
+    _, before = until_pixels(page, lambda im: tint_gain(im, untinted, box_in) > 25, 30, "the box tinted")
     ball = points_of(demo, "ball")
     inside = erode(silhouette(project(app, client, ball), before.shape[:2], 3), 3)
     assert tint_gain(before, before, inside) == 0
@@ -232,7 +235,6 @@ def test_click_on_an_object_picks_it_and_ctrl_click_marks_red(app, tab, demo):
     _, img = until_pixels(page, lambda im: region_value(im, inside, TINT) < base - 40, 45, "the ball tinted")
     assert app.session.client(client.client_id).job is previous  # no new segmentation
     # The box lost its tint.
-    box_in = erode(silhouette(project(app, client, box), img.shape[:2], 3), 3)
     assert color_distance(img, TINT)[box_in].mean() > color_distance(before, TINT)[box_in].mean() + 20
 
     # Ctrl-click on a part of the last result (the box): a negative point on that prompt (the box's
