@@ -415,8 +415,11 @@ def test_support_cut_finds_grassy_ground_under_a_bush(bowl):
     assert whole[~is_bush].mean() > 0.9  # the bush touches the lawn: one region
     above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]))
     assert support is not None and support.normal[2] > 0.99
-    # The bush's foot, among the grass blades, stays with the lawn.
-    assert above[is_bush].mean() > 0.8 and above[~is_bush].mean() < 0.01
+    # The bush's foot, among the grass blades, stays with the lawn; of the lawn only blades hidden under
+    # the bush come with it.
+    taken = g.points[above & ~is_bush[g.nodes]]
+    assert above[is_bush].mean() > 0.8 and above[~is_bush].mean() < 0.02
+    assert np.all(np.hypot(taken[:, 0], taken[:, 1]) < 0.3 + 2.5 * step)  # its radius and a footprint cell
 
 
 def test_link_kernels_match_the_numpy_expressions():
@@ -605,3 +608,55 @@ def test_support_cut_takes_an_object_standing_in_grass_without_the_lawn():
     buried = node_post & (g.points[:, 1] > -support.level)  # the foot, under the layer's top
     assert above[node_post].mean() > 0.97 and above[buried].mean() > 0.8
     assert above[~node_post].sum() < 0.05 * node_post.sum()
+
+
+def test_rises_over_reads_a_sparse_layer_in_cells_that_hold_a_few_of_its_splats():
+    """Around a small object a lawn's blades are sparser than the object's cells: 1.5 splats per cell of
+    the object's size, a quarter of them above the layer's top. Cells that hold LAYER_SPLATS each show
+    it over most of the area; a face's splats, all under its top, never rise over it."""
+    rng = np.random.default_rng(3)
+    up = np.array([0.0, 0.0, 1.0])
+    cell = 0.02
+    n = int(1.5 / cell**2)  # 1.5 per cell over the unit square
+    xy = rng.uniform(0, 1, (n, 2))
+    layer = rng.uniform(-0.1, 0.1, n)  # a quarter above 0.05
+    pts = np.column_stack([xy, layer])
+    assert graph3d.rises_over(pts, layer, up, 0.05, cell)
+    # In cells of the object's own size, under half of them hold a splat above the top.
+    keys = graph3d._cell_keys(pts, up, cell)
+    assert len(np.unique(keys[layer > 0.05])) < graph3d.LAYER_COVER * len(np.unique(keys))
+    face = rng.normal(0.0, 0.01, n)
+    assert not graph3d.rises_over(np.column_stack([xy, face]), face, up, 0.05, cell)
+    # A neighbour's foot standing on a third of the face does not make it a layer.
+    foot = xy[:, 0] < 1 / 3
+    face[foot] = rng.uniform(0.0, 0.3, foot.sum())
+    assert not graph3d.rises_over(np.column_stack([xy, face]), face, up, 0.05, cell)
+
+
+def test_support_cut_keeps_a_body_down_to_the_paving_it_stands_on():
+    """A squat drum standing on a paved floor whose splat centres scatter about its plane: the foot of
+    its wall lies in that scatter, under the face's top. It is kept (it does not face up, as the floor's
+    splats do), with at most the floor hidden under it; the floor around it stays out."""
+    rng = np.random.default_rng(5)
+    step = 0.02
+    xy = rng.uniform(-1.5, 1.5, (int(9 / step**2), 2))
+    floor_pts = np.column_stack([xy, rng.normal(0, 0.3 * step, len(xy))])
+    floor = _splats(floor_pts, np.tile([0.0, 0.0, 1.0], (len(xy), 1)), np.full((len(xy), 3), 0.6), step)
+    a, z = rng.uniform(0, 2 * np.pi, 8000), rng.uniform(0.0, 0.2, 8000)
+    ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(len(a))])
+    cap = rng.uniform(-0.4, 0.4, (4000, 2))
+    cap = cap[np.hypot(cap[:, 0], cap[:, 1]) < 0.4]
+    drum_pts = np.concatenate([0.4 * ring + np.column_stack([0 * a, 0 * a, z]), np.column_stack([cap, np.full(len(cap), 0.2)])])
+    drum_nrm = np.concatenate([ring, np.tile([0.0, 0.0, 1.0], (len(cap), 1))])
+    drum = _splats(drum_pts, drum_nrm, np.full((len(drum_pts), 3), 0.3), 0.7 * step)
+    scene = GaussianScene.concatenate([floor, drum])
+    g = graph3d.build_graph(scene)
+    is_drum = (np.arange(scene.n) >= floor.n)[g.nodes]
+    seeds = g.nearest(np.array([0.4, 0.0, 0.1]), 8)
+    whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, 0.0, 0.1]), 1.2))
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.3, 0.95]))
+    assert support is not None and support.depth > 0 and not support.layer
+    foot = is_drum & (g.points[:, 2] < support.level)  # the wall's foot, in the floor's scatter
+    assert foot.sum() > 50 and above[foot].mean() > 0.95 and above[is_drum].mean() > 0.99
+    taken = g.points[above & ~is_drum]
+    assert np.all(np.hypot(taken[:, 0], taken[:, 1]) < 0.4 + 2.5 * step)  # only under it

@@ -198,6 +198,7 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
 
 _MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
 LAYER_COVER = 0.5  # a support is a layer when, around the object, it rises above its face over half its area
+LAYER_SPLATS = 8  # splats per cell of that test: with a quarter of a layer's splats above the top, 9 cells in 10 hold one
 
 def splat_normals(quats: np.ndarray, log_scales: np.ndarray, flat_ratio: float) -> tuple[np.ndarray, np.ndarray]:
     """Unoriented unit normals ``[N, 3]`` (each splat's shortest axis) and ``[N]`` bool: flat enough
@@ -514,11 +515,13 @@ def _inner_links(graph: SceneGraph, ids: np.ndarray, obj: np.ndarray, loc: np.nd
 class Support:
     """A support below an object: the plane ``normal . x = level`` (normal pointing up), the top of its
     layer; the object is what lies above it. ``depth``: how far the layer reaches below ``level`` (a
-    pedestal's face: a few splat spacings; a lawn: its grass, in which the object's foot stands)."""
+    pedestal's face: the scatter of its splats' centres; a lawn: its grass, in which the object's foot
+    stands). ``layer``: it is a layer (grass, gravel), not a face."""
 
     normal: np.ndarray
     level: float
     depth: float = 0.0
+    layer: bool = False
 
 
 def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: float = 60.0) -> np.ndarray:
@@ -575,7 +578,8 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     thick along ``up`` refined to the region's upward normals; the plane fitted to the face it finds is
     refitted to the region's upward splats within ``cell`` of it, both within twice the object's reach
     around the seeds' vertical. The level is the face's upper side: the median offset of its splats plus
-    twice their robust spread."""
+    twice their robust spread; its depth four spreads (down to as far under the median). On a layer
+    (grass, gravel: ``rises_over``) the median and spread are the layer's, measured around the object."""
     ids = np.flatnonzero(region)
     if len(ids) < 16 or not cell > 0:
         return None
@@ -616,18 +620,30 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     ring = graph.points[in_ring].astype(np.float64) @ direction
     near_face = np.abs(ring - mid) <= 6 * cell  # the slabs around the face's (2 cells each)
     if not layered and near_face.sum() >= 16:
-        cells = _cell_keys(graph.points[in_ring[near_face]], direction, 2 * cell)
-        risen = cells[ring[near_face] > mid + 2.0 * sigma + cell]  # a cell above: a face's own noise
-        layered = len(np.unique(risen)) >= LAYER_COVER * len(np.unique(cells))
+        # Risen: above a face's own noise.
+        layered = rises_over(graph.points[in_ring[near_face]], ring[near_face], direction, mid + 2.0 * sigma + cell,
+                             2 * cell)
     if layered:
         # A layer is thicker than the slab it was found in: its spread is measured in the ring,
         # widening from the slab's until it holds. It is the layer found under the object only when
         # its centre lies in that slab (the ring of a false face on the object is the object's body).
         centre, spread = layer_spread(ring, mid, max(sigma, 0.5 * cell))
         if abs(centre - mid) <= 2.0 * cell:
-            # An object stands in a layer, its foot among the grass: that depth is searched for it.
-            return Support(direction, centre + 2.0 * spread, 4.0 * spread)
-    return Support(direction, mid + 2.0 * sigma)
+            return Support(direction, centre + 2.0 * spread, 4.0 * spread, layer=True)
+    # The top is the upper edge of the support's scatter, two sigmas above its median; what stands on it
+    # reaches into the scatter, as far below: a foot among the grass, a seal's belly on a paving.
+    return Support(direction, mid + 2.0 * sigma, 4.0 * sigma)
+
+
+def rises_over(points: np.ndarray, offsets: np.ndarray, up: np.ndarray, top: float, cell: float) -> bool:
+    """Whether ``points`` ``[M, 3]`` (their ``offsets`` ``[M]`` along ``up`` ``[3]``) rise above ``top``
+    over at least ``LAYER_COVER`` of the area they cover, seen from above in cells at least ``cell``
+    wide that hold ``LAYER_SPLATS`` of them on average: around a small object a lawn's blades are
+    sparser than the object's cells, and cells holding one or two would show the layer's top in too few."""
+    check_shape(points, ["M", 3], "points")
+    occupancy = len(points) / len(np.unique(_cell_keys(points, up, cell)))
+    cells = _cell_keys(points, up, cell * max(1.0, math.sqrt(LAYER_SPLATS / occupancy)))
+    return len(np.unique(cells[offsets > top])) >= LAYER_COVER * len(np.unique(cells))
 
 
 def layer_spread(offsets: np.ndarray, mid: float, sigma: float, iterations: int = 20) -> tuple[float, float]:
@@ -862,7 +878,7 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
 
 def under_layer(graph: SceneGraph, region: np.ndarray, sup: Support) -> np.ndarray:
     """``[G]`` bool: the nodes of ``region`` (``[G]`` bool) under the layer the object stands in: lower
-    than ``sup.depth`` under its level (under a face's level, on a face)."""
+    than ``sup.depth`` under its level."""
     ids = np.flatnonzero(region)
     out = np.zeros(graph.n_nodes, dtype=bool)
     out[ids[graph.points[ids].astype(np.float64) @ sup.normal < sup.level - sup.depth]] = True
@@ -875,30 +891,45 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
     meets a layer it stands in (grass, gravel): background is what spreads beyond its footprint there.
     (On a face, objects lie flat too: a seal's flippers spread beyond its cross-section above them.)
 
-    The footprint is the object's cross-section (cells of side ``cell`` seen from above) 2 to 4 cells
-    above the support's top (``height`` ``[G]`` above ``sup.level``). Below it, ``obj``'s nodes outside
+    The footprint is the area the object's cross-section covers (cells of side ``cell`` seen from above,
+    its outline filled) 2 to 4 cells above the support's top (``height`` ``[G]`` above ``sup.level``). Below it, ``obj``'s nodes outside
     the footprint (one cell wider: a foot that flares) are the support's splats above its fitted plane
     (an uneven paving, grass tips); under the level, the layer's nodes (``sup.depth``) inside the
     footprint are the object's foot, standing in grass or gravel, with the ground's own splats hidden in
-    it. (Colour does not tell them apart: a lawn's spreads over a third of the range.)"""
+    it (colour does not tell them apart: a lawn's spreads over a third of the range); on a face, those of
+    them that do not face up (the face's own do): a body's sides down to the floor."""
 
-    def cell_keys(nodes: np.ndarray, du: int = 0, dv: int = 0) -> np.ndarray:
-        return _cell_keys(graph.points[nodes], sup.normal, cell, du, dv)
+    from scipy.ndimage import binary_dilation, binary_fill_holes
 
     band = 2.0 * cell
     above = np.flatnonzero(obj & (height > band) & (height <= band + 2.0 * cell))
     if not len(above):
         return obj
-    footprint = np.unique(cell_keys(above))
+    # The cross-section's outline filled: a body's splats lie on its surface, and the belly of one lying
+    # down is inside the outline of its sides above it. A margin of a cell all round for the wider one.
+    u, v = _cells(graph.points[above], sup.normal, cell)
+    u0, v0 = u.min() - 1, v.min() - 1
+    footprint = np.zeros((u.max() - u0 + 2, v.max() - v0 + 2), dtype=bool)
+    footprint[u - u0, v - v0] = True
+    footprint = binary_fill_holes(footprint)
+
+    def inside(nodes: np.ndarray, area: np.ndarray) -> np.ndarray:
+        cu, cv = _cells(graph.points[nodes], sup.normal, cell)
+        cu, cv = cu - u0, cv - v0
+        ok = (cu >= 0) & (cu < area.shape[0]) & (cv >= 0) & (cv < area.shape[1])
+        out = np.zeros(len(nodes), dtype=bool)
+        out[ok] = area[cu[ok], cv[ok]]
+        return out
+
     out = obj.copy()
     low = np.flatnonzero(obj & (height <= band))
-    wide = np.zeros(len(low), dtype=bool)
-    for du in (-1, 0, 1):
-        for dv in (-1, 0, 1):
-            wide |= np.isin(cell_keys(low, du, dv), footprint)
-    out[low[~wide]] = False
+    out[low[~inside(low, binary_dilation(footprint, np.ones((3, 3), dtype=bool)))]] = False
     layer = np.flatnonzero(region & (height <= 0) & (height > -sup.depth))
-    out[layer[np.isin(cell_keys(layer), footprint)]] = True
+    foot = inside(layer, footprint)
+    if not sup.layer:
+        # A face's own splats face up; the object's in its scatter are its sides, turned away.
+        foot &= ~(graph.flat[layer] & (np.abs(graph.normals[layer] @ sup.normal) > math.cos(math.radians(graph.config.up_cone_deg))))
+    out[layer[foot]] = True
     return out
 
 
