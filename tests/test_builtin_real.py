@@ -62,8 +62,8 @@ def test_real_dev_set_means_meet_the_targets(results):
         assert np.mean(means) >= 0.93 and min(means) >= 0.80, (kind, means)
 
 
-# NoC@90 today: seal 2, guitar 3, massa 1 (the dev set's mean 1.43, at most 3).
-NOC = {"seal": 2, "guitar": 3, "massa": 1}
+# NoC@90 today: seal 1, guitar 3, massa 1 (the dev set's mean 1.29, at most 3).
+NOC = {"seal": 1, "guitar": 3, "massa": 1}
 
 
 @pytest.mark.parametrize("name", list(NOC))
@@ -106,3 +106,16 @@ def test_a_click_takes_the_same_object_when_the_scene_is_scaled_and_turned(scale
     a, b = set(base.selected.tolist()), set(res.selected.tolist())
     assert len(a) > 10_000 and len(a & b) / len(a | b) > 0.99
 
+
+
+def test_the_seals_later_clicks_keep_its_first_clicks_work():
+    """The simulated user goes on clicking the seal after 0.90 (errors of 30+ px are left): its third
+    click, a positive on the seal, must not run along the slab's top (0.912, 0.892, 0.916, 0.910, 0.915;
+    0.555 after the third when a later click's smooth reach was bounded by the face's depth, not its
+    level)."""
+    from sago_core.eval.real import run_noc
+
+    (target,) = _targets(["seal"])
+    r = run_noc(target, max_clicks=5)
+    assert r.error is None, r.error
+    assert len(r.ious) >= 3 and min(r.ious) >= 0.87, (r.ious, r.clicks)

@@ -318,14 +318,22 @@ def test_corrections_on_the_ground_stay_above_their_floors(ec, name, k):
 # Floors a little under today's `sago eval --real --composite` figures (docs/eval.md, "Objects on the
 # ground"): one object per kind of ground that a click takes without the ground under it.
 GROUND_FLOORS = {
-    ("seal and bust on the paving", 1, "click"): 0.85,  # 0.876 (0.15 before: the paving was no face)
-    ("bust on grass", 1, "click"): 0.92,  # 0.947
-    ("three statues in a row on grass", 2, "click"): 0.91,  # 0.937, its neighbours touching it
-    ("narcissus on soil", 1, "click"): 0.93,  # 0.954
-    ("seal on a rug", 1, "click"): 0.90,  # 0.925
-    ("a sign beside a bust on grass", 1, "click"): 0.91,  # 0.933
-    ("a clump on grass", 1, "click"): 0.97,  # 0.997 (0.15 when its leaves rose each from its own point)
-    ("a sign with a clump on grass", 2, "click"): 0.75,  # 0.774, the clump between the sign's posts
+    ("seal and bust on the paving", 1, "click"): 0.85,  # 0.868 (0.15 before the paving was a face)
+    ("two seals on the paving", 1, "click"): 0.87,  # 0.895 (0.824 before a face had a depth)
+    ("bust on grass", 1, "click"): 0.93,  # 0.955
+    ("candlestick angel on grass", 1, "click"): 0.86,  # 0.883 (0.850 before the filled footprint)
+    ("three statues in a row on grass", 2, "click"): 0.93,  # 0.951, its neighbours touching it
+    ("guitar and biker on grass", 1, "click"): 0.90,  # 0.926 (0.283 before the layer test's cells)
+    ("bust on gravel", 1, "click"): 0.96,  # 0.985 (0.371 before the layer test's cells)
+    ("seal on gravel", 1, "click"): 0.87,  # 0.897 (0.814)
+    ("narcissus on soil", 1, "click"): 0.93,  # 0.958
+    ("seal and bust on soil", 1, "click"): 0.85,  # 0.879 (0.767)
+    ("seal on a rug", 1, "click"): 0.88,  # 0.907
+    ("a sign beside a bust on grass", 1, "click"): 0.92,  # 0.946
+    ("a sign with a clump on soil", 1, "box"): 0.91,  # 0.934 (0.774)
+    ("a clump on grass", 1, "click"): 0.97,  # 0.998 (0.15 when its leaves rose each from its own point)
+    ("a clump beside a seal", 2, "click"): 0.91,  # 0.938 (0.120 before the layer test's cells)
+    ("a sign with a clump on grass", 2, "click"): 0.92,  # 0.945, the clump between the sign's posts
 }
 
 

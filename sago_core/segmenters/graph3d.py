@@ -877,11 +877,13 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
 
 
 def under_layer(graph: SceneGraph, region: np.ndarray, sup: Support) -> np.ndarray:
-    """``[G]`` bool: the nodes of ``region`` (``[G]`` bool) under the layer the object stands in: lower
-    than ``sup.depth`` under its level."""
+    """``[G]`` bool: the nodes of ``region`` (``[G]`` bool) under the layer the object stands in (lower
+    than ``sup.depth`` under its level), or under a face's level: the face's splats are in its scatter,
+    and a smooth surface along them is the face itself."""
     ids = np.flatnonzero(region)
+    bottom = sup.level - (sup.depth if sup.layer else 0.0)
     out = np.zeros(graph.n_nodes, dtype=bool)
-    out[ids[graph.points[ids].astype(np.float64) @ sup.normal < sup.level - sup.depth]] = True
+    out[ids[graph.points[ids].astype(np.float64) @ sup.normal < bottom]] = True
     return out
 
 
