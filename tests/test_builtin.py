@@ -623,7 +623,7 @@ def test_rises_over_reads_a_sparse_layer_in_cells_that_hold_a_few_of_its_splats(
     pts = np.column_stack([xy, layer])
     assert graph3d.rises_over(pts, layer, up, 0.05, cell)
     # In cells of the object's own size, under half of them hold a splat above the top.
-    keys = graph3d._cell_keys(pts, up, cell)
+    keys = np.floor(xy / cell).astype(np.int64) @ [1 << 31, 1]
     assert len(np.unique(keys[layer > 0.05])) < graph3d.LAYER_COVER * len(np.unique(keys))
     face = rng.normal(0.0, 0.01, n)
     assert not graph3d.rises_over(np.column_stack([xy, face]), face, up, 0.05, cell)
@@ -633,30 +633,56 @@ def test_rises_over_reads_a_sparse_layer_in_cells_that_hold_a_few_of_its_splats(
     assert not graph3d.rises_over(np.column_stack([xy, face]), face, up, 0.05, cell)
 
 
-def test_support_cut_keeps_a_body_down_to_the_paving_it_stands_on():
-    """A squat drum standing on a paved floor whose splat centres scatter about its plane: the foot of
-    its wall lies in that scatter, under the face's top. It is kept (it does not face up, as the floor's
-    splats do), with at most the floor hidden under it; the floor around it stays out."""
-    rng = np.random.default_rng(5)
+def _drum_on_paving(rng):
+    """A squat drum (radius 0.4, 0.2 high) standing on a paved floor (z up) whose splat centres scatter
+    about its plane: ``(points, normals, is_drum [N] bool, step)``."""
     step = 0.02
     xy = rng.uniform(-1.5, 1.5, (int(9 / step**2), 2))
     floor_pts = np.column_stack([xy, rng.normal(0, 0.3 * step, len(xy))])
-    floor = _splats(floor_pts, np.tile([0.0, 0.0, 1.0], (len(xy), 1)), np.full((len(xy), 3), 0.6), step)
     a, z = rng.uniform(0, 2 * np.pi, 8000), rng.uniform(0.0, 0.2, 8000)
     ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(len(a))])
     cap = rng.uniform(-0.4, 0.4, (4000, 2))
     cap = cap[np.hypot(cap[:, 0], cap[:, 1]) < 0.4]
-    drum_pts = np.concatenate([0.4 * ring + np.column_stack([0 * a, 0 * a, z]), np.column_stack([cap, np.full(len(cap), 0.2)])])
-    drum_nrm = np.concatenate([ring, np.tile([0.0, 0.0, 1.0], (len(cap), 1))])
-    drum = _splats(drum_pts, drum_nrm, np.full((len(drum_pts), 3), 0.3), 0.7 * step)
-    scene = GaussianScene.concatenate([floor, drum])
+    pts = np.concatenate([floor_pts, 0.4 * ring + np.column_stack([0 * a, 0 * a, z]), np.column_stack([cap, np.full(len(cap), 0.2)])])
+    nrm = np.concatenate([np.tile([0.0, 0.0, 1.0], (len(xy), 1)), ring, np.tile([0.0, 0.0, 1.0], (len(cap), 1))])
+    return pts, nrm, np.arange(len(pts)) >= len(xy), step
+
+
+def _drum_cut(pts, nrm, step, up, across, seed_at, centre):
+    scene = _splats(pts, nrm, np.full((len(pts), 3), 0.45), step)
     g = graph3d.build_graph(scene)
-    is_drum = (np.arange(scene.n) >= floor.n)[g.nodes]
-    seeds = g.nearest(np.array([0.4, 0.0, 0.1]), 8)
-    whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, 0.0, 0.1]), 1.2))
-    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.3, 0.95]))
+    seeds = g.nearest(seed_at, 8)
+    whole = graph3d.grow(g, seeds, graph3d.within_ball(g, centre, 60 * step))
+    above, support = graph3d.support_cut(g, whole, seeds, up, across)
+    return g, above, support
+
+
+def test_support_cut_keeps_a_body_down_to_the_paving_it_stands_on():
+    """A squat drum standing on a paved floor whose splat centres scatter about its plane: the foot of
+    its wall lies in that scatter, under the face's top. It is kept (it does not face up, as the floor's
+    splats do), with at most the floor hidden under it; the floor around it stays out."""
+    pts, nrm, drum, step = _drum_on_paving(np.random.default_rng(5))
+    g, above, support = _drum_cut(pts, nrm, step, np.array([0.0, 0.3, 0.95]), None, np.array([0.4, 0.0, 0.1]),
+                                  np.array([0.0, 0.0, 0.1]))
     assert support is not None and support.depth > 0 and not support.layer
+    is_drum = drum[g.nodes]
     foot = is_drum & (g.points[:, 2] < support.level)  # the wall's foot, in the floor's scatter
     assert foot.sum() > 50 and above[foot].mean() > 0.95 and above[is_drum].mean() > 0.99
     taken = g.points[above & ~is_drum]
     assert np.all(np.hypot(taken[:, 0], taken[:, 1]) < 0.4 + 2.5 * step)  # only under it
+
+
+def test_support_cut_is_the_same_when_the_scene_is_scaled_turned_and_moved():
+    """The foot's grid lies along the view's x axis from the footprint's own corner: the drum on its
+    paving scaled x7, turned and moved, the view's axes with it, keeps the same Gaussians."""
+    from scipy.spatial.transform import Rotation
+
+    pts, nrm, _drum, step = _drum_on_paving(np.random.default_rng(5))
+    up, across = np.array([0.0, 0.3, 0.95]), np.array([0.8, -0.6, 0.0])
+    seed_at, centre = np.array([0.4, 0.0, 0.1]), np.array([0.0, 0.0, 0.1])
+    g, above, _ = _drum_cut(pts, nrm, step, up, across, seed_at, centre)
+    rot, scale, shift = Rotation.from_rotvec([0.4, -1.1, 0.7]).as_matrix(), 7.0, np.array([3.0, -20.0, 5.0])
+    moved = lambda p: scale * p @ rot.T + shift  # noqa: E731
+    g2, above2, _ = _drum_cut(moved(pts), nrm @ rot.T, scale * step, rot @ up, rot @ across, moved(seed_at), moved(centre))
+    a, b = set(g.nodes[above].tolist()), set(g2.nodes[above2].tolist())
+    assert len(a) > 10_000 and len(a & b) / len(a | b) > 0.999  # float32 positions: a node or two at a cell's edge

@@ -187,11 +187,11 @@ COMPOSITE_FLOORS = {
     ("two narcissi", 1, "click"): 0.90,
     # Touching objects on the seal's slab, whose splats scatter about its plane: their sides down to it
     # (graph3d: a face's depth) part them from the slab (0.761, 0.720, 0.865, 0.882, 0.871 before).
-    ("three statues", 1, "click"): 0.89,  # 0.920
+    ("three statues", 1, "click"): 0.89,  # 0.921
     ("biker and seal", 1, "click"): 0.95,  # 0.978
     ("seal and bust", 2, "click"): 0.96,  # 0.989
-    ("guitar leaning on the biker", 2, "click"): 0.95,  # 0.982
-    ("two seals", 1, "click"): 0.91,  # 0.940
+    ("guitar leaning on the biker", 2, "click"): 0.95,  # 0.985
+    ("two seals", 1, "click"): 0.91,  # 0.939
 }
 
 

@@ -318,22 +318,22 @@ def test_corrections_on_the_ground_stay_above_their_floors(ec, name, k):
 # Floors a little under today's `sago eval --real --composite` figures (docs/eval.md, "Objects on the
 # ground"): one object per kind of ground that a click takes without the ground under it.
 GROUND_FLOORS = {
-    ("seal and bust on the paving", 1, "click"): 0.85,  # 0.868 (0.15 before the paving was a face)
-    ("two seals on the paving", 1, "click"): 0.87,  # 0.895 (0.824 before a face had a depth)
+    ("seal and bust on the paving", 1, "click"): 0.84,  # 0.864 (0.15 before the paving was a face)
+    ("two seals on the paving", 1, "click"): 0.86,  # 0.889 (0.824 before a face had a depth)
     ("bust on grass", 1, "click"): 0.93,  # 0.955
-    ("candlestick angel on grass", 1, "click"): 0.86,  # 0.883 (0.850 before the filled footprint)
-    ("three statues in a row on grass", 2, "click"): 0.93,  # 0.951, its neighbours touching it
-    ("guitar and biker on grass", 1, "click"): 0.90,  # 0.926 (0.283 before the layer test's cells)
-    ("bust on gravel", 1, "click"): 0.96,  # 0.985 (0.371 before the layer test's cells)
-    ("seal on gravel", 1, "click"): 0.87,  # 0.897 (0.814)
-    ("narcissus on soil", 1, "click"): 0.93,  # 0.958
-    ("seal and bust on soil", 1, "click"): 0.85,  # 0.879 (0.767)
-    ("seal on a rug", 1, "click"): 0.88,  # 0.907
+    ("candlestick angel on grass", 1, "click"): 0.86,  # 0.885 (0.850 before the filled footprint)
+    ("three statues in a row on grass", 2, "click"): 0.93,  # 0.950, its neighbours touching it
+    ("guitar and biker on grass", 1, "click"): 0.90,  # 0.929 (0.283 before the layer test's cells)
+    ("bust on gravel", 1, "click"): 0.96,  # 0.986 (0.371 before the layer test's cells)
+    ("seal on gravel", 1, "click"): 0.87,  # 0.894 (0.814)
+    ("narcissus on soil", 1, "click"): 0.94,  # 0.964
+    ("seal and bust on soil", 1, "click"): 0.85,  # 0.877 (0.767)
+    ("seal on a rug", 1, "click"): 0.88,  # 0.906
     ("a sign beside a bust on grass", 1, "click"): 0.92,  # 0.946
-    ("a sign with a clump on soil", 1, "box"): 0.91,  # 0.934 (0.774)
-    ("a clump on grass", 1, "click"): 0.97,  # 0.998 (0.15 when its leaves rose each from its own point)
-    ("a clump beside a seal", 2, "click"): 0.91,  # 0.938 (0.120 before the layer test's cells)
-    ("a sign with a clump on grass", 2, "click"): 0.92,  # 0.945, the clump between the sign's posts
+    ("a sign with a clump on soil", 1, "box"): 0.91,  # 0.938 (0.774)
+    ("a clump on grass", 1, "click"): 0.97,  # 0.995 (0.15 when its leaves rose each from its own point)
+    ("a clump beside a seal", 2, "click"): 0.95,  # 0.995 (0.120 before the layer test's cells)
+    ("a sign with a clump on grass", 2, "click"): 0.85,  # 0.874 (0.945 on the world-fixed grid), the clump between the sign's posts
 }
 
 

@@ -376,7 +376,8 @@ class BuiltinSegmenter:
         if reuse and correction.graph is graph and correction.key == key:
             return correction.analysis
         whole = graph3d.grow(graph, seeds, within)
-        above, support = graph3d.support_cut(graph, whole, seeds, up)
+        # The foot's grid along the view's x axis: it turns and moves with the scene.
+        above, support = graph3d.support_cut(graph, whole, seeds, up, cam.rotation[0])
         region_key = np.packbits(above).tobytes()
         if shared is not None and region_key in shared:
             links, weight, cuts = shared[region_key]
@@ -446,8 +447,10 @@ class BuiltinSegmenter:
     @staticmethod
     def _box_score(mask: np.ndarray, box: np.ndarray) -> float:
         """How well a visible mask ``[H, W]`` answers a box, read as the object's bounding box (as SAM
-        reads it): the IoU of the mask's bounding box with the box. The mask's box spans the 1st to 99th
-        percentile of its pixels, so that a few stray splats do not stretch it."""
+        reads it): the IoU of the mask's bounding box with the box, to a hundredth. The mask's box spans
+        the 1st to 99th percentile of its pixels, so that a few stray splats do not stretch it; finer
+        differences than a hundredth are a pixel or two of it, and on such a tie the region found first
+        (from the grid point nearest the box's centre) stays first."""
         ys, xs = np.nonzero(mask)
         if not len(xs):
             return 0.0
@@ -456,7 +459,7 @@ class BuiltinSegmenter:
         iw = max(0.0, min(x1, mx1) - max(x0, mx0))
         ih = max(0.0, min(y1, my1) - max(y0, my0))
         inter = iw * ih
-        return inter / ((x1 - x0) * (y1 - y0) + (mx1 - mx0) * (my1 - my0) - inter)
+        return round(inter / ((x1 - x0) * (y1 - y0) + (mx1 - mx0) * (my1 - my0) - inter), 2)
 
 
 def _checked(view: SegmenterView) -> SegmenterView:

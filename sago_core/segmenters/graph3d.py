@@ -805,14 +805,22 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     return face, float(spread.max(initial=cell)), float(spread[sl[sl < face_at] < first].max(initial=cell)), layered
 
 
+def _plane_axes(up: np.ndarray, across: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit axes ``[3]`` spanning the plane normal to ``up`` ``[3]``: the first along ``across``
+    ``[3]`` projected onto it (a world axis when None, or when ``across`` is near ``up``)."""
+    a = np.zeros(3) if across is None else np.asarray(across, np.float64) - (np.asarray(across, np.float64) @ up) * up
+    if np.linalg.norm(a) < 0.1:
+        a = np.cross(up, [1.0, 0.0, 0.0])
+        if np.linalg.norm(a) < 0.1:
+            a = np.cross(up, [0.0, 0.0, 1.0])
+    a = a / np.linalg.norm(a)
+    return a, np.cross(up, a)
+
+
 def _cells(points: np.ndarray, up: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
     """``(u [M], v [M])`` int64 grid coordinates of the cells of side ``cell`` that ``points`` ``[M, 3]``
     fall in, seen along ``up`` ``[3]``."""
-    a = np.cross(up, [1.0, 0.0, 0.0])
-    if np.linalg.norm(a) < 0.1:
-        a = np.cross(up, [0.0, 0.0, 1.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(up, a)
+    a, b = _plane_axes(up)
     q = points.astype(np.float64)
     return np.floor(q @ a / cell).astype(np.int64), np.floor(q @ b / cell).astype(np.int64)
 
@@ -848,11 +856,12 @@ def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return normal, points @ normal
 
 
-def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, Support | None]:
+def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray,
+                across: np.ndarray | None = None) -> tuple[np.ndarray, Support | None]:
     """``[G]`` bool: the part of ``region`` (``[G]`` bool) above the support face below the ``seeds``
-    (node ids, see ``find_support``) that stays connected to them and, on a layer, less what spreads
-    beyond its footprint there and with its foot in the layer (``contact_band``), and the support;
-    ``region`` itself and None when no face is found."""
+    (node ids, see ``find_support``) that stays connected to them, less what spreads beyond its footprint
+    there and with its foot in the support (``contact_band``, its grid along ``across`` ``[3]``), and the
+    support; ``region`` itself and None when no face is found."""
     check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
     # Cells resolve both the object and what it stands on: the finer of the median spacing around the
@@ -870,7 +879,7 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     if not cut.any():
         return region, None
     if sup.depth > 0:
-        allowed = contact_band(graph, cut, region, height, sup, cell)
+        allowed = contact_band(graph, cut, region, height, sup, cell, across)
         allowed[seeds] |= cut[seeds]  # a click on a low part the band takes away still starts there
         cut = grow(graph, seeds, allowed)
     return cut, sup
@@ -888,7 +897,7 @@ def under_layer(graph: SceneGraph, region: np.ndarray, sup: Support) -> np.ndarr
 
 
 def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height: np.ndarray, sup: Support,
-                 cell: float) -> np.ndarray:
+                 cell: float, across: np.ndarray | None = None) -> np.ndarray:
     """``[G]`` bool: the object ``obj`` (``[G]`` bool, the region's part above the support) where it
     meets a layer it stands in (grass, gravel): background is what spreads beyond its footprint there.
     (On a face, objects lie flat too: a seal's flippers spread beyond its cross-section above them.)
@@ -899,7 +908,9 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
     (an uneven paving, grass tips); under the level, the layer's nodes (``sup.depth``) inside the
     footprint are the object's foot, standing in grass or gravel, with the ground's own splats hidden in
     it (colour does not tell them apart: a lawn's spreads over a third of the range); on a face, those of
-    them that do not face up (the face's own do): a body's sides down to the floor."""
+    them that do not face up (the face's own do): a body's sides down to the floor. The grid lies along
+    ``across`` ``[3]`` (the view's x axis) from the footprint's own corner: it turns and moves with the
+    object, so that a scene scaled, turned or moved gets the same foot."""
 
     from scipy.ndimage import binary_dilation, binary_fill_holes
 
@@ -907,17 +918,23 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
     above = np.flatnonzero(obj & (height > band) & (height <= band + 2.0 * cell))
     if not len(above):
         return obj
+    axes = np.stack(_plane_axes(sup.normal, across), 1)  # [3, 2]
+    corner = (graph.points[above].astype(np.float64) @ axes).min(0)
+
+    def cells(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # A margin of a cell all round the footprint, for the wider one.
+        c = np.floor((graph.points[nodes].astype(np.float64) @ axes - corner) / cell).astype(np.int64) + 1
+        return c[:, 0], c[:, 1]
+
     # The cross-section's outline filled: a body's splats lie on its surface, and the belly of one lying
-    # down is inside the outline of its sides above it. A margin of a cell all round for the wider one.
-    u, v = _cells(graph.points[above], sup.normal, cell)
-    u0, v0 = u.min() - 1, v.min() - 1
-    footprint = np.zeros((u.max() - u0 + 2, v.max() - v0 + 2), dtype=bool)
-    footprint[u - u0, v - v0] = True
+    # down is inside the outline of its sides above it.
+    u, v = cells(above)
+    footprint = np.zeros((u.max() + 2, v.max() + 2), dtype=bool)
+    footprint[u, v] = True
     footprint = binary_fill_holes(footprint)
 
     def inside(nodes: np.ndarray, area: np.ndarray) -> np.ndarray:
-        cu, cv = _cells(graph.points[nodes], sup.normal, cell)
-        cu, cv = cu - u0, cv - v0
+        cu, cv = cells(nodes)
         ok = (cu >= 0) & (cu < area.shape[0]) & (cv >= 0) & (cv < area.shape[1])
         out = np.zeros(len(nodes), dtype=bool)
         out[ok] = area[cu[ok], cv[ok]]
