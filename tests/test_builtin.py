@@ -633,9 +633,10 @@ def test_rises_over_reads_a_sparse_layer_in_cells_that_hold_a_few_of_its_splats(
     assert not graph3d.rises_over(np.column_stack([xy, face]), face, up, 0.05, cell)
 
 
-def _drum_on_paving(rng):
+def _drum_on_paving(rng, tilt=0.0):
     """A squat drum (radius 0.4, 0.2 high) standing on a paved floor (z up) whose splat centres scatter
-    about its plane: ``(points, normals, is_drum [N] bool, step)``."""
+    about its plane, their normals tilted by ``tilt`` (a standard deviation across, in units of the
+    normal): ``(points, normals, is_drum [N] bool, step)``."""
     step = 0.02
     xy = rng.uniform(-1.5, 1.5, (int(9 / step**2), 2))
     floor_pts = np.column_stack([xy, rng.normal(0, 0.3 * step, len(xy))])
@@ -644,7 +645,9 @@ def _drum_on_paving(rng):
     cap = rng.uniform(-0.4, 0.4, (4000, 2))
     cap = cap[np.hypot(cap[:, 0], cap[:, 1]) < 0.4]
     pts = np.concatenate([floor_pts, 0.4 * ring + np.column_stack([0 * a, 0 * a, z]), np.column_stack([cap, np.full(len(cap), 0.2)])])
-    nrm = np.concatenate([np.tile([0.0, 0.0, 1.0], (len(xy), 1)), ring, np.tile([0.0, 0.0, 1.0], (len(cap), 1))])
+    floor_nrm = np.column_stack([rng.normal(0, tilt, (len(xy), 2)), np.ones(len(xy))])
+    floor_nrm /= np.linalg.norm(floor_nrm, axis=1, keepdims=True)
+    nrm = np.concatenate([floor_nrm, ring, np.tile([0.0, 0.0, 1.0], (len(cap), 1))])
     return pts, nrm, np.arange(len(pts)) >= len(xy), step
 
 
@@ -673,11 +676,13 @@ def test_support_cut_keeps_a_body_down_to_the_paving_it_stands_on():
 
 
 def test_support_cut_is_the_same_when_the_scene_is_scaled_turned_and_moved():
-    """The foot's grid lies along the view's x axis from the footprint's own corner: the drum on its
-    paving scaled x7, turned and moved, the view's axes with it, keeps the same Gaussians."""
+    """The foot's grid lies along the view's x axis from the footprint's own corner: the drum on a rough
+    paving (some of its splats tilt out of the up cone, and those under the footprint's edge are claimed
+    or not by their cell) scaled x7, turned and moved, the view's axes with it, keeps the same Gaussians
+    (0.9994; 0.9979 on a grid anchored at the world's origin, 0.9972 along the world's axes)."""
     from scipy.spatial.transform import Rotation
 
-    pts, nrm, _drum, step = _drum_on_paving(np.random.default_rng(5))
+    pts, nrm, _drum, step = _drum_on_paving(np.random.default_rng(5), tilt=0.5)
     up, across = np.array([0.0, 0.3, 0.95]), np.array([0.8, -0.6, 0.0])
     seed_at, centre = np.array([0.4, 0.0, 0.1]), np.array([0.0, 0.0, 0.1])
     g, above, _ = _drum_cut(pts, nrm, step, up, across, seed_at, centre)

@@ -583,7 +583,6 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     ids = np.flatnonzero(region)
     if len(ids) < 16 or not cell > 0:
         return None
-    cfg = graph.config
     # A region that is mostly ground (a lawn around an object) has its up in its shape, not in a
     # cluster of flat normals (grass has none; the object's own flat parts would tilt it).
     direction = layer_normal(graph.points[ids], up)
@@ -605,7 +604,7 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     face = face[local] if local.sum() >= 3 else face
     direction, offsets = _fit_plane(graph.points[face].astype(np.float64), direction)
     # Refit to the region's upward splats near that plane (the thick slabs may have tilted it).
-    near = ids[graph.flat[ids] & (np.abs(graph.normals[ids] @ direction) > math.cos(math.radians(cfg.up_cone_deg)))]
+    near = ids[_faces_up(graph, ids, direction)]
     off = graph.points[near].astype(np.float64) @ direction - float(np.median(offsets))
     near = near[(np.abs(off) <= cell) & (_horizontal_distance(graph.points[near], axis, direction) <= radius)]
     if len(near) >= 3:
@@ -757,7 +756,7 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     order, sl = order[keep], sl[keep]
     if not len(order):
         return None
-    facing_up = graph.flat[order] & (np.abs(graph.normals[order] @ up) > math.cos(math.radians(cfg.up_cone_deg)))
+    facing_up = _faces_up(graph, order, up)
     cu, cv = _cells(graph.points[order], up, cell)
     cu -= cu.min()
     cv -= cv.min()
@@ -808,7 +807,8 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
 def _plane_axes(up: np.ndarray, across: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Two unit axes ``[3]`` spanning the plane normal to ``up`` ``[3]``: the first along ``across``
     ``[3]`` projected onto it (a world axis when None, or when ``across`` is near ``up``)."""
-    a = np.zeros(3) if across is None else np.asarray(across, np.float64) - (np.asarray(across, np.float64) @ up) * up
+    a = np.zeros(3) if across is None else np.asarray(across, np.float64)
+    a = a - (a @ up) * up
     if np.linalg.norm(a) < 0.1:
         a = np.cross(up, [1.0, 0.0, 0.0])
         if np.linalg.norm(a) < 0.1:
@@ -825,11 +825,15 @@ def _cells(points: np.ndarray, up: np.ndarray, cell: float) -> tuple[np.ndarray,
     return np.floor(q @ a / cell).astype(np.int64), np.floor(q @ b / cell).astype(np.int64)
 
 
-def _cell_keys(points: np.ndarray, up: np.ndarray, cell: float, du: int = 0, dv: int = 0) -> np.ndarray:
-    """``[M]`` int64 keys of the cells (``_cells``) that ``points`` ``[M, 3]`` fall in (of the cells
-    ``du``, ``dv`` over from them)."""
+def _cell_keys(points: np.ndarray, up: np.ndarray, cell: float) -> np.ndarray:
+    """``[M]`` int64 keys of the cells (``_cells``) that ``points`` ``[M, 3]`` fall in."""
     u, v = _cells(points, up, cell)
-    return (u + du) * (1 << 31) + v + dv
+    return u * (1 << 31) + v
+
+
+def _faces_up(graph: SceneGraph, nodes: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """``[M]`` bool: which of the ``nodes`` are flat splats facing ``up`` ``[3]`` (within ``up_cone_deg``)."""
+    return graph.flat[nodes] & (np.abs(graph.normals[nodes] @ up) > math.cos(math.radians(graph.config.up_cone_deg)))
 
 
 def _horizontal_distance(points: np.ndarray, axis_point: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -903,8 +907,8 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
     (On a face, objects lie flat too: a seal's flippers spread beyond its cross-section above them.)
 
     The footprint is the area the object's cross-section covers (cells of side ``cell`` seen from above,
-    its outline filled) 2 to 4 cells above the support's top (``height`` ``[G]`` above ``sup.level``). Below it, ``obj``'s nodes outside
-    the footprint (one cell wider: a foot that flares) are the support's splats above its fitted plane
+    its outline filled) 2 to 4 cells above the support's top (``height`` ``[G]`` above ``sup.level``).
+    Below it, ``obj``'s nodes outside the footprint (one cell wider: a foot that flares) are the support's splats above its fitted plane
     (an uneven paving, grass tips); under the level, the layer's nodes (``sup.depth``) inside the
     footprint are the object's foot, standing in grass or gravel, with the ground's own splats hidden in
     it (colour does not tell them apart: a lawn's spreads over a third of the range); on a face, those of
@@ -947,7 +951,7 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
     foot = inside(layer, footprint)
     if not sup.layer:
         # A face's own splats face up; the object's in its scatter are its sides, turned away.
-        foot &= ~(graph.flat[layer] & (np.abs(graph.normals[layer] @ sup.normal) > math.cos(math.radians(graph.config.up_cone_deg))))
+        foot &= ~_faces_up(graph, layer, sup.normal)
     out[layer[foot]] = True
     return out
 
