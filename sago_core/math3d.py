@@ -11,6 +11,19 @@ def normalize(v: np.ndarray, axis: int = -1, eps: float = 1e-12) -> np.ndarray:
     return v / np.maximum(n, eps)
 
 
+def medoid(points: np.ndarray, max_points: int = 256) -> np.ndarray:
+    """``[3]`` the point of ``points`` ``[M, 3]`` (M >= 1) whose summed distance to the others is least:
+    a robust centre (stray points from behind a silhouette do not pull it) that turns, moves and scales
+    with the points, as a per-axis median does not. Of more than ``max_points``, an even sample
+    (O(M^2) distances)."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or not len(p):
+        raise ValueError(f"medoid: points must be [M, 3] with M >= 1, got {p.shape}")
+    p = p[:: max(1, len(p) // max_points)]
+    d = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)).sum(1)
+    return p[int(np.argmin(d))]
+
+
 def quat_to_rotmat(q: np.ndarray) -> np.ndarray:
     """Rotation matrices ``[..., 3, 3]`` from quaternions ``[..., 4]`` (wxyz, normalised here)."""
     q = normalize(np.asarray(q, dtype=np.float64))

@@ -675,6 +675,35 @@ def test_support_cut_keeps_a_body_down_to_the_paving_it_stands_on():
     assert np.all(np.hypot(taken[:, 0], taken[:, 1]) < 0.4 + 2.5 * step)  # only under it
 
 
+def test_the_support_searchs_grids_turn_and_move_with_the_points():
+    """The face search's and the layer test's cells (``grid_cells``) lie along ``across`` from the points' own
+    corner: the points turned and moved with ``up`` and ``across`` fall into the same cells, as they do not
+    on a grid along the world's axes (the composites turned off every axis found another support)."""
+    from scipy.spatial.transform import Rotation
+
+    from sago_core.segmenters.graph3d import grid_cells, rises_over
+
+    rng = np.random.default_rng(2)
+    pts = np.column_stack([rng.uniform(-1, 1, (5000, 2)), rng.uniform(0.0, 0.05, 5000)])
+    up, across = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.5, 0.0])
+    rot, shift = Rotation.from_rotvec([0.4, -1.1, 0.7]).as_matrix(), np.array([3.3, -2.0, 5.0])
+    moved = pts @ rot.T + shift
+
+    def partition(p, u, a):
+        cu, cv = grid_cells(p, u, 0.1, a)
+        assert cu.min() == 0 and cv.min() == 0
+        _, label = np.unique(cu * 100_000 + cv, return_inverse=True)
+        return label
+
+    same = partition(pts, up, across)
+    np.testing.assert_array_equal(same, partition(moved, rot @ up, rot @ across))
+    assert not np.array_equal(same, partition(moved, rot @ up, None))  # the world's axes
+    off = pts @ up
+    for top in (0.02, 0.04):
+        turned = rises_over(moved, moved @ (rot @ up), rot @ up, top + shift @ (rot @ up), 0.1, rot @ across)
+        assert rises_over(pts, off, up, top, 0.1, across) == turned
+
+
 def test_support_cut_is_the_same_when_the_scene_is_scaled_turned_and_moved():
     """The foot's grid lies along the view's x axis from the footprint's own corner: the drum on a rough
     paving (some of its splats tilt out of the up cone, and those under the footprint's edge are claimed
@@ -691,3 +720,34 @@ def test_support_cut_is_the_same_when_the_scene_is_scaled_turned_and_moved():
     g2, above2, _ = _drum_cut(moved(pts), nrm @ rot.T, scale * step, rot @ up, rot @ across, moved(seed_at), moved(centre))
     a, b = set(g.nodes[above].tolist()), set(g2.nodes[above2].tolist())
     assert len(a) > 10_000 and len(a & b) / len(a | b) > 0.999  # float32 positions: a node or two at a cell's edge
+
+
+@pytest.mark.slow
+def test_a_box_on_the_pole_keeps_its_foot_disc_on_the_table():
+    """The tabletop's pole stands on a foot disc 4 radii wide and 1.6 cells tall: the search steps from
+    the disc's top down to the table (a plinth), and the ring just beyond the shaft lies over the disc,
+    which rises above the table's top in half its cells. The table is a face because the ring beyond
+    the plinth is flat (with the layer read from the shaft's ring alone the box took the shaft and a
+    patch of table, view IoU 0.242; the disc had been kept by one grid point's luck)."""
+    from sago_core.eval.generated import default_variants, run_benchmark
+    from sago_core.scene.synthetic import benchmark_targets
+
+    (case,) = [c for c in benchmark_targets() if c.preset == "tabletop" and c.kind == "thin" and c.target == 4]
+    (r,) = run_benchmark([case], default_variants(False)[:1], ("box",))
+    assert r.target == "pole" and r.miou > 0.97, (r.miou, r.n_selected, r.n_gt)  # 1.000
+
+
+def test_the_up_is_refined_on_a_sample_that_a_few_nodes_leave_as_it_was():
+    """``graph3d.sample_ids``: at most ``MAX_SAMPLES`` of a region's node ids, the multiples of a power of
+    two. A region with a few nodes more keeps the rest of its sample (every k-th node by position
+    shifted all of it, and the up refined on it moved by a degree)."""
+    from sago_core.segmenters.graph3d import MAX_SAMPLES, sample_ids
+
+    rng = np.random.default_rng(1)
+    ids = np.sort(rng.choice(1_000_000, 150_000, replace=False))
+    grown = np.union1d(ids, rng.choice(1_000_000, 40))
+    a, b = sample_ids(ids), sample_ids(grown)
+    assert MAX_SAMPLES / 2 <= len(a) <= MAX_SAMPLES
+    assert set(a) <= set(b) and len(set(b) - set(a)) <= 40
+    small = np.arange(100)
+    np.testing.assert_array_equal(sample_ids(small), small)

@@ -348,3 +348,30 @@ def test_ground_targets_stay_above_their_floors(ec, lib):
         (r,) = ec.evaluate_composite(built[name], prompts=(kind,), targets=[k], config=SegmentConfig(planner="none"))
         assert r.error is None, r.error
         assert r.iou >= floor, f"{name} {r.target} {kind}: {r.iou:.3f} < {floor}"
+
+
+@needs_data
+@pytest.mark.slow
+@pytest.mark.parametrize("name,k", [("seal on grass", 1), ("seal on the paving", 1)])
+def test_a_click_on_the_ground_takes_the_same_object_scaled_and_turned(ec, lib, name, k):
+    """Held-out scenes are also judged scaled and turned to other up axes, the cameras moved with them:
+    the seal in the grass and on the real paving keep their Gaussians at x0.25 with z up, x40 with x up,
+    and turned off every axis (0.815 and 0.966 turned, 0.806 at x40, when the support search's grids lay
+    along the world's axes and the seeds' centre was a per-axis median)."""
+    from scipy.spatial.transform import Rotation
+    from test_transform import moved_camera
+
+    from sago_core.plan import SegmentConfig, segment
+    from sago_core.scene.transform import Pose, transform_scene
+
+    (comp,) = ec.iter_composites(only=[name], lib=lib)
+    tv = ec.target_views(comp, k)
+    base = set(segment(comp.scene, tv.camera, tv.prompt("click"), SegmentConfig(planner="none")).selected.tolist())
+    assert len(base) > 8_000
+    for scale, rotvec in ((0.25, [np.pi / 2, 0.0, 0.0]), (40.0, [0.0, 0.0, -np.pi / 2]),
+                          (1.0, np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0) * 1.1)):
+        pose = Pose.from_matrix(Rotation.from_rotvec(rotvec).as_matrix(), np.array([3.0, -1.0, 2.0]) * scale, scale)
+        res = segment(transform_scene(comp.scene, pose), moved_camera(tv.camera, pose), tv.prompt("click"),
+                      SegmentConfig(planner="none"))
+        moved = set(res.selected.tolist())
+        assert len(base & moved) / len(base | moved) > 0.99, (scale, rotvec)

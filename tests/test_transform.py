@@ -162,3 +162,22 @@ def test_rotated_sh3_real_tile_renders_like_rotated_original():
     center = np.median(scene.means, axis=0)
     radius = 2.5 * float(np.percentile(np.linalg.norm(scene.means - center, axis=1), 90))
     assert _check_rotated_render(scene, center, radius) < 0.02
+
+
+def test_medoid_is_robust_and_turns_moves_and_scales_with_the_points():
+    """The segmenter's centre of a click's seeds: one of the points, not pulled by strays from behind a
+    silhouette, and the same point after a similarity (a per-axis median is not: turned 1.1 rad about
+    (1, 2, 3), a composite seal on grass kept 0.815 of its Gaussians)."""
+    from scipy.spatial.transform import Rotation
+
+    from sago_core.math3d import medoid
+
+    rng = np.random.default_rng(4)
+    pts = np.concatenate([rng.normal(0.0, 0.01, (20, 3)), rng.normal([0.0, 0.0, 3.0], 0.01, (8, 3))])
+    m = medoid(pts)
+    assert any(np.array_equal(m, p) for p in pts) and np.linalg.norm(m) < 0.03
+    rot = Rotation.from_rotvec(np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0) * 1.1).as_matrix()
+    moved = 40.0 * pts @ rot.T + np.array([3.0, -1.0, 2.0])
+    np.testing.assert_allclose(medoid(moved), 40.0 * rot @ m + np.array([3.0, -1.0, 2.0]), atol=1e-9)
+    with pytest.raises(ValueError, match=r"\[M, 3\]"):
+        medoid(np.zeros((0, 3)))

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..arrays import union, unique
 from ..filter import dilate_mask, resize_mask
+from ..math3d import medoid
 from ..scene.model import GaussianScene
 from ..scene.up import estimate_up
 from . import graph3d
@@ -291,7 +292,7 @@ class BuiltinSegmenter:
         """The ``allowed`` node ids of the Gaussians ``ids`` (non-empty) under a prompt and of the
         ``seed_neighbours`` nodes nearest their centre (the splat under a pixel may be a faint one that
         is no node)."""
-        near = graph.nearest(np.median(v.scene.means[ids], axis=0), self.cfg.seed_neighbours)
+        near = graph.nearest(medoid(v.scene.means[ids]), self.cfg.seed_neighbours)
         nodes = union(graph.to_local(ids), near)
         return nodes[allowed[nodes]]
 
@@ -310,7 +311,7 @@ class BuiltinSegmenter:
         """``[G]`` bool: the ``allowed`` nodes a region grown from the Gaussians ``ids`` (non-empty) may
         reach: within ``domain_factor`` x the view's half-diagonal at their depth (big scenes stay cheap)."""
         cfg = self.cfg
-        centre = np.median(v.scene.means[ids], axis=0)
+        centre = medoid(v.scene.means[ids])
         cam = v.camera
         z = max(float(cam.to_camera(centre[None])[0, 2]), 1e-6)
         r = cfg.domain_factor * 0.5 * math.hypot(cam.width / cam.fx, cam.height / cam.fy) * z

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..checks import check_shape
+from ..math3d import medoid
 from ..scene.model import GaussianScene
 
 
@@ -196,7 +197,7 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
                       normals, flat, tree, cfg, faint[close], near[close])
 
 
-_MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
+MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
 LAYER_COVER = 0.5  # a support is a layer when, around the object, it rises above its face over half its area
 LAYER_SPLATS = 8  # splats per cell of that test: with a quarter of a layer's splats above the top, 9 cells in 10 hold one
 
@@ -524,6 +525,15 @@ class Support:
     layer: bool = False
 
 
+def sample_ids(ids: np.ndarray) -> np.ndarray:
+    """At most ``MAX_SAMPLES`` of the node ids ``ids``: those that are multiples of a power of two. A few
+    nodes more or fewer in a region leave the rest of its sample as it was (a stride over positions
+    shifts all of it: the region of a click a splat away found its up a degree off, a slab's height over
+    an object's reach)."""
+    stride = 1 << max(0, math.ceil(math.log2(max(len(ids), 1) / MAX_SAMPLES)))
+    return ids[ids % stride == 0]
+
+
 def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: float = 60.0) -> np.ndarray:
     """``[3]`` the densest direction of the flat splats' normals (``[M, 3]``, ``flat`` ``[M]``) within
     ``start_deg`` of the rough ``up`` ``[3]``, sign-aligned with it: a support face's own normal, when
@@ -534,7 +544,7 @@ def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: 
     tightest cluster near the start (a face's splats agree to a few degrees; an object's upward normals
     spread)."""
     start = up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
-    normals = normals[flat][:: max(1, int(flat.sum()) // _MAX_SAMPLES)]  # an even sample is as good
+    normals = normals[flat]
     cone = start_deg
     while cone >= 3.0:
         dots = normals @ up
@@ -556,7 +566,7 @@ def layer_normal(points: np.ndarray, up: np.ndarray, thin: float = 0.2) -> np.nd
     spread along their thinnest principal axis is under ``thin`` x that along the middle one (a lawn
     within a view's reach is a wide disc a few percent as thick) and it lies within 45 degrees of the
     rough ``up`` ``[3]``; None otherwise."""
-    p = points[:: max(1, len(points) // _MAX_SAMPLES)].astype(np.float64)
+    p = points.astype(np.float64)
     if len(p) < 16:
         return None
     _, sv, vt = np.linalg.svd(p - p.mean(0), full_matrices=False)
@@ -566,9 +576,11 @@ def layer_normal(points: np.ndarray, up: np.ndarray, thin: float = 0.2) -> np.nd
     return normal
 
 
-def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray, cell: float) -> Support | None:
+def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray, cell: float,
+                 across: np.ndarray | None = None) -> Support | None:
     """The support face below the ``seeds`` (node ids) in ``region`` (``[G]`` bool), looking
-    along ``up`` ``[3]`` with slabs and grid cells of side ``cell``; None when there is none.
+    along ``up`` ``[3]`` with slabs and grid cells of side ``cell`` (the grids along ``across`` ``[3]``,
+    from the corner of what they cover: they turn and move with the scene); None when there is none.
 
     The region is swept from the top down, slab by slab; a slab's cross-section is its splats connected
     to the seeds through what lies above (so objects beside this one do not count). Going down from the
@@ -585,15 +597,16 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
         return None
     # A region that is mostly ground (a lawn around an object) has its up in its shape, not in a
     # cluster of flat normals (grass has none; the object's own flat parts would tilt it).
-    direction = layer_normal(graph.points[ids], up)
+    sample = sample_ids(ids)
+    direction = layer_normal(graph.points[sample], up)
     if direction is None:
-        direction = refine_up(graph.normals[ids], graph.flat[ids], up)
-    axis = np.median(graph.points[seeds].astype(np.float64), axis=0)
+        direction = refine_up(graph.normals[sample], graph.flat[sample], up)
+    axis = medoid(graph.points[seeds])
     # The slab grid's phase is arbitrary, and a face straddling two slabs of one grid may fail the
     # tests: a face found on either of two grids half a slab apart is a face.
-    found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.0)
+    found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.0, across)
     if found is None:
-        found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.5)
+        found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.5, across)
     if found is None:
         return None
     face, reach, own_reach, layered = found
@@ -615,13 +628,27 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     # Around the object, where the support shows, a face has nothing just above its splats but what
     # stands on it; a layer (grass, gravel) rises above them all over, whatever its splats' shapes.
     hd = _horizontal_distance(graph.points[ids], axis, direction)
-    in_ring = ids[(hd > own_reach + cell) & (hd <= 2.0 * own_reach + 2 * cell)]
-    ring = graph.points[in_ring].astype(np.float64) @ direction
-    near_face = np.abs(ring - mid) <= 6 * cell  # the slabs around the face's (2 cells each)
-    if not layered and near_face.sum() >= 16:
+
+    def ring_beyond(r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # The region's nodes in a ring beyond reach r, their offsets, and which lie in the slabs around
+        # the face's (2 cells each).
+        in_ring = ids[(hd > r + cell) & (hd <= 2.0 * r + 2 * cell)]
+        off = graph.points[in_ring].astype(np.float64) @ direction
+        return in_ring, off, np.abs(off - mid) <= 6 * cell
+
+    def risen(in_ring: np.ndarray, off: np.ndarray, near_face: np.ndarray) -> bool:
         # Risen: above a face's own noise.
-        layered = rises_over(graph.points[in_ring[near_face]], ring[near_face], direction, mid + 2.0 * sigma + cell,
-                             2 * cell)
+        top = mid + 2.0 * sigma + cell
+        return rises_over(graph.points[in_ring[near_face]], off[near_face], direction, top, 2 * cell, across)
+
+    in_ring, ring, near_face = ring_beyond(own_reach)
+    if not layered and near_face.sum() >= 16:
+        layered = risen(in_ring, ring, near_face)
+        if layered and reach > own_reach:
+            # Above a plinth's step down (the search went on to a larger face below): a layer spreads
+            # beyond the plinth too, and the plinth's own low rim (a pole's foot disc) does not.
+            far = ring_beyond(reach)
+            layered = far[2].sum() < 16 or risen(*far)
     if layered:
         # A layer is thicker than the slab it was found in: its spread is measured in the ring,
         # widening from the slab's until it holds. It is the layer found under the object only when
@@ -634,14 +661,16 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     return Support(direction, mid + 2.0 * sigma, 4.0 * sigma)
 
 
-def rises_over(points: np.ndarray, offsets: np.ndarray, up: np.ndarray, top: float, cell: float) -> bool:
+def rises_over(points: np.ndarray, offsets: np.ndarray, up: np.ndarray, top: float, cell: float,
+               across: np.ndarray | None = None) -> bool:
     """Whether ``points`` ``[M, 3]`` (their ``offsets`` ``[M]`` along ``up`` ``[3]``) rise above ``top``
     over at least ``LAYER_COVER`` of the area they cover, seen from above in cells at least ``cell``
-    wide that hold ``LAYER_SPLATS`` of them on average: around a small object a lawn's blades are
-    sparser than the object's cells, and cells holding one or two would show the layer's top in too few."""
+    wide (along ``across`` ``[3]``) that hold ``LAYER_SPLATS`` of them on average: around a small object a
+    lawn's blades are sparser than the object's cells, and cells holding one or two would show the
+    layer's top in too few."""
     check_shape(points, ["M", 3], "points")
-    occupancy = len(points) / len(np.unique(_cell_keys(points, up, cell)))
-    cells = _cell_keys(points, up, cell * max(1.0, math.sqrt(LAYER_SPLATS / occupancy)))
+    occupancy = len(points) / len(np.unique(_cell_keys(points, up, cell, across)))
+    cells = _cell_keys(points, up, cell * max(1.0, math.sqrt(LAYER_SPLATS / occupancy)), across)
     return len(np.unique(cells[offsets > top])) >= LAYER_COVER * len(np.unique(cells))
 
 
@@ -720,13 +749,15 @@ def _sweep_kernel():
 
 
 def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.ndarray, up: np.ndarray,
-               cell: float, phase: float = 0.0) -> tuple[np.ndarray, float, float, bool] | None:
+               cell: float, phase: float = 0.0,
+               across: np.ndarray | None = None) -> tuple[np.ndarray, float, float, bool] | None:
     """``(face, reach, own reach, layered)``: node ids of the upward-facing flat splats in (and beside)
     the first face slab below the seeds along ``up`` among the region's nodes ``ids`` (slabs of
     ``cell`` on a grid from the region's top, shifted up by ``phase`` x ``cell``; all its splats when
     few face up, which makes it ``layered``), the object's reach above it (the farthest its
     cross-sections spread from the vertical through ``axis`` ``[3]``, the seeds' centre) and above the
-    first face found (before a plinth's step down); None when there is no face (see ``find_support``)."""
+    first face found (before a plinth's step down); None when there is no face (see ``find_support``;
+    the cells' grid along ``across`` ``[3]``)."""
     cfg = graph.config
     p = graph.points[ids].astype(np.float64)
     h = p @ up
@@ -757,9 +788,7 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     if not len(order):
         return None
     facing_up = _faces_up(graph, order, up)
-    cu, cv = _cells(graph.points[order], up, cell)
-    cu -= cu.min()
-    cv -= cv.min()
+    cu, cv = grid_cells(graph.points[order], up, cell, across)
     span_u, span_v = int(cu.max()) + 1, int(cv.max()) + 1
     key = (sl * span_u + cu) * span_v + cv
 
@@ -817,17 +846,19 @@ def _plane_axes(up: np.ndarray, across: np.ndarray | None = None) -> tuple[np.nd
     return a, np.cross(up, a)
 
 
-def _cells(points: np.ndarray, up: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(u [M], v [M])`` int64 grid coordinates of the cells of side ``cell`` that ``points`` ``[M, 3]``
-    fall in, seen along ``up`` ``[3]``."""
-    a, b = _plane_axes(up)
-    q = points.astype(np.float64)
-    return np.floor(q @ a / cell).astype(np.int64), np.floor(q @ b / cell).astype(np.int64)
+def grid_cells(points: np.ndarray, up: np.ndarray, cell: float,
+           across: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(u [M], v [M])`` int64 (from 0) grid coordinates of the cells of side ``cell`` that ``points``
+    ``[M, 3]`` fall in, seen along ``up`` ``[3]``: a grid along ``across`` ``[3]`` (``_plane_axes``) from
+    the points' own corner, so that it turns and moves with them."""
+    q = points.astype(np.float64) @ np.stack(_plane_axes(up, across), 1)
+    c = np.floor((q - q.min(0)) / cell).astype(np.int64)
+    return c[:, 0], c[:, 1]
 
 
-def _cell_keys(points: np.ndarray, up: np.ndarray, cell: float) -> np.ndarray:
-    """``[M]`` int64 keys of the cells (``_cells``) that ``points`` ``[M, 3]`` fall in."""
-    u, v = _cells(points, up, cell)
+def _cell_keys(points: np.ndarray, up: np.ndarray, cell: float, across: np.ndarray | None = None) -> np.ndarray:
+    """``[M]`` int64 keys of the cells (``grid_cells``) that ``points`` ``[M, 3]`` fall in."""
+    u, v = grid_cells(points, up, cell, across)
     return u * (1 << 31) + v
 
 
@@ -845,8 +876,8 @@ def _horizontal_distance(points: np.ndarray, axis_point: np.ndarray, up: np.ndar
 def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares plane through ``points`` ``[F, 3]``, refitted once without its outliers (beyond
     3 x the median residual): its normal ``[3]`` (on ``up``'s side) and the points' offsets along it
-    (of an even sample of at most ``_MAX_SAMPLES`` of them)."""
-    points = points[:: max(1, len(points) // _MAX_SAMPLES)]  # an even sample fits the same plane
+    (of an even sample of at most ``MAX_SAMPLES`` of them)."""
+    points = points[:: max(1, len(points) // MAX_SAMPLES)]  # an even sample fits the same plane
     keep = np.ones(len(points), dtype=bool)
     normal = up
     for _ in range(2):
@@ -871,10 +902,10 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     # Cells resolve both the object and what it stands on: the finer of the median spacing around the
     # seeds (over a thousand nodes, a few percent of a captured object, so that clicks anywhere on it
     # agree) and over the whole region.
-    near = graph.nearest(np.median(graph.points[seeds], axis=0), 1024)
+    near = graph.nearest(medoid(graph.points[seeds]), 1024)
     spacing = min(float(np.median(graph.spacing[near])), float(np.median(graph.spacing[ids])))
     cell = graph.config.slab_factor * spacing
-    sup = find_support(graph, region, seeds, up, cell)
+    sup = find_support(graph, region, seeds, up, cell, across)
     if sup is None:
         return region, None
     height = np.full(graph.n_nodes, -np.inf)
