@@ -846,13 +846,16 @@ def _plane_axes(up: np.ndarray, across: np.ndarray | None = None) -> tuple[np.nd
     return a, np.cross(up, a)
 
 
-def grid_cells(points: np.ndarray, up: np.ndarray, cell: float,
-           across: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``(u [M], v [M])`` int64 (from 0) grid coordinates of the cells of side ``cell`` that ``points``
-    ``[M, 3]`` fall in, seen along ``up`` ``[3]``: a grid along ``across`` ``[3]`` (``_plane_axes``) from
-    the points' own corner, so that it turns and moves with them."""
-    q = points.astype(np.float64) @ np.stack(_plane_axes(up, across), 1)
-    c = np.floor((q - q.min(0)) / cell).astype(np.int64)
+def grid_cells(points: np.ndarray, up: np.ndarray, cell: float, across: np.ndarray | None = None,
+               corner_of: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(u [M], v [M])`` int64 grid coordinates of the cells of side ``cell`` that ``points`` ``[M, 3]``
+    fall in, seen along ``up`` ``[3]``: a grid along ``across`` ``[3]`` (``_plane_axes``) from the corner
+    of ``corner_of`` ``[K, 3]`` (default ``points``, whose cells then count from 0), so that it turns and
+    moves with them."""
+    axes = np.stack(_plane_axes(up, across), 1)
+    q = points.astype(np.float64) @ axes
+    corner = q.min(0) if corner_of is None else (corner_of.astype(np.float64) @ axes).min(0)
+    c = np.floor((q - corner) / cell).astype(np.int64)
     return c[:, 0], c[:, 1]
 
 
@@ -953,13 +956,11 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
     above = np.flatnonzero(obj & (height > band) & (height <= band + 2.0 * cell))
     if not len(above):
         return obj
-    axes = np.stack(_plane_axes(sup.normal, across), 1)  # [3, 2]
-    corner = (graph.points[above].astype(np.float64) @ axes).min(0)
 
     def cells(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # A margin of a cell all round the footprint, for the wider one.
-        c = np.floor((graph.points[nodes].astype(np.float64) @ axes - corner) / cell).astype(np.int64) + 1
-        return c[:, 0], c[:, 1]
+        # On the footprint's grid, with a margin of a cell all round it for the wider one.
+        u, v = grid_cells(graph.points[nodes], sup.normal, cell, across, graph.points[above])
+        return u + 1, v + 1
 
     # The cross-section's outline filled: a body's splats lie on its surface, and the belly of one lying
     # down is inside the outline of its sides above it.
