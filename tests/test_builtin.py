@@ -610,6 +610,28 @@ def test_support_cut_takes_an_object_standing_in_grass_without_the_lawn():
     assert above[~node_post].sum() < 0.05 * node_post.sum()
 
 
+def test_dense_in_layer_finds_a_surface_inside_a_layer_whatever_the_scale_and_turn():
+    # A layer of scattered splats (10 per voxel on average) with a sheet of 40 per voxel lying in it.
+    rng = np.random.default_rng(5)
+    size = 0.1
+    n = int(10 * (2.0 / size) ** 2 * 3)
+    layer = np.column_stack([rng.uniform(-1, 1, (n, 2)), rng.uniform(0, 3 * size, n)])
+    m = int(40 * (0.6 / size) ** 2)
+    sheet = np.column_stack([rng.uniform(-0.3, 0.3, (m, 2)), rng.uniform(1.2 * size, 1.3 * size, m)])
+    pts = np.concatenate([layer, sheet])
+    is_sheet = np.arange(len(pts)) >= n
+    ground = ~is_sheet & (np.abs(pts[:, :2]).max(1) > 0.5)
+    up, across = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+    dense = graph3d.dense_in_layer(pts, pts[:, 2], ground, up, size, across)
+    assert dense[is_sheet].mean() > 0.9 and dense[~is_sheet & ground].mean() < 0.01
+    from sago_core.eval.composite.build import axis_rotation
+
+    rot = axis_rotation(np.array([1.0, 2.0, 3.0]) / np.sqrt(14), 1.1)
+    moved = 40.0 * pts @ rot.T + [3.0, -2.0, 7.0]
+    again = graph3d.dense_in_layer(moved, 40.0 * pts[:, 2], ground, rot @ up, 40.0 * size, rot @ across)
+    assert np.array_equal(again, dense)
+
+
 def test_rises_over_reads_a_sparse_layer_in_cells_that_hold_a_few_of_its_splats():
     """Around a small object a lawn's blades are sparser than the object's cells: 1.5 splats per cell of
     the object's size, a quarter of them above the layer's top. Cells that hold LAYER_SPLATS each show

@@ -200,6 +200,10 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
 MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
 LAYER_COVER = 0.5  # a support is a layer when, around the object, it rises above its face over half its area
 LAYER_SPLATS = 8  # splats per cell of that test: with a quarter of a layer's splats above the top, 9 cells in 10 hold one
+# A body lying in a layer holds DENSE_FACTOR x the splats of the layer's typical voxel (2 cells a side): a
+# lawn's own voxels reach 2.9x their median count at the 99th percentile (docs/eval.md).
+DENSE_FACTOR = 3.0
+
 
 def splat_normals(quats: np.ndarray, log_scales: np.ndarray, flat_ratio: float) -> tuple[np.ndarray, np.ndarray]:
     """Unoriented unit normals ``[N, 3]`` (each splat's shortest axis) and ``[N]`` bool: flat enough
@@ -946,7 +950,9 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
     (an uneven paving, grass tips); under the level, the layer's nodes (``sup.depth``) inside the
     footprint are the object's foot, standing in grass or gravel, with the ground's own splats hidden in
     it (colour does not tell them apart: a lawn's spreads over a third of the range); on a face, those of
-    them that do not face up (the face's own do): a body's sides down to the floor. The grid lies along
+    them that do not face up (the face's own do): a body's sides down to the floor. In a layer, so is
+    what lies in its voxels as dense as a body's surface (``dense_in_layer``): a body lying in the grass
+    beyond the footprint of what rises above it. The grid lies along
     ``across`` ``[3]`` (the view's x axis) from the footprint's own corner: it turns and moves with the
     object, so that a scene scaled, turned or moved gets the same foot."""
 
@@ -978,14 +984,46 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
 
     out = obj.copy()
     low = np.flatnonzero(obj & (height <= band))
-    out[low[~inside(low, binary_dilation(footprint, np.ones((3, 3), dtype=bool)))]] = False
+    wider = binary_dilation(footprint, np.ones((3, 3), dtype=bool))
+    out[low[~inside(low, wider)]] = False
     layer = np.flatnonzero(region & (height <= 0) & (height > -sup.depth))
     foot = inside(layer, footprint)
     if not sup.layer:
         # A face's own splats face up; the object's in its scatter are its sides, turned away.
         foot &= ~_faces_up(graph, layer, sup.normal)
     out[layer[foot]] = True
+    if sup.layer:
+        # A body lying in the layer (a seal's flippers and tail in the grass) spreads beyond its
+        # cross-section above it; there its surface adds its splats to the layer's.
+        within = np.flatnonzero(region & (height <= band) & (height > -sup.depth))
+        dense = dense_in_layer(graph.points[within], height[within], ~inside(within, wider), sup.normal, 2.0 * cell, across)
+        out[within[dense]] = True
     return out
+
+
+def dense_in_layer(points: np.ndarray, height: np.ndarray, ground: np.ndarray, up: np.ndarray, size: float,
+                   across: np.ndarray | None = None) -> np.ndarray:
+    """``[M]`` bool: which of a layer's ``points`` ``[M, 3]`` (their ``height`` ``[M]`` along ``up`` ``[3]``)
+    lie in cubic voxels of side ``size`` (a grid along ``across`` ``[3]`` from their own corner) that hold
+    ``DENSE_FACTOR`` x the median count of the voxels at their height holding ``ground`` ``[M]`` bool
+    points (the layer away from the object)."""
+    check_shape(points, ["M", 3], "points")
+    check_shape(height, [len(points)], "height")
+    check_shape(ground, [len(points)], "ground")
+    if not len(points):
+        return np.zeros(0, dtype=bool)
+    u, v = grid_cells(points, up, size, across)
+    w = np.floor((height - height.min()) / size).astype(np.int64)
+    _, voxel, count = np.unique(np.ravel_multi_index((u, v, w), (u.max() + 1, v.max() + 1, w.max() + 1)),
+                                return_inverse=True, return_counts=True)
+    voxel = voxel.ravel()
+    typical = np.full(w.max() + 1, np.inf)
+    level = np.zeros(len(count), dtype=np.int64)
+    level[voxel] = w
+    around = np.unique(voxel[ground])
+    for k in np.unique(level[around]):
+        typical[k] = float(np.median(count[around[level[around] == k]]))
+    return count[voxel] >= DENSE_FACTOR * typical[w]
 
 
 @dataclass(eq=False)
