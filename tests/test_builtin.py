@@ -624,9 +624,9 @@ def test_dense_in_layer_finds_a_surface_inside_a_layer_whatever_the_scale_and_tu
     up, across = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
     dense = graph3d.dense_in_layer(pts, pts[:, 2], ground, up, size, across)
     assert dense[is_sheet].mean() > 0.9 and dense[~is_sheet & ground].mean() < 0.01
-    from sago_core.eval.composite.build import axis_rotation
+    from scipy.spatial.transform import Rotation
 
-    rot = axis_rotation(np.array([1.0, 2.0, 3.0]) / np.sqrt(14), 1.1)
+    rot = Rotation.from_rotvec(np.array([1.0, 2.0, 3.0]) / np.sqrt(14) * 1.1).as_matrix()
     moved = 40.0 * pts @ rot.T + [3.0, -2.0, 7.0]
     again = graph3d.dense_in_layer(moved, 40.0 * pts[:, 2], ground, rot @ up, 40.0 * size, rot @ across)
     assert np.array_equal(again, dense)
