@@ -188,6 +188,26 @@ def test_support_cut_keeps_the_statue_above_its_pedestal_top(tilt_deg):
     assert whole.sum() > above.sum()
 
 
+def test_a_box_grid_point_on_the_support_under_another_points_object_is_ground():
+    """A box's grid point on the pedestal's top beside the statue (its own search finds no support) lies
+    on the ground of the statue's grid point; one on the statue's curved side under a false face found
+    on the statue does not: the statue spreads across that face."""
+    scene, statue = _statue_on_pedestal()
+    g = graph3d.build_graph(scene)
+    seg = BuiltinSegmenter()
+    on_statue = g.nearest(np.array([0.15, 0.0, 0.5]), 8)
+    on_top = g.nearest(np.array([0.3, 0.3, 0.0]), 8)
+    whole = graph3d.grow(g, on_statue)
+    _, support = graph3d.support_cut(g, whole, on_statue, np.array([0.0, 0.0, 1.0]))
+    assert support is not None
+    assert seg._on_ground(g, [(on_top, None), (on_statue, support)], 0)
+    assert not seg._on_ground(g, [(on_statue, None), (on_statue, support)], 0)
+    false_face = graph3d.Support(np.array([0.0, 0.0, 1.0]), 0.5, support.depth)
+    assert not seg._on_ground(g, [(on_statue, None), (on_top, false_face)], 0)
+    # A grid point whose own search found the same support is not its ground.
+    assert not seg._on_ground(g, [(on_statue, support), (on_statue, support)], 0)
+
+
 def test_support_cut_finds_nothing_under_an_object_alone():
     scene, statue = _statue_on_pedestal()
     alone = scene.subset(np.flatnonzero(statue))

@@ -338,6 +338,11 @@ GROUND_FLOORS = {
     ("seal on grass", 1, "click"): 0.90,  # 0.920 (0.770 before the dense foot)
     ("a clump beside a seal", 1, "click"): 0.92,  # 0.942 (0.776)
     ("two seals on grass", 1, "click"): 0.81,  # 0.836 (0.783)
+    # A box whose grid points land on the ground beside the object (builtin `_on_ground`):
+    ("two seals on the paving", 1, "box"): 0.87,  # 0.902 (0.285: the ground's region, both seals, filled the box)
+    ("two seals on the paving", 2, "box"): 0.85,  # 0.878 (0.337)
+    ("seal and angel apart on the paving", 1, "box"): 0.84,  # 0.868 (0.595)
+    ("seal and bust on soil", 1, "box"): 0.85,  # 0.880 (0.253)
 }
 
 

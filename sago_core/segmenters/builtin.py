@@ -201,6 +201,8 @@ class BuiltinSegmenter:
         shown = shown[graph.nodes]
         regions: list[np.ndarray] = []  # node masks, in the order of preference for a click
         scores: list[float] = []  # with a box: how well each region's bounding box fits it
+        origin: list[int] = []  # with a box: the seed set each region came from
+        found_by: list[tuple[np.ndarray, graph3d.Support | None]] = []  # per seed set: its seeds, its support
         objects: list[np.ndarray] = []
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
         for ids in seed_sets[: self.cfg.max_seed_sets]:
@@ -213,12 +215,14 @@ class BuiltinSegmenter:
             if not len(seeds) or any(o[own if len(own) else seeds].all() for o in objects):
                 continue
             within = self._within(v, graph, ids, allowed)
-            found = self._candidates(v, graph, seeds, within, up, shown, clicks or [seeds], negatives, excluded,
-                                     correction, shared)
+            found, support = self._candidates(v, graph, seeds, within, up, shown, clicks or [seeds], negatives,
+                                              excluded, correction, shared)
             regions.extend(found)
             if box is None:
                 objects.append(found[0])
             else:
+                origin.extend([len(found_by)] * len(found))
+                found_by.append((seeds, support))
                 visible = [_visible(v, graph.nodes[r]) for r in found]
                 if self._inside_box(visible[0], box):
                     objects.append(found[0])
@@ -226,6 +230,11 @@ class BuiltinSegmenter:
                 if max(scores[-len(found):]) >= self.cfg.box_fit:
                     break  # a region that fills the box (the object, or it with its support or peer): the
                     # other grid points would find it again
+        if box is not None:
+            ground = [i for i in range(len(found_by)) if self._on_ground(graph, found_by, i)]
+            keep = [j for j in range(len(regions)) if origin[j] not in ground]
+            if keep:
+                regions, scores = [regions[j] for j in keep], [scores[j] for j in keep]
         if not regions:
             return _empty(h, w)
         if box is not None:
@@ -262,6 +271,27 @@ class BuiltinSegmenter:
         mask = member[v.index] & (v.alpha > 0.3)
         mask = ~dilate_mask(~dilate_mask(mask, 1), 1)  # close pinholes between splats
         return Answer3D(mask[None], np.ones(1), [region])
+
+    def _on_ground(self, graph, found_by: list[tuple[np.ndarray, graph3d.Support | None]], i: int) -> bool:
+        """Whether box grid point ``i`` (of ``found_by``: each grid point's seed node ids and the support
+        found below them) landed on the ground that another grid point's object stands on: the patch
+        around its seeds (``side_vote`` nodes) lies in that support's scatter (its middle half between
+        the support's depth below its level and half of it above), and their own search found no
+        support, or a lower one. What shows through a box around the object, or beside it, is the
+        ground; a region grown from there is the ground with all it holds. (A false face on a curved
+        body has no such patch: the body spreads across it.)"""
+        seeds, own = found_by[i]
+        centre = medoid(graph.points[seeds])
+        patch = graph.points[graph.nearest(centre, self.cfg.side_vote)].astype(np.float64)
+        for j, (_, sup) in enumerate(found_by):
+            if j == i or sup is None:
+                continue
+            lo, hi = np.percentile(patch @ sup.normal - sup.level, [25, 75])
+            if lo < -sup.depth or hi > 0.5 * sup.depth:
+                continue
+            if own is None or float(centre @ own.normal) - own.level > float(centre @ sup.normal) - sup.level:
+                return True  # no support of its own, or one lower here: its search went through this one
+        return False
 
     @staticmethod
     def _inside_box(visible: np.ndarray, box: np.ndarray) -> bool:
@@ -319,14 +349,16 @@ class BuiltinSegmenter:
 
     def _candidates(self, v: SegmenterView, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray,
                     shown: np.ndarray, positives: list[np.ndarray], negatives: list[np.ndarray],
-                    excluded: np.ndarray | None, correction: BuiltinCorrection, shared: dict | None = None) -> list[np.ndarray]:
+                    excluded: np.ndarray | None, correction: BuiltinCorrection,
+                    shared: dict | None = None) -> tuple[list[np.ndarray], graph3d.Support | None]:
         """``[G]`` bool regions for one seed set grown ``within`` (``[G]`` bool), the object first: the
         cut of the seeds' connected region (``cut.cut_object``: the ``positives`` and ``negatives`` node
         sets, one per click, the support face below along ``up`` ``[3]``, the nodes a box leaves out
         ``excluded``; normals oriented by the nodes ``shown`` ``[G]`` bool in this view), on the object's
         side of the support less the touching objects its least cuts part off (``split.py``) and a peer
         across a concave crease (``graph3d.crease_split``); then the region above the support, the region
-        with its support, and a finer colour region. ``correction`` and ``shared``: see ``_analysis``."""
+        with its support, and a finer colour region; and the support found (None: none). ``correction`` and
+        ``shared``: see ``_analysis``."""
         correcting = len(positives) > 1 or bool(negatives)
         an = self._analysis(v, graph, seeds, within, up, shown, correction, reuse=correcting, shared=shared)
         # The split holds when the click's object lies on its side. A later positive click on what it cut
@@ -358,7 +390,7 @@ class BuiltinSegmenter:
         finer = graph3d.grow(graph, seeds, out[0], self.cfg.finer_tol)
         if 0 < finer.sum() < out[0].sum():
             out.append(finer)
-        return out
+        return out, an.support
 
     def _analysis(self, v: SegmenterView, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray,
                   shown: np.ndarray, correction: BuiltinCorrection, reuse: bool, shared: dict | None = None) -> RegionAnalysis:
