@@ -793,3 +793,17 @@ def test_the_up_is_refined_on_a_sample_that_a_few_nodes_leave_as_it_was():
     assert set(a) <= set(b) and len(set(b) - set(a)) <= 40
     small = np.arange(100)
     np.testing.assert_array_equal(sample_ids(small), small)
+
+
+def test_a_box_takes_the_whole_mug_when_its_body_alone_fits_the_box_as_well():
+    """On the tabletop the mug's cut leaves its handle (it fits the box 0.95) and the region above the
+    table holds it (0.96): of regions from one grid point whose fits are a hundredth apart, the largest
+    leads."""
+    from sago_core.plan import SegmentConfig, prepare_scene, segment
+    from sago_core.prompts import Prompt
+
+    synth = make_scene("tabletop", seed=0)
+    mug = next(t for t in synth.targets if t.name == "mug")
+    cfg = SegmentConfig(planner="none", up=tuple(float(x) for x in synth.up))
+    res = segment(synth.scene, mug.prompt_camera, Prompt(box=np.array(mug.box)), cfg, prepared=prepare_scene(synth.scene))
+    assert _iou(res.selected, synth.object_indices(mug.object_id)) > 0.95

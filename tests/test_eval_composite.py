@@ -196,6 +196,7 @@ COMPOSITE_FLOORS = {
     ("seal and bust", 2, "click"): 0.84,  # 0.861 (0.989 before, as the biker's)
     ("guitar leaning on the biker", 2, "click"): 0.95,  # 0.985
     ("two seals", 1, "click"): 0.91,  # 0.939
+    ("seal on narcissus", 2, "box"): 0.97,  # 1.000 (0.954 when the seal's finer part led by a hundredth of fit)
 }
 
 

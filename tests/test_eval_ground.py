@@ -341,8 +341,9 @@ GROUND_FLOORS = {
     # A box whose grid points land on the ground beside the object (builtin `_on_ground`):
     ("two seals on the paving", 1, "box"): 0.87,  # 0.902 (0.285: the ground's region, both seals, filled the box)
     ("two seals on the paving", 2, "box"): 0.85,  # 0.878 (0.337)
-    ("seal and angel apart on the paving", 1, "box"): 0.84,  # 0.868 (0.595)
+    ("seal and angel apart on the paving", 1, "box"): 0.89,  # 0.921 (0.595; 0.868 before a finer part led only when fitting clearly better)
     ("seal and bust on soil", 1, "box"): 0.85,  # 0.880 (0.253)
+    ("guitar and biker on grass", 1, "box"): 0.91,  # 0.934 (0.815: the guitar's finer colour part fitted the box a hundredth better)
 }
 
 

@@ -8,7 +8,8 @@ pedestal's top, a slab, a table, the ground), less the touching objects that its
 size part off (``split.py``), or one of the same colour touching along a concave crease. The masks are
 the rendered silhouettes of, best first: the object, the object with its support (or before a peer was
 cut off), and a finer colour region of it, each with its region (a ``Segmenter3D``'s answer); a box
-picks among the objects under its grid the one whose silhouette's bounding box fits it best.
+picks among the objects under its grid the one whose silhouette's bounding box fits it best, leaving out
+the grid points that land on the ground another grid point's object stands on.
 
 State is the caller's: the graph (``prepare``, once per scene), the last click's region
 (``BuiltinCorrection``: the next click in the same view corrects it) and the drones' memories. In drone
@@ -202,6 +203,7 @@ class BuiltinSegmenter:
         regions: list[np.ndarray] = []  # node masks, in the order of preference for a click
         scores: list[float] = []  # with a box: how well each region's bounding box fits it
         origin: list[int] = []  # with a box: the seed set each region came from
+        part: list[bool] = []  # with a box: whether a region lies inside its seed set's first (its finer part)
         found_by: list[tuple[np.ndarray, graph3d.Support | None]] = []  # per seed set: its seeds, its support
         objects: list[np.ndarray] = []
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
@@ -222,6 +224,7 @@ class BuiltinSegmenter:
                 objects.append(found[0])
             else:
                 origin.extend([len(found_by)] * len(found))
+                part.extend(j > 0 and 0 < r.sum() < found[0].sum() and not (r & ~found[0]).any() for j, r in enumerate(found))
                 found_by.append((seeds, support))
                 visible = [_visible(v, graph.nodes[r]) for r in found]
                 if self._inside_box(visible[0], box):
@@ -234,11 +237,15 @@ class BuiltinSegmenter:
             ground = [i for i in range(len(found_by)) if self._on_ground(graph, found_by, i)]
             keep = [j for j in range(len(regions)) if origin[j] not in ground]
             if keep:
-                regions, scores = [regions[j] for j in keep], [scores[j] for j in keep]
+                regions, scores, part = [regions[j] for j in keep], [scores[j] for j in keep], [part[j] for j in keep]
         if not regions:
             return _empty(h, w)
         if box is not None:
-            order = sorted(range(len(regions)), key=lambda i: -scores[i])
+            # A grid point's finer colour part of its object leads only when it fits the box more than a
+            # hundredth (a pixel or two, ``_box_score``) better than the object: a box frames the whole
+            # object, and the part fits as well when it lacks a detail that hardly shows (a seal's
+            # flippers lying flat, a guitar's neck).
+            order = sorted(range(len(regions)), key=lambda i: -scores[i] + (0.011 if part[i] else 0.0))
         else:
             order, scores = list(range(len(regions))), [1.0 - 0.1 * i for i in range(len(regions))]
         picked, keys = [], set()
