@@ -807,3 +807,29 @@ def test_a_box_takes_the_whole_mug_when_its_body_alone_fits_the_box_as_well():
     cfg = SegmentConfig(planner="none", up=tuple(float(x) for x in synth.up))
     res = segment(synth.scene, mug.prompt_camera, Prompt(box=np.array(mug.box)), cfg, prepared=prepare_scene(synth.scene))
     assert _iou(res.selected, synth.object_indices(mug.object_id)) > 0.95
+
+
+def test_a_later_click_beside_the_foot_brings_back_a_part_not_the_table():
+    """A box of the table's own colour: a second positive click on the table at its foot (a user bringing
+    back a missed foot) flooded the table along its strong links (17% of the background beyond four box
+    widths came). The flood keeps what a walk from the object and the click reaches before what lies beyond
+    twice the object's reach."""
+    from sago_core.plan import SegmentConfig, segment
+    from sago_core.prompts import Prompt
+    from sago_core.scene import synthetic as S
+
+    h = 0.07
+    objs = (S.ObjectSpec("target", (S.PartSpec("box", (h, h, h), (0, 0, h)),), (0.0, 0.0, 0), (0.6, 0.4, 0.24)),)
+    spec = S.SceneSpec(objs, (S.TargetSpec("target", "plain", -90, 25),), 60_000, table_half=(0.5, 0.4))
+    synth = S.make_scene(spec, seed=0)
+    target = synth.targets[0]
+    foot, _ = target.prompt_camera.project(np.array([[0.0, -1.3 * h, 0.002]]))
+    prompt = Prompt(points=np.array([target.click, foot[0]]), labels=np.array([1, 1]))
+    res = segment(synth.scene, target.prompt_camera, prompt, SegmentConfig(up=(0.0, 0.0, 1.0), planner="none"))
+    chosen = np.zeros(synth.scene.n, bool)
+    chosen[res.selected] = True
+    ids = {name: k for k, name in synth.objects.items()}
+    background = np.flatnonzero(synth.labels == 0)  # the table (unlabelled wood) and the room
+    far = background[np.linalg.norm(synth.scene.means[background, :2], axis=1) > 4 * h]
+    assert chosen[synth.object_indices(ids["target"])].mean() > 0.95
+    assert chosen[far].mean() < 0.01

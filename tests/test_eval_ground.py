@@ -301,6 +301,9 @@ NOC_FLOORS = {
     # A later positive click on narcissus's foot in the grass keeps his neighbours out (0.859, 0.865,
     # 0.895; the second click took both neighbours back, 0.407, when any later positive undid the split).
     ("three statues in a row on grass", 1): [0.84, 0.85, 0.88],
+    # A later positive click on a flipper in the gravel keeps the seal (0.895, 0.904; the click's strong
+    # links flooded the gravel, 0.184, before the flood stopped short of twice the object's reach).
+    ("seal on gravel", 1): [0.87, 0.87],
 }
 
 

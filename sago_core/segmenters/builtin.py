@@ -243,8 +243,7 @@ class BuiltinSegmenter:
         if box is not None:
             # A grid point's finer colour part of its object leads only when it fits the box more than a
             # hundredth (a pixel or two, ``_box_score``) better than the object: a box frames the whole
-            # object, and the part fits as well when it lacks a detail that hardly shows (a seal's
-            # flippers lying flat, a guitar's neck).
+            # object, and a part that spans it as well is still a part.
             order = sorted(range(len(regions)), key=lambda i: -scores[i] + (0.011 if part[i] else 0.0))
         else:
             order, scores = list(range(len(regions))), [1.0 - 0.1 * i for i in range(len(regions))]
@@ -386,10 +385,12 @@ class BuiltinSegmenter:
             links = an.whole_links if cut_off is None else an.whole_links.within(~cut_off)
         else:
             links = an.links
-        under = None
+        under = far = None
         if len(positives) > 1 and an.support is not None:
             under = graph3d.under_layer(graph, an.whole, an.support)
-        obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg, under)
+            if bound.any():
+                far = graph3d.beyond_reach(graph, an.whole, bound, an.support.normal)  # a later click's flood stops short of it
+        obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg, under, far)
         out = [obj] if obj.any() else []
         out.append(an.above)
         if an.support is not None:

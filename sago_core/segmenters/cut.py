@@ -264,7 +264,7 @@ def fold_of(turn: np.ndarray) -> np.ndarray:
 
 def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], negatives: list[np.ndarray],
                excluded: np.ndarray | None = None, config: CutConfig | None = None,
-               under: np.ndarray | None = None) -> np.ndarray:
+               under: np.ndarray | None = None, far: np.ndarray | None = None) -> np.ndarray:
     """``[G]`` bool: the object in a region (the seeds' connected region, its ``links``:
     ``graph3d.ObjectLinks``), labelled by random walks (see the module docstring).
 
@@ -272,7 +272,8 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
     peer (the rest takes no part, except what a later positive click reaches); ``positives`` /
     ``negatives``: node-id arrays, one per click; ``excluded`` ``[G]`` bool: nodes a box leaves out;
     ``under`` ``[G]`` bool: what lies under the layer the object stands in, where a later click's
-    surface does not run."""
+    surface does not run; ``far`` ``[G]`` bool: what lies beyond the object's reach (``graph3d.beyond_reach``),
+    which a later click's flood does not keep."""
     cfg = config or CutConfig()
     g = graph.n_nodes
     check_shape(above, [g], "above")
@@ -298,7 +299,9 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
     # reach, and, down through the layer the object stands in but not under it, what those and the
     # smooth surface it lies on reach (a seal's belly lying in grass, whose shading and contact with the
     # blades break the strong links; under the layer, a seal lying on a slab touches the slab's side,
-    # which leads down to the floor).
+    # which leads down to the floor). Where that flood runs out beyond the object's reach (along gravel
+    # of the object's colour, into a touching twin), it keeps only what a walk from the object and the
+    # click reaches first.
     fg = np.zeros(m, dtype=bool)
     if pos:
         on = strong & up_side[src] & up_side[dst]
@@ -307,7 +310,16 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
         later = _marked(m, np.concatenate(pos[1:]))
         over = ~under[ids] if under is not None else np.ones(m, dtype=bool)
         on = (strong | links.smooth) & over[src] & over[dst]
-        fg |= reached(m, src[strong], dst[strong], later) | reached(m, src[on], dst[on], later)
+        flood = reached(m, src[strong], dst[strong], later) | reached(m, src[on], dst[on], later)
+        beyond = flood & far[ids] if far is not None else np.zeros(m, dtype=bool)
+        if beyond.any():
+            # The flood runs out along the ground or a touching twin: it keeps what a walk from the object
+            # and the click reaches before what lies beyond the object's reach.
+            inside = up_side | flood | fg
+            cut = inside[src] & inside[dst]
+            p = random_walk(m, src[cut], dst[cut], weight[cut], fg | later, beyond, cfg.tol)
+            flood &= p > 0.5
+        fg |= flood
     # The first walk: the positives against what a box leaves out. Negative clicks act in the second.
     bg = excluded[ids] if excluded is not None else np.zeros(m, dtype=bool)
     for s in neg:

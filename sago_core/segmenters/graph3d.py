@@ -938,6 +938,18 @@ def under_layer(graph: SceneGraph, region: np.ndarray, sup: Support) -> np.ndarr
     return out
 
 
+def beyond_reach(graph: SceneGraph, region: np.ndarray, obj: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """``[G]`` bool: the nodes of ``region`` (``[G]`` bool) farther from the vertical (along ``up``
+    ``[3]``) through the centre of ``obj`` (``[G]`` bool, non-empty) than twice the farthest of
+    ``obj``'s own: the ground far around the object, and what stands beyond its neighbours."""
+    axis = medoid(graph.points[obj])
+    reach = float(_horizontal_distance(graph.points[obj], axis, up).max())
+    ids = np.flatnonzero(region)
+    out = np.zeros(graph.n_nodes, dtype=bool)
+    out[ids[_horizontal_distance(graph.points[ids], axis, up) > 2.0 * reach]] = True
+    return out
+
+
 def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height: np.ndarray, sup: Support,
                  cell: float, across: np.ndarray | None = None) -> np.ndarray:
     """``[G]`` bool: the object ``obj`` (``[G]`` bool, the region's part above the support) where it
