@@ -77,6 +77,19 @@ def project_covariances(means: np.ndarray, quats: np.ndarray, log_scales: np.nda
     return cov2
 
 
+def interior_pixel(mask: np.ndarray) -> tuple[float, float] | None:
+    """The centre ``(u, v)`` of the pixel of ``mask`` ``[H, W]`` (bool) farthest from its border
+    (Euclidean, ``cv2.distanceTransform``; the image's edge counts as border); None when it is empty."""
+    import cv2
+
+    check_shape(mask, ["H", "W"], "mask")
+    if not mask.any():
+        return None
+    d = cv2.distanceTransform(np.pad(mask.astype(np.uint8), 1), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    i, j = np.unravel_index(int(np.argmax(d)), d.shape)
+    return float(j) + 0.5, float(i) + 0.5
+
+
 def _ellipse_hits(mask: np.ndarray, uv: np.ndarray, cov2: np.ndarray) -> np.ndarray:
     """``[M]`` whether the 3-sigma ellipses (centres ``uv [M, 2]``, ``cov2 [M, 2, 2]``) overlap ``mask``."""
     import cv2

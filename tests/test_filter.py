@@ -5,7 +5,7 @@ import pytest
 
 from sago_core.cameras import Camera
 from sago_core.errors import ShapeError
-from sago_core.filter import dilate_mask, hidden_behind, mask_frustum_filter, seen_outside, touches_border
+from sago_core.filter import dilate_mask, hidden_behind, interior_pixel, mask_frustum_filter, seen_outside, touches_border
 
 
 def _camera(w=64, h=48):
@@ -128,3 +128,17 @@ def test_centre_pixels_match_the_camera_projection():
     assert np.array_equal(z, z_ref)
     assert np.array_equal(pix >= 0, on) and 0 < on.sum() < len(pts)
     assert np.array_equal(pix[on], uv[on, 1].astype(np.int64) * 64 + uv[on, 0].astype(np.int64))
+
+
+def test_interior_pixel_is_the_farthest_from_the_border_and_none_for_an_empty_mask():
+    m = np.zeros((20, 30), dtype=bool)
+    m[2:9, 3:28] = True  # a bar 7 rows high: its middle row, 5 rows down
+    m[9:19, 3:6] = True  # and a thin leg below it
+    u, v = interior_pixel(m)
+    assert v == 5.5 and 6 <= u <= 25
+    m[:, :] = True  # the image's edge is a border too: a middle row, 10 pixels from the top and bottom
+    u, v = interior_pixel(m)
+    assert v in (9.5, 10.5) and 9 <= u <= 21
+    assert interior_pixel(np.zeros((4, 4), dtype=bool)) is None
+    with pytest.raises(ShapeError):
+        interior_pixel(np.zeros(5, dtype=bool))

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..arrays import union, unique
-from ..filter import dilate_mask, resize_mask
+from ..filter import dilate_mask, interior_pixel, resize_mask
 from ..math3d import medoid
 from ..scene.model import GaussianScene
 from ..scene.up import estimate_up
@@ -207,6 +207,22 @@ class BuiltinSegmenter:
         found_by: list[tuple[np.ndarray, graph3d.Support | None]] = []  # per seed set: its seeds, its support
         objects: list[np.ndarray] = []
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
+        def take(ids: np.ndarray, seeds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+            # One seed set's regions, and with a box their visible pixels, each region's fit, seed set and
+            # whether it is the seed set's finer part (inside its first region).
+            within = self._within(v, graph, ids, allowed)
+            found, support = self._candidates(v, graph, seeds, within, up, shown, clicks or [seeds], negatives,
+                                              excluded, correction, shared)
+            regions.extend(found)
+            if box is None:
+                return found, []
+            origin.extend([len(found_by)] * len(found))
+            part.extend(j > 0 and 0 < r.sum() < found[0].sum() and not (r & ~found[0]).any() for j, r in enumerate(found))
+            found_by.append((seeds, support))
+            visible = [_visible(v, graph.nodes[r]) for r in found]
+            scores.extend(self._box_score(m, box) for m in visible)
+            return found, visible
+
         for ids in seed_sets[: self.cfg.max_seed_sets]:
             seeds = self._nodes_at(v, graph, ids, allowed)
             # A box's grid point on an object already found inside the box finds it again: skipped. "On"
@@ -216,23 +232,24 @@ class BuiltinSegmenter:
             own = own[allowed[own]]
             if not len(seeds) or any(o[own if len(own) else seeds].all() for o in objects):
                 continue
-            within = self._within(v, graph, ids, allowed)
-            found, support = self._candidates(v, graph, seeds, within, up, shown, clicks or [seeds], negatives,
-                                              excluded, correction, shared)
-            regions.extend(found)
+            found, visible = take(ids, seeds)
             if box is None:
                 objects.append(found[0])
             else:
-                origin.extend([len(found_by)] * len(found))
-                part.extend(j > 0 and 0 < r.sum() < found[0].sum() and not (r & ~found[0]).any() for j, r in enumerate(found))
-                found_by.append((seeds, support))
-                visible = [_visible(v, graph.nodes[r]) for r in found]
                 if self._inside_box(visible[0], box):
                     objects.append(found[0])
-                scores.extend(self._box_score(m, box) for m in visible)
                 if max(scores[-len(found):]) >= self.cfg.box_fit:
                     break  # a region that fills the box (the object, or it with its support or peer): the
                     # other grid points would find it again
+        if box is not None and regions:
+            # The best region's most interior pixel, read as a click: of the object's own points, the
+            # farthest from its edges and from what it stands on, where its support is read as a click
+            # on it would read it (a grid point on a seal's finely sampled neck reads the lawn as a face).
+            uv = interior_pixel(_visible(v, graph.nodes[regions[int(np.argmax(scores))]]))
+            ids = self._ids_at(v, np.array([uv])) if uv is not None else np.zeros(0, np.int64)
+            seeds = self._nodes_at(v, graph, ids, allowed) if len(ids) else ids
+            if len(seeds):
+                take(ids, seeds)
         if box is not None:
             ground = [i for i in range(len(found_by)) if self._on_ground(graph, found_by, i)]
             keep = [j for j in range(len(regions)) if origin[j] not in ground]
