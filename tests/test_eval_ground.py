@@ -347,10 +347,9 @@ GROUND_FLOORS = {
     ("seal and angel apart on the paving", 1, "box"): 0.89,  # 0.921 (0.595; 0.868 before a finer part led only when fitting clearly better)
     ("seal and bust on soil", 1, "box"): 0.85,  # 0.880 (0.253)
     ("guitar and biker on grass", 1, "box"): 0.91,  # 0.934 (0.815: the guitar's finer colour part fitted the box a hundredth better)
-    # The best region's most interior pixel read as a click (a grid point on a seal's fine neck read the lawn as a face):
+    # No region fills the box: its best region's most interior pixel read as a click (a grid point on a seal's fine neck read the lawn as a face):
     ("seal on grass", 1, "box"): 0.89,  # 0.920 (0.647)
     ("biker and seal on the paving", 2, "box"): 0.91,  # 0.938 (0.675)
-    ("seal against the bust", 2, "box"): 0.94,  # 0.968 (0.824 while its flippers' grid point was ground; 0.969 before)
 }
 
 

@@ -54,7 +54,8 @@ class BuiltinConfig:
             (default 8 of the 5 x 5 grid: bounds a box's cost).
         box_fit: a grid point's region (the object, or it with its support or a peer) whose bounding box
             fits the box this well (IoU) ends the search (default 0.8: the box's object; the other grid
-            points would find it again).
+            points would find it again). When none does, the best region's most interior pixel is read
+            as one more click.
         finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate (default 0.12, under
             the cut's ``color_sigma``: a part of one colour within the object).
         side_vote: the nodes nearest the click that say which side of a split is the click's (default 256:
@@ -241,10 +242,11 @@ class BuiltinSegmenter:
                 if max(scores[-len(found):]) >= self.cfg.box_fit:
                     break  # a region that fills the box (the object, or it with its support or peer): the
                     # other grid points would find it again
-        if box is not None and regions:
-            # The best region's most interior pixel, read as a click: of the object's own points, the
-            # farthest from its edges and from what it stands on, where its support is read as a click
-            # on it would read it (a grid point on a seal's finely sampled neck reads the lawn as a face).
+        if box is not None and regions and max(scores) < self.cfg.box_fit:
+            # No region fills the box: the best one's most interior pixel, read as a click. Of the
+            # object's own points it is the farthest from its edges and from what it stands on, where its
+            # support is read as a click on it would read it (a grid point on a seal's finely sampled neck
+            # reads the lawn as a face).
             uv = interior_pixel(_visible(v, graph.nodes[regions[int(np.argmax(scores))]]))
             ids = self._ids_at(v, np.array([uv])) if uv is not None else np.zeros(0, np.int64)
             seeds = self._nodes_at(v, graph, ids, allowed) if len(ids) else ids
