@@ -15,6 +15,7 @@ import numpy as np
 
 from ...cameras import Camera, look_at
 from ...errors import SagoError
+from ...filter import interior_pixel
 from ..real import PromptView
 from .build import Composite
 from .library import SOLID_OPACITY, UP, solid_box
@@ -56,16 +57,6 @@ def object_views(center: np.ndarray, size: float, yaw0: float = 0.0, pitch_deg: 
     return [_orbit(center, VIEW_DISTANCE * size, yaw0 + offset_deg + 60.0 * i, pitch_deg) for i in range(6)]
 
 
-def interior_click(mask: np.ndarray) -> tuple[float, float]:
-    """The pixel centre (u, v) farthest from the border of ``mask`` (cv2.distanceTransform)."""
-    import cv2
-
-    m = np.pad(mask.astype(np.uint8), 1)
-    d = cv2.distanceTransform(m, cv2.DIST_L2, 5)[1:-1, 1:-1]
-    i, j = np.unravel_index(int(np.argmax(d)), d.shape)
-    return float(j) + 0.5, float(i) + 0.5
-
-
 def silhouette_box(alpha_mask: np.ndarray, pad: int = 3) -> tuple[float, float, float, float]:
     """Bounding box (x0, y0, x1, y1) of a mask's pixels plus ``pad`` px, clipped to the image."""
     rows, cols = np.nonzero(alpha_mask)
@@ -94,7 +85,7 @@ def target_views(comp: Composite, k: int, yaw0: float = 0.0, *, backend="auto") 
     if n == 0:
         raise SagoError(f"composite {comp.name!r}: the {comp.parts[k]} is hidden from every prompt view")
     alpha = render(comp.scene, cam, subset=ref, backend=backend).alpha > 0.5
-    return TargetViews(comp.name, k, comp.parts[k], views, cam, interior_click(shown), silhouette_box(alpha), n)
+    return TargetViews(comp.name, k, comp.parts[k], views, cam, interior_pixel(shown), silhouette_box(alpha), n)
 
 
 def save_preview(comp: Composite, path: str | Path, yaws: Sequence[float] = (30.0, 210.0), size: int = 512, *,
