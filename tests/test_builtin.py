@@ -327,6 +327,23 @@ def test_split_parts_two_touching_balls_and_keeps_a_banded_can_whole():
     assert _split(g, one, g.nearest(np.array([0.105, 0.0, 0.06]), 8), banded).sum() == one.sum()
 
 
+def test_split_keeps_the_whole_region_when_its_cut_would_leave_the_clicks_own_splats_off():
+    # The side vote (the click's neighbourhood) lies mostly on the left ball, the click's own splats on
+    # the right one: cutting would keep the left ball and drop what the click is on, so nothing is cut.
+    from sago_core.segmenters.cut import CutConfig
+    from sago_core.segmenters.split import seam_weights, split_off_peers
+
+    scene, lab = _balls()
+    g = graph3d.build_graph(scene)
+    every = np.ones(g.n_nodes, bool)
+    links = graph3d.object_links(g, every, np.zeros(3), every)
+    w = seam_weights(g.colors[links.ids], links.src, links.dst, links.smooth, CutConfig().color_sigma)
+    vote = links.to_local(g.nearest(np.array([0.0, 0.0, 0.0]), 64))
+    own = links.to_local(g.nearest(np.array([0.15, 0.0, 0.0]), 4))
+    assert not split_off_peers(len(links.ids), links.src, links.dst, w, vote).all()  # the left ball alone
+    assert split_off_peers(len(links.ids), links.src, links.dst, w, vote, own=own).all()
+
+
 def test_split_parts_two_colours_across_a_fold_but_not_on_one_flat_surface():
     # An L of two faces (a box's side meeting another's top) coloured apart: the links at the seam are
     # not smooth, so the colour edge there counts.
@@ -666,7 +683,7 @@ def test_rises_over_reads_a_sparse_layer_in_cells_that_hold_a_few_of_its_splats(
     assert graph3d.rises_over(pts, layer, up, 0.05, cell)
     # In cells of the object's own size, under half of them hold a splat above the top.
     keys = np.floor(xy / cell).astype(np.int64) @ [1 << 31, 1]
-    assert len(np.unique(keys[layer > 0.05])) < graph3d.LAYER_COVER * len(np.unique(keys))
+    assert len(np.unique(keys[layer > 0.05])) < graph3d.GraphConfig().most * len(np.unique(keys))
     face = rng.normal(0.0, 0.01, n)
     assert not graph3d.rises_over(np.column_stack([xy, face]), face, up, 0.05, cell)
     # A neighbour's foot standing on a third of the face does not make it a layer.

@@ -37,7 +37,7 @@ def test_link_weights_fall_with_colour_difference_and_fold_and_keep_a_floor():
     w = link_weights(colors, np.array([0.0, 0.0, 0.0, 1.0]), src, dst, cfg)
     assert w[0] == pytest.approx(1.0)
     assert w[1] == pytest.approx(np.exp(-0.5))  # one sigma of colour
-    assert w[2] == pytest.approx(cfg.min_weight)  # far colours: the floor
+    assert w[2] == pytest.approx(cfg.precision)  # far colours: the floor
     assert w[3] == pytest.approx(np.exp(-cfg.crease_gain))
     assert fold_of(np.array([-1.0, 0.5])).tolist() == [1.0, 0.0]  # convex folds cost nothing
 

@@ -197,6 +197,9 @@ COMPOSITE_FLOORS = {
     ("guitar leaning on the biker", 2, "click"): 0.95,  # 0.985
     ("two seals", 1, "click"): 0.91,  # 0.939
     ("seal on narcissus", 2, "box"): 0.97,  # 1.000 (0.954 when the seal's finer part led by a hundredth of fit)
+    # 0.996 (0.581 when a splat faced up within 25 degrees of up and a crease began at a turn of 0.5: one
+    # angle, GraphConfig.normal_deg, now does both)
+    ("guitar and biker", 1, "click"): 0.97,
 }
 
 

@@ -350,6 +350,10 @@ GROUND_FLOORS = {
     # No region fills the box: its best region's most interior pixel read as a click (a grid point on a seal's fine neck read the lawn as a face):
     ("seal on grass", 1, "box"): 0.89,  # 0.920 (0.647)
     ("biker and seal on the paving", 2, "box"): 0.91,  # 0.938 (0.675)
+    # A clump touching a kneeling angel on soil: the split's later cuts went through the clump and kept a piece
+    # without the click's own splats, and the cut fell back to the angel and the clump (split_off_peers' own):
+    ("a clump beside an angel on soil", 2, "click"): 0.74,  # 0.766 (0.158)
+    ("a clump between seal and narcissus on gravel", 2, "click"): 0.77,  # 0.796 (0.371 before GraphConfig.normal_deg)
 }
 
 

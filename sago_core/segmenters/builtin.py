@@ -58,10 +58,12 @@ class BuiltinConfig:
             as one more click.
         finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate (default 0.12, under
             the cut's ``color_sigma``: a part of one colour within the object).
-        side_vote: the nodes nearest the click that say which side of a split is the click's (default 256:
-            a patch 16 splats across, wider than a detail the click may land on).
-        mask_alpha: alpha above which the region's render counts as mask (default 0.5, the evaluation's
-            threshold for a rendered object).
+        side_vote: the nodes nearest the click that say which side of a split is the click's, and whether a
+            box's grid point lies on the ground (default 256: a patch 16 splats across, wider than a detail
+            the click may land on).
+
+    A pixel shows a region where its render is mostly opaque (``GraphConfig.most``, the evaluation's
+    threshold for a rendered object).
     """
 
     n_masks: int = 3
@@ -72,7 +74,6 @@ class BuiltinConfig:
     box_fit: float = 0.8
     finer_tol: float = 0.12
     side_vote: int = 256
-    mask_alpha: float = 0.5
 
 
 @dataclass
@@ -159,7 +160,7 @@ class BuiltinSegmenter:
         if region is None:
             inner = ~dilate_mask(~mask, 2)
             region = unique(v.index[inner & (v.index >= 0)])
-        seen_out = ~dilate_mask(mask, 3) & (v.alpha > 0.5) & (v.index >= 0)
+        seen_out = ~dilate_mask(mask, 3) & (v.alpha > self.graph_cfg.most) & (v.index >= 0)
         # Set algebra on masks over the scene: numpy's sorting set functions cost more at these sizes.
         inside = np.zeros(v.scene.n, dtype=bool)
         inside[memory.inside] = True
@@ -450,7 +451,7 @@ class BuiltinSegmenter:
         # The click's side is the one its neighbourhood lies on (a click's own splats may sit on a
         # detail that a cut leaves on the other side).
         near = links.to_local(union(seeds, graph.nearest(graph.points[seeds].mean(0), self.cfg.side_vote)))
-        own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts)
+        own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts, links.to_local(seeds))
         peer = None
         if not own.all():
             peer = np.zeros(graph.n_nodes, dtype=bool)
@@ -502,7 +503,7 @@ class BuiltinSegmenter:
         h, w = v.index.shape
         cam = v.camera if step == 1 else v.camera.resized(max(1, w // step), max(1, h // step))
         r = render(v.scene, cam, subset=region, backend=self.backend)
-        return resize_mask(r.alpha > self.cfg.mask_alpha, w, h) | _visible(v, region)
+        return resize_mask(r.alpha > self.graph_cfg.most, w, h) | _visible(v, region)
 
     @staticmethod
     def _box_score(mask: np.ndarray, box: np.ndarray) -> float:

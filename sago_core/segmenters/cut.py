@@ -47,20 +47,20 @@ class CutConfig:
             concave fold; default 3: such a fold conducts 5% of a smooth link).
         core_weight: links conducting at least this share of a perfect one carry a click's core (default
             0.5: colour within about 1.2 sigma, no crease).
-        core_band: cores keep this many links away from a crease (``GraphConfig.crease``; default 1).
-        min_weight: no link conducts less than this share of a perfect one (default 1e-3: three colour
-            sigmas and a fold; a floor keeps the linear system well conditioned, and a thousandth of a
-            link still weighs less than any contact between objects).
-        tol: relative residual at which the linear solve stops (default 1e-3: the probabilities are only
-            compared with one half).
+        core_band: cores keep this many links away from a crease (``GraphConfig.crease``, a fold of
+            ``normal_deg``; default 1).
+        precision: the walk is solved to this share (default 1e-3): no link conducts less than it of a
+            perfect one (three colour sigmas and a fold; a floor keeps the linear system well
+            conditioned, and a thousandth of a link still weighs less than any contact between objects),
+            and the linear solve stops at this relative residual (the probabilities are only compared
+            with one half).
     """
 
     color_sigma: float = 0.2
     crease_gain: float = 3.0
     core_weight: float = 0.5
     core_band: int = 1
-    min_weight: float = 1e-3
-    tol: float = 1e-3
+    precision: float = 1e-3
 
 
 def _color_d2_kernel():
@@ -141,7 +141,7 @@ def link_weights(colors: np.ndarray, fold: np.ndarray, src: np.ndarray, dst: np.
     ``colors`` ``[M, 3]``, ``fold`` ``[E]`` >= 0 their concave fold (see ``CutConfig``)."""
     d2 = color_d2(colors, src, dst)
     w = np.exp(-0.5 * d2 / config.color_sigma**2 - config.crease_gain * np.asarray(fold, dtype=np.float64))
-    return np.maximum(w, config.min_weight)
+    return np.maximum(w, config.precision)
 
 
 def symmetric_adjacency(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray):
@@ -216,7 +216,7 @@ def random_walk(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, fg
     ``guess`` ``[n]``: a first guess of the probabilities (else the walk solved on the graph aggregated to
     about ``coarse_nodes``, prolonged: CG then needs fewer steps than from each node's share of weight to
     object nodes); ``adjacency``: the links' ``symmetric_adjacency`` when the caller has it; ``tol``: CG's
-    relative residual (``CutConfig.tol``). The figures behind these choices are in docs/eval.md (Speed)."""
+    relative residual (``CutConfig.precision``). The figures behind these choices are in docs/eval.md (Speed)."""
     import pyamg
     from scipy.sparse import diags
     from scipy.sparse.linalg import cg
@@ -317,7 +317,7 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
             # and the click reaches before what lies beyond the object's reach.
             inside = up_side | flood | fg
             cut = inside[src] & inside[dst]
-            p = random_walk(m, src[cut], dst[cut], weight[cut], fg | later, beyond, cfg.tol)
+            p = random_walk(m, src[cut], dst[cut], weight[cut], fg | later, beyond, cfg.precision)
             flood &= p > 0.5
         fg |= flood
     # The first walk: the positives against what a box leaves out. Negative clicks act in the second.
@@ -330,7 +330,7 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
     walk = up_side | fg | bg
     if bg.any():
         on = walk[src] & walk[dst]
-        walk &= random_walk(m, src[on], dst[on], weight[on], fg, bg, cfg.tol) > 0.5
+        walk &= random_walk(m, src[on], dst[on], weight[on], fg, bg, cfg.precision) > 0.5
     # Without a background the walk is 1 wherever the object reaches: no solve, only the reach.
     obj = _keep_reached(m, src, dst, walk, fg)
     if neg:
@@ -345,7 +345,7 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
         within = obj | click_bg
         inner = within[src] & within[dst]
         click_fg &= obj
-        p = random_walk(m, src[inner], dst[inner], weight[inner], click_fg, click_bg, cfg.tol)
+        p = random_walk(m, src[inner], dst[inner], weight[inner], click_fg, click_bg, cfg.precision)
         obj = _keep_reached(m, src, dst, obj & (p > 0.5), click_fg)
     out = np.zeros(g, dtype=bool)
     out[ids[obj]] = True

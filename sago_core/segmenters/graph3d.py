@@ -47,56 +47,62 @@ class GraphConfig:
         slab_factor: height slabs and grid cells of the support search are this x the local spacing
             (the finer of the seeds' and the region's median; default 2.5: a face's splats fill
             neighbouring cells without gaps).
-        face_ratio: a support face covers at least this x the median cells of the object's slabs above it
-            (default 3: a face fills its area, a wall only outlines it; 3 leaves an object's own narrow
-            ledges).
-        face_min_cells: and at least this many cells (default 16, 4 x 4: a face is wider than a thin
-            object).
-        face_up_share: and at least this share of its cells hold a flat splat facing up, at face_ratio x
-            the cells above (default 0.5: most of a face looks up, a wall's or a body's side does not);
-            fewer the wider it spreads, in proportion:
+        contrast: a cross-section or a voxel holding this x the cells or splats of the typical one around
+            it is something else (default 3): a support face spreading beyond the object's slabs above
+            it (a wall only outlines its area; an object's own narrow ledges stay under 3x), and a body
+            lying in a layer (a lawn's own voxels reach 2.9x their median count at the 99th percentile,
+            docs/eval.md).
+        face_min_cells: a face also covers at least this many cells (default 16, 4 x 4: a face is wider
+            than a thin object).
+        most: the share that makes most of a whole (default 0.5): a face's cells holding a flat splat
+            facing up, at ``contrast`` x the cells above (a wall's or a body's side does not), fewer the
+            wider it spreads, in proportion:
         ground_ratio: at this x the median cells of the slabs above none need to (default 10: the ground
-            around an object, whatever its splats' shapes: grass).
+            around an object, whatever its splats' shapes: grass). A support is a layer (grass, gravel)
+            where around the object it rises above its face over ``most`` of its area.
         plinth_ratio: a face with a larger one less than this share of the object's height below it is a
             plinth standing on that one (default 0.1: a statue's own base on its pedestal is a low step):
             the lower one is the support.
-        up_cone_deg: a flat splat faces up when its normal is within this angle of up (default 25).
         flat_ratio: a splat is flat (its shortest axis is a normal) when that scale is below this share of
             the middle one (default 0.5: a disc at least twice as wide as it is thick).
+        normal_deg: two normals within this angle point one way (default 30): a flat splat faces up
+            within it of up; normals within it, on a link within it of both tangent planes, lie on one
+            smooth surface (orientation is shared over such links); a link is concave when its oriented
+            normals turn towards each other by more than a fold of this angle
+            (``(n_a - n_b) . unit(p_a - p_b) < -2 sin(normal_deg / 2)``, ``crease``).
         peer_cut: a side of a crease split is cut off from the rest when fewer links leave it than this
             share of its inner links (default 0.06).
-        peer_max_share: a side holding more than this share of the object is the object less crease
-            noise, not a touching peer (default 0.85).
-        crease: a link is concave when its oriented normals turn towards each other by more than this
-            (``(n_a - n_b) . unit(p_a - p_b) < -crease``; default 0.5, about a 30 degree fold).
-        smooth_deg: normals within this angle, on a link within this angle of both tangent planes, lie on
-            one smooth surface (default 30; orientation is shared over such links).
         part_ratio: a piece across a crease smaller than this share of the seeds' piece is a part of the
             object (default 0.3: a mug's handle), not a touching peer.
         crease_band: the crease is cut as a band this many splats wide (default 3: a few links along it
             look smooth, normal noise).
-        crease_cut_share: a crease split is offered only when at least this share of the links between
-            its two sides run along the crease (default 0.9: two objects meet only there).
+        crease_share: nearly all (default 0.9): a crease split is offered only when at least this share
+            of the links between its two sides run along the crease (two objects meet only there), and
+            a side holding more than this share of the object is the object less crease noise, not a
+            touching peer.
     """
 
     knn: int = 10
     link_factor: float = 3.0
     min_opacity: float = 0.1
     slab_factor: float = 2.5
-    face_ratio: float = 3.0
+    contrast: float = 3.0
     face_min_cells: int = 16
-    face_up_share: float = 0.5
+    most: float = 0.5
     ground_ratio: float = 10.0
     plinth_ratio: float = 0.1
-    up_cone_deg: float = 25.0
     flat_ratio: float = 0.5
+    normal_deg: float = 30.0
     peer_cut: float = 0.06
-    peer_max_share: float = 0.85
-    crease: float = 0.5
-    smooth_deg: float = 30.0
     part_ratio: float = 0.3
     crease_band: int = 3
-    crease_cut_share: float = 0.9
+    crease_share: float = 0.9
+
+    @property
+    def crease(self) -> float:
+        """The turn ``(n_a - n_b) . unit(p_a - p_b)`` below minus which a link is concave: a fold of
+        ``normal_deg`` (2 sin(normal_deg / 2), 0.52 at 30 degrees; -1.41 at a right angle)."""
+        return 2.0 * math.sin(math.radians(self.normal_deg) / 2.0)
 
 
 @dataclass(eq=False)
@@ -198,11 +204,10 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
 
 
 MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
-LAYER_COVER = 0.5  # a support is a layer when, around the object, it rises above its face over half its area
-LAYER_SPLATS = 8  # splats per cell of that test: with a quarter of a layer's splats above the top, 9 cells in 10 hold one
-# A body lying in a layer holds DENSE_FACTOR x the splats of the layer's typical voxel (2 cells a side): a
-# lawn's own voxels reach 2.9x their median count at the 99th percentile (docs/eval.md).
-DENSE_FACTOR = 3.0
+# The nodes around the seeds whose spacing sizes the support's cells: a patch 32 splats across, a few
+# percent of a captured object, so that clicks anywhere on one object agree.
+NEIGHBOURHOOD = 1024
+LAYER_SPLATS = 8  # splats per cell of the layer test: with a quarter of a layer's splats above the top, 9 cells in 10 hold one
 
 
 def splat_normals(quats: np.ndarray, log_scales: np.ndarray, flat_ratio: float) -> tuple[np.ndarray, np.ndarray]:
@@ -295,7 +300,7 @@ def unit_directions(points: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.
 
 
 def smooth_links(points: np.ndarray, normals: np.ndarray, flat: np.ndarray, src: np.ndarray, dst: np.ndarray,
-                 smooth_deg: float = 30.0, dirs: np.ndarray | None = None) -> np.ndarray:
+                 smooth_deg: float = GraphConfig.normal_deg, dirs: np.ndarray | None = None) -> np.ndarray:
     """``[E]`` bool: the links ``src``/``dst`` that lie on one smooth surface: both splats flat (``flat``
     ``[G]``), their normals (``normals`` ``[G, 3]``) within ``smooth_deg`` of each other and the link
     within ``smooth_deg`` of both tangent planes (``points`` ``[G, 3]``; ``dirs``: their
@@ -316,7 +321,7 @@ def link_turns(
     dst: np.ndarray,
     eye: np.ndarray,
     visible: np.ndarray,
-    smooth_deg: float = 30.0,
+    smooth_deg: float = GraphConfig.normal_deg,
     smooth: np.ndarray | None = None,
     dirs: np.ndarray | None = None,
 ) -> np.ndarray:
@@ -588,8 +593,8 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
 
     The region is swept from the top down, slab by slab; a slab's cross-section is its splats connected
     to the seeds through what lies above (so objects beside this one do not count). Going down from the
-    seed, a face is the first cross-section covering at least ``face_ratio`` x the median cells of those
-    above it and ``face_min_cells``, at least ``face_up_share`` of them holding a flat splat facing up.
+    seed, a face is the first cross-section covering at least ``contrast`` x the median cells of those
+    above it and ``face_min_cells``, ``most`` of them holding a flat splat facing up.
     A rough ``up`` (a camera's) smears a face over several slabs, so the search runs with slabs twice as
     thick along ``up`` refined to the region's upward normals; the plane fitted to the face it finds is
     refitted to the region's upward splats within ``cell`` of it, both within twice the object's reach
@@ -643,7 +648,7 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     def risen(in_ring: np.ndarray, off: np.ndarray, near_face: np.ndarray) -> bool:
         # Risen: above a face's own noise.
         top = mid + 2.0 * sigma + cell
-        return rises_over(graph.points[in_ring[near_face]], off[near_face], direction, top, 2 * cell, across)
+        return rises_over(graph.points[in_ring[near_face]], off[near_face], direction, top, 2 * cell, across, graph.config.most)
 
     in_ring, ring, near_face = ring_beyond(own_reach)
     if not layered and near_face.sum() >= 16:
@@ -666,16 +671,16 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
 
 
 def rises_over(points: np.ndarray, offsets: np.ndarray, up: np.ndarray, top: float, cell: float,
-               across: np.ndarray | None = None) -> bool:
+               across: np.ndarray | None = None, most: float = GraphConfig.most) -> bool:
     """Whether ``points`` ``[M, 3]`` (their ``offsets`` ``[M]`` along ``up`` ``[3]``) rise above ``top``
-    over at least ``LAYER_COVER`` of the area they cover, seen from above in cells at least ``cell``
+    over ``most`` of the area they cover, seen from above in cells at least ``cell``
     wide (along ``across`` ``[3]``) that hold ``LAYER_SPLATS`` of them on average: around a small object a
     lawn's blades are sparser than the object's cells, and cells holding one or two would show the
     layer's top in too few."""
     check_shape(points, ["M", 3], "points")
     occupancy = len(points) / len(np.unique(_cell_keys(points, up, cell, across)))
     cells = _cell_keys(points, up, cell * max(1.0, math.sqrt(LAYER_SPLATS / occupancy)), across)
-    return len(np.unique(cells[offsets > top])) >= LAYER_COVER * len(np.unique(cells))
+    return len(np.unique(cells[offsets > top])) >= most * len(np.unique(cells))
 
 
 def layer_spread(offsets: np.ndarray, mid: float, sigma: float, iterations: int = 20) -> tuple[float, float]:
@@ -806,12 +811,12 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
 
     def is_face(j: int, above: float) -> bool:
         # The wider a cross-section spreads beyond the object's above it, the fewer of its splats need
-        # face up: face_up_share at face_ratio x, none at ground_ratio x (grass), in proportion between.
+        # face up: ``most`` at ``contrast`` x, none at ground_ratio x (grass), in proportion between.
         ratio = cells[j] / max(above, 1.0)
-        if cells[j] < max(cfg.face_ratio * above, cfg.face_min_cells):
+        if cells[j] < max(cfg.contrast * above, cfg.face_min_cells):
             return False
         up_share = up_cells[j] / cells[j]
-        return ratio * max(up_share, cfg.face_ratio * cfg.face_up_share / cfg.ground_ratio) >= cfg.face_ratio * cfg.face_up_share
+        return ratio * max(up_share, cfg.contrast * cfg.most / cfg.ground_ratio) >= cfg.contrast * cfg.most
 
     # Below the seed's own slab: a click on a table top is on the face itself.
     face_at = next((j for j in range(1, n_slabs) if is_face(j, float(np.median(cells[:j])))), None)
@@ -828,7 +833,7 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     face = order[facing_up & near]
     # Ground under grass has few flat splats facing up: fit its plane to all its splats then. It is a
     # layer, not a face: the object stands in it.
-    layered = len(face) < max(3, cfg.face_up_share * cells[face_at])
+    layered = len(face) < max(3, cfg.most * cells[face_at])
     if layered:
         face = order[near & (sl == face_at)]
     # The object's reach: how far its cross-sections above the face spread from the seeds' vertical
@@ -870,8 +875,8 @@ def _cell_keys(points: np.ndarray, up: np.ndarray, cell: float, across: np.ndarr
 
 
 def _faces_up(graph: SceneGraph, nodes: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """``[M]`` bool: which of the ``nodes`` are flat splats facing ``up`` ``[3]`` (within ``up_cone_deg``)."""
-    return graph.flat[nodes] & (np.abs(graph.normals[nodes] @ up) > math.cos(math.radians(graph.config.up_cone_deg)))
+    """``[M]`` bool: which of the ``nodes`` are flat splats facing ``up`` ``[3]`` (within ``normal_deg``)."""
+    return graph.flat[nodes] & (np.abs(graph.normals[nodes] @ up) > math.cos(math.radians(graph.config.normal_deg)))
 
 
 def _horizontal_distance(points: np.ndarray, axis_point: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -907,9 +912,8 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
     # Cells resolve both the object and what it stands on: the finer of the median spacing around the
-    # seeds (over a thousand nodes, a few percent of a captured object, so that clicks anywhere on it
-    # agree) and over the whole region.
-    near = graph.nearest(medoid(graph.points[seeds]), 1024)
+    # seeds (``NEIGHBOURHOOD``) and over the whole region.
+    near = graph.nearest(medoid(graph.points[seeds]), NEIGHBOURHOOD)
     spacing = min(float(np.median(graph.spacing[near])), float(np.median(graph.spacing[ids])))
     cell = graph.config.slab_factor * spacing
     sup = find_support(graph, region, seeds, up, cell, across)
@@ -1008,16 +1012,17 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
         # A body lying in the layer (a seal's flippers and tail in the grass) spreads beyond its
         # cross-section above it; there its surface adds its splats to the layer's.
         within = np.flatnonzero(region & (height <= band) & (height > -sup.depth))
-        dense = dense_in_layer(graph.points[within], height[within], ~inside(within, wider), sup.normal, 2.0 * cell, across)
+        dense = dense_in_layer(graph.points[within], height[within], ~inside(within, wider), sup.normal, 2.0 * cell, across,
+                               graph.config.contrast)
         out[within[dense]] = True
     return out
 
 
 def dense_in_layer(points: np.ndarray, height: np.ndarray, ground: np.ndarray, up: np.ndarray, size: float,
-                   across: np.ndarray | None = None) -> np.ndarray:
+                   across: np.ndarray | None = None, contrast: float = GraphConfig.contrast) -> np.ndarray:
     """``[M]`` bool: which of a layer's ``points`` ``[M, 3]`` (their ``height`` ``[M]`` along ``up`` ``[3]``)
     lie in cubic voxels of side ``size`` (a grid along ``across`` ``[3]`` from their own corner) that hold
-    ``DENSE_FACTOR`` x the median count of the voxels at their height holding ``ground`` ``[M]`` bool
+    ``contrast`` x the median count of the voxels at their height holding ``ground`` ``[M]`` bool
     points (the layer away from the object)."""
     check_shape(points, ["M", 3], "points")
     check_shape(height, [len(points)], "height")
@@ -1035,7 +1040,7 @@ def dense_in_layer(points: np.ndarray, height: np.ndarray, ground: np.ndarray, u
     around = np.unique(voxel[ground])
     for k in np.unique(level[around]):
         typical[k] = float(np.median(count[around[level[around] == k]]))
-    return count[voxel] >= DENSE_FACTOR * typical[w]
+    return count[voxel] >= contrast * typical[w]
 
 
 @dataclass(eq=False)
@@ -1078,8 +1083,8 @@ def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: n
     if len(src):
         pts, nrm, flat = graph.points[ids], graph.normals[ids], graph.flat[ids]
         dirs = unit_directions(pts, src, dst)
-        smooth = smooth_links(pts, nrm, flat, src, dst, cfg.smooth_deg, dirs)
-        turn = link_turns(pts, nrm, flat, src, dst, eye, visible[ids], cfg.smooth_deg, smooth, dirs)
+        smooth = smooth_links(pts, nrm, flat, src, dst, cfg.normal_deg, dirs)
+        turn = link_turns(pts, nrm, flat, src, dst, eye, visible[ids], cfg.normal_deg, smooth, dirs)
     else:
         turn, smooth = np.zeros(0), np.zeros(0, dtype=bool)
     return ObjectLinks(ids, src, dst, turn, turn < -cfg.crease, smooth)
@@ -1093,7 +1098,7 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: O
     The crease is cut as a band ``crease_band`` splats wide. The seeds' piece keeps the pieces across the
     band that are smaller than ``part_ratio`` x its own (a mug's handle, crease noise); the rest must be a
     peer: both sides well cut over the links that do not cross the crease (``peer_cut``), at least
-    ``crease_cut_share`` of the links between them at the band, and the seeds' side not most of ``obj``.
+    ``crease_share`` of the links between them at the band, and the seeds' side not most of ``obj``.
     """
     cfg = graph.config
     ids, src, dst, concave = links.ids, links.src, links.dst, links.concave
@@ -1127,7 +1132,7 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: O
         touch[smooth_src[side[smooth_dst] & barrier[smooth_src]]] = True
         touch[smooth_dst[side[smooth_src] & barrier[smooth_dst]]] = True
         side |= touch
-    if side.sum() > cfg.peer_max_share * m:
+    if side.sum() > cfg.crease_share * m:
         return None
     rest = ~side
 
@@ -1137,7 +1142,7 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: O
 
     between = side[src] != side[dst]
     creased = concave | barrier[src] | barrier[dst]
-    if max(cut(side), cut(rest)) > cfg.peer_cut or (between & creased).sum() < cfg.crease_cut_share * max(between.sum(), 1):
+    if max(cut(side), cut(rest)) > cfg.peer_cut or (between & creased).sum() < cfg.crease_share * max(between.sum(), 1):
         return None
     out = np.zeros(graph.n_nodes, dtype=bool)
     out[ids[side]] = True

@@ -261,11 +261,14 @@ def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, conf
 
 
 def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, seeds: np.ndarray,
-                    config: SplitConfig | None = None, cuts: dict | None = None) -> np.ndarray:
+                    config: SplitConfig | None = None, cuts: dict | None = None, own: np.ndarray | None = None) -> np.ndarray:
     """``[n]`` bool: the seeds' object in a region of ``n`` nodes (links ``src``/``dst``/``weight``
     ``[E]``, ``seeds`` local node ids): the region less the touching objects its least cuts part off.
-    ``cuts``: a dict of least cuts by the part they cut, kept by the caller for other seeds in the same
-    region (the cut of a part does not depend on the seeds; which side is kept does)."""
+    The side most ``seeds`` lie on is kept; a cut that would leave none of ``own`` (local ids: the
+    click's own splats, which lie on its object) on that side ends the splitting: it cuts the object,
+    not off it (a clump's leaves). ``cuts``: a dict of least cuts by the part they cut, kept by the
+    caller for other seeds in the same region (the cut of a part does not depend on the seeds; which
+    side is kept does)."""
     dims = check_shape(src, ["E"], "src")
     check_shape(dst, ["E"], "dst", dims)
     check_shape(weight, ["E"], "weight", dims)
@@ -293,6 +296,8 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
         if not len(in_side):
             break
         part = side if in_side.mean() >= 0.5 else ~side
+        if own is not None and len(own) and not part[loc[own[keep[own]]]].any():
+            break
         keep[ids[~part]] = False
     return keep
 
