@@ -62,8 +62,9 @@ class BuiltinConfig:
             box's grid point lies on the ground (default 256: a patch 16 splats across, wider than a detail
             the click may land on).
 
-    A pixel shows a region where its render is mostly opaque (``GraphConfig.most``, the evaluation's
-    threshold for a rendered object).
+    A region's render counts as mask where it is mostly opaque (``GraphConfig.most``, the evaluation's
+    threshold for a rendered object); a click's seed pixels and a drone view's mask take any Gaussian
+    showing at alpha above 0.3.
     """
 
     n_masks: int = 3
