@@ -374,6 +374,21 @@ def test_isoperimetric_number_is_the_cut_over_degree_and_the_smaller_sides_root(
     assert sweep_cut(np.array([3.0, 2.5, 2.0, -1.0, -2.0, -3.0]), src, dst, w, 4)[0] == np.inf  # sides too small
 
 
+def test_a_cut_parts_objects_below_max_h_and_a_small_piece_only_below_piece_h():
+    from sago_core.segmenters.graph3d import NEIGHBOURHOOD
+    from sago_core.segmenters.split import SplitConfig, parts_objects
+
+    cfg = SplitConfig()
+    assert cfg.piece_h < cfg.max_h
+    h = 0.5 * (cfg.piece_h + cfg.max_h)  # between the two: statues leaning on each other, a clump's leaf group
+    big = np.arange(3 * NEIGHBOURHOOD) < NEIGHBOURHOOD  # both sides hold NEIGHBOURHOOD nodes
+    small = np.arange(3 * NEIGHBOURHOOD) < NEIGHBOURHOOD - 1  # one side a node short
+    assert parts_objects(h, big, cfg) and parts_objects(h, ~big, cfg)
+    assert not parts_objects(h, small, cfg) and not parts_objects(h, ~small, cfg)
+    assert parts_objects(0.9 * cfg.piece_h, small, cfg)
+    assert not parts_objects(cfg.max_h, big, cfg) and not parts_objects(float("inf"), big, cfg)
+
+
 @pytest.mark.parametrize("prompt", ["click", "box"])
 def test_segmenter_separates_touching_cans_of_one_colour(prompt):
     from sago_core.cameras import look_at

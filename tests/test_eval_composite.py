@@ -200,6 +200,8 @@ COMPOSITE_FLOORS = {
     # 0.996 (0.581 when a splat faced up within 25 degrees of up and a crease began at a turn of 0.5: one
     # angle, GraphConfig.normal_deg, now does both)
     ("guitar and biker", 1, "click"): 0.97,
+    # 0.907 (0.179 when the split parted only below h 0.03: the seal and narcissus's legs cut at 0.047)
+    ("seal beside narcissus", 2, "click"): 0.88,
 }
 
 

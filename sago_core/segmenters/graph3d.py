@@ -205,7 +205,8 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
 
 MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
 # The nodes around the seeds whose spacing sizes the support's cells: a patch 32 splats across, a few
-# percent of a captured object, so that clicks anywhere on one object agree.
+# percent of a captured object, so that clicks anywhere on one object agree. A piece smaller than that is
+# a part of an object, not one touching it (``split.SplitConfig.piece_h``).
 NEIGHBOURHOOD = 1024
 LAYER_SPLATS = 8  # splats per cell of the layer test: with a quarter of a layer's splats above the top, 9 cells in 10 hold one
 

@@ -13,8 +13,9 @@ a contact of perimeter L crosses ~ L / spacing links: h is about the contact's p
 side's size, whatever the scene's scale or sampling density). The cut is searched as Cheeger's sweep over
 the graph's low eigenvectors of the normalized Laplacian (Shi-Malik's normalized cut; solved on an
 aggregated graph, prolonged and smoothed, then swept again over a random walk between the sides' far
-halves: the sweep's cut is only as sharp as the vector). Below ``max_h`` the region is two objects and the
-click's side is kept; that side is searched again (three objects in a row).
+halves: the sweep's cut is only as sharp as the vector). Below ``max_h`` (``piece_h`` when a side is
+small) the region is two objects and the click's side is kept; that side is searched again (three
+objects in a row).
 
 References: J. Shi and J. Malik, "Normalized Cuts and Image Segmentation", IEEE TPAMI 22(8), 2000;
 L. Grady and E. L. Schwartz, "Isoperimetric Graph Partitioning for Image Segmentation", IEEE TPAMI
@@ -30,6 +31,7 @@ import numpy as np
 
 from ..arrays import unique
 from ..checks import check_shape
+from .graph3d import NEIGHBOURHOOD
 
 
 @dataclass(frozen=True)
@@ -37,9 +39,13 @@ class SplitConfig:
     """Constants of the split.
 
     Attributes:
-        max_h: a cut with a smaller isoperimetric number parts two objects (default 0.03: two objects
-            touching over a small contact cut far lower than a whole object at its own narrowest part, a
-            neck or a ball held on a body; 0.03 lies between the two, docs/eval.md).
+        max_h: a cut with a smaller isoperimetric number parts two objects (default 0.05: two objects
+            touching cut lower than a whole object at its own narrowest part, a guitar's neck or an
+            angel's wing at 0.062-0.07; docs/eval.md lists every least cut of the composite's clicks).
+        piece_h: a side of fewer than ``graph3d.NEIGHBOURHOOD`` nodes (a patch 32 splats across) parts
+            only below this (default 0.03): a clump's leaves meet only at their bulbs, and its leaf groups
+            cut at 0.033-0.053, as low as statues leaning on each other; no object of the composite
+            touching another is that small.
         min_share: the smaller side holds at least this share of the region (default 0.05, a twentieth;
             smaller pieces are splat noise or an object's own small parts).
         coarse_nodes: the eigenvectors are solved on the graph aggregated to about this many nodes
@@ -48,7 +54,8 @@ class SplitConfig:
         max_splits: most splits in a row (default 4: objects touching in a row).
     """
 
-    max_h: float = 0.03
+    max_h: float = 0.05
+    piece_h: float = 0.03
     min_share: float = 0.05
     coarse_nodes: int = 1500
     max_splits: int = 4
@@ -260,6 +267,14 @@ def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, conf
     return min((h, side), walked, key=lambda t: t[0])
 
 
+def parts_objects(h: float, side: np.ndarray, config: SplitConfig) -> bool:
+    """Whether a least cut of isoperimetric number ``h`` between ``side`` (``[n]`` bool) and the rest
+    parts two objects: below ``max_h``, or below ``piece_h`` when a side holds fewer than
+    ``graph3d.NEIGHBOURHOOD`` nodes (a leaf group of a clump, not an object touching another)."""
+    small = min(int(side.sum()), int((~side).sum()))
+    return h < (config.max_h if small >= NEIGHBOURHOOD else config.piece_h)
+
+
 def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, seeds: np.ndarray,
                     config: SplitConfig | None = None, cuts: dict | None = None, own: np.ndarray | None = None) -> np.ndarray:
     """``[n]`` bool: the seeds' object in a region of ``n`` nodes (links ``src``/``dst``/``weight``
@@ -290,7 +305,7 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
             h, side = least_cut(len(ids), s, d, w, cfg)
             if cuts is not None:
                 cuts[key] = (h, side)
-        if h >= cfg.max_h:
+        if not parts_objects(h, side, cfg):
             break
         in_side = side[loc[seeds[keep[seeds]]]]
         if not len(in_side):
@@ -302,4 +317,4 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
     return keep
 
 
-__all__ = ["SplitConfig", "isoperimetric_number", "least_cut", "low_eigenvectors", "seam_weights", "split_off_peers", "stable_argsort", "sweep_cut"]
+__all__ = ["SplitConfig", "isoperimetric_number", "least_cut", "low_eigenvectors", "parts_objects", "seam_weights", "split_off_peers", "stable_argsort", "sweep_cut"]
