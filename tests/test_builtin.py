@@ -387,6 +387,9 @@ def test_a_cut_parts_objects_below_max_h_and_a_small_piece_only_below_piece_h():
     assert not parts_objects(h, small, cfg) and not parts_objects(h, ~small, cfg)
     assert parts_objects(0.9 * cfg.piece_h, small, cfg)
     assert not parts_objects(cfg.max_h, big, cfg) and not parts_objects(float("inf"), big, cfg)
+    # A side cut off that lies mostly under the support's level (a tail in the grass) needs piece_h too.
+    assert not parts_objects(h, big, cfg, rising=0.15) and parts_objects(0.9 * cfg.piece_h, big, cfg, rising=0.15)
+    assert parts_objects(h, big, cfg, rising=0.9)
 
 
 @pytest.mark.parametrize("prompt", ["click", "box"])

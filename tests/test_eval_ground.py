@@ -338,9 +338,9 @@ GROUND_FLOORS = {
     ("a clump beside a seal", 2, "click"): 0.95,  # 0.995 (0.120 before the layer test's cells)
     ("a sign with a clump on grass", 2, "click"): 0.85,  # 0.943 (0.945 on the world-fixed grid), the clump between the sign's posts
     # A body lying in the grass, beyond the footprint of what rises above it (`graph3d.dense_in_layer`):
-    # 0.792 (0.920 when the split parted only below h 0.03: a cut at 0.038 now parts 2,747 of its nodes
-    # off, the one cut through an object that split.SplitConfig.max_h 0.05 admits; 0.770 before the dense foot)
-    ("seal on grass", 1, "click"): 0.77,
+    # 0.921; 0.792 when h 0.05 parted its tail lying in the grass (the side cut off must rise above the
+    # support for that: split.parts_objects); 0.770 before the dense foot
+    ("seal on grass", 1, "click"): 0.90,
     ("a clump beside a seal", 1, "click"): 0.92,  # 0.942 (0.776)
     ("two seals on grass", 1, "click"): 0.81,  # 0.836 (0.783)
     # A box whose grid points land on the ground beside the object (builtin `_on_ground`):

@@ -452,7 +452,8 @@ class BuiltinSegmenter:
         # The click's side is the one its neighbourhood lies on (a click's own splats may sit on a
         # detail that a cut leaves on the other side).
         near = links.to_local(union(seeds, graph.nearest(graph.points[seeds].mean(0), self.cfg.side_vote)))
-        own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts, links.to_local(seeds))
+        rises = None if support is None else graph.points[links.ids].astype(np.float64) @ support.normal > support.level
+        own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts, links.to_local(seeds), rises)
         peer = None
         if not own.all():
             peer = np.zeros(graph.n_nodes, dtype=bool)

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..arrays import unique
 from ..checks import check_shape
-from .graph3d import NEIGHBOURHOOD
+from .graph3d import NEIGHBOURHOOD, GraphConfig
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,8 @@ class SplitConfig:
         piece_h: a side of fewer than ``graph3d.NEIGHBOURHOOD`` nodes (a patch 32 splats across) parts
             only below this (default 0.03): a clump's leaves meet only at their bulbs, and its leaf groups
             cut at 0.033-0.053, as low as statues leaning on each other; no object of the composite
-            touching another is that small.
+            touching another is that small. So does a side cut off that lies mostly under the support's
+            level: a seal's tail lying in the grass (0.038), not an object standing beside it.
         min_share: the smaller side holds at least this share of the region (default 0.05, a twentieth;
             smaller pieces are splat noise or an object's own small parts).
         coarse_nodes: the eigenvectors are solved on the graph aggregated to about this many nodes
@@ -267,24 +268,30 @@ def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, conf
     return min((h, side), walked, key=lambda t: t[0])
 
 
-def parts_objects(h: float, side: np.ndarray, config: SplitConfig) -> bool:
+def parts_objects(h: float, side: np.ndarray, config: SplitConfig, rising: float = 1.0) -> bool:
     """Whether a least cut of isoperimetric number ``h`` between ``side`` (``[n]`` bool) and the rest
     parts two objects: below ``max_h``, or below ``piece_h`` when a side holds fewer than
-    ``graph3d.NEIGHBOURHOOD`` nodes (a leaf group of a clump, not an object touching another)."""
+    ``graph3d.NEIGHBOURHOOD`` nodes (a leaf group of a clump, not an object touching another) or when
+    the side cut off does not mostly rise above the support (``rising``: the share of it that does; a
+    body's tail lying in the grass, not an object standing beside it)."""
     small = min(int(side.sum()), int((~side).sum()))
-    return h < (config.max_h if small >= NEIGHBOURHOOD else config.piece_h)
+    return h < (config.max_h if small >= NEIGHBOURHOOD and rising > GraphConfig.most else config.piece_h)
 
 
 def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, seeds: np.ndarray,
-                    config: SplitConfig | None = None, cuts: dict | None = None, own: np.ndarray | None = None) -> np.ndarray:
+                    config: SplitConfig | None = None, cuts: dict | None = None, own: np.ndarray | None = None,
+                    rises: np.ndarray | None = None) -> np.ndarray:
     """``[n]`` bool: the seeds' object in a region of ``n`` nodes (links ``src``/``dst``/``weight``
     ``[E]``, ``seeds`` local node ids): the region less the touching objects its least cuts part off.
     The side most ``seeds`` lie on is kept; a cut that would leave none of ``own`` (local ids: the
     click's own splats, which lie on its object) on that side ends the splitting: it cuts the object,
     not off it (a clump's leaves). ``cuts``: a dict of least cuts by the part they cut, kept by the
     caller for other seeds in the same region (the cut of a part does not depend on the seeds; which
-    side is kept does)."""
+    side is kept does). ``rises``: ``[n]`` bool, the nodes above the support's level (None: no support;
+    see ``parts_objects``)."""
     dims = check_shape(src, ["E"], "src")
+    if rises is not None:
+        check_shape(rises, [n], "rises")
     check_shape(dst, ["E"], "dst", dims)
     check_shape(weight, ["E"], "weight", dims)
     cfg = config or SplitConfig()
@@ -305,12 +312,12 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
             h, side = least_cut(len(ids), s, d, w, cfg)
             if cuts is not None:
                 cuts[key] = (h, side)
-        if not parts_objects(h, side, cfg):
-            break
         in_side = side[loc[seeds[keep[seeds]]]]
         if not len(in_side):
             break
         part = side if in_side.mean() >= 0.5 else ~side
+        if not parts_objects(h, side, cfg, 1.0 if rises is None or part.all() else float(rises[ids[~part]].mean())):
+            break
         if own is not None and len(own) and not part[loc[own[keep[own]]]].any():
             break
         keep[ids[~part]] = False
