@@ -31,7 +31,7 @@ import numpy as np
 
 from ..arrays import unique
 from ..checks import check_shape
-from .graph3d import NEIGHBOURHOOD, GraphConfig
+from .graph3d import NEIGHBOURHOOD
 
 
 @dataclass(frozen=True)
@@ -272,10 +272,10 @@ def parts_objects(h: float, side: np.ndarray, config: SplitConfig, rising: float
     """Whether a least cut of isoperimetric number ``h`` between ``side`` (``[n]`` bool) and the rest
     parts two objects: below ``max_h``, or below ``piece_h`` when a side holds fewer than
     ``graph3d.NEIGHBOURHOOD`` nodes (a leaf group of a clump, not an object touching another) or when
-    the side cut off does not mostly rise above the support (``rising``: the share of it that does; a
+    no more than half the side cut off rises above the support (``rising``: the share of it that does; a
     body's tail lying in the grass, not an object standing beside it)."""
     small = min(int(side.sum()), int((~side).sum()))
-    return h < (config.max_h if small >= NEIGHBOURHOOD and rising > GraphConfig.most else config.piece_h)
+    return h < (config.max_h if small >= NEIGHBOURHOOD and rising > 0.5 else config.piece_h)
 
 
 def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, seeds: np.ndarray,
@@ -290,10 +290,10 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
     side is kept does). ``rises``: ``[n]`` bool, the nodes above the support's level (None: no support;
     see ``parts_objects``)."""
     dims = check_shape(src, ["E"], "src")
-    if rises is not None:
-        check_shape(rises, [n], "rises")
     check_shape(dst, ["E"], "dst", dims)
     check_shape(weight, ["E"], "weight", dims)
+    if rises is not None:
+        check_shape(rises, [n], "rises")
     cfg = config or SplitConfig()
     keep = np.ones(n, dtype=bool)
     seeds = unique(seeds)
