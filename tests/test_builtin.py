@@ -9,7 +9,10 @@ from sago_core.scene.synthetic import make_scene
 from sago_core.scene.model import SH_C0, GaussianScene
 from sago_core.segmenters import graph3d
 from sago_core.segmenters.builtin import BuiltinSegmenter
+from sago_core.segmenters.cut import CutConfig
 from sago_core.segmenters.protocol import SegmenterView
+
+COLOR_SIGMA = CutConfig().color_sigma  # the colour tolerance the segmenter gives support_cut
 
 
 @pytest.fixture(scope="module")
@@ -181,7 +184,7 @@ def test_support_cut_keeps_the_statue_above_its_pedestal_top(tilt_deg):
     whole = graph3d.grow(g, seeds)
     assert whole[statue].all() and whole[~statue].mean() > 0.98  # one piece: statue and pedestal
     t = np.radians(tilt_deg)  # a camera's up is often tilted by its pitch
-    above, support = graph3d.support_cut(g, whole, seeds, np.array([np.sin(t), 0.0, np.cos(t)]))
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([np.sin(t), 0.0, np.cos(t)]), color_tol=COLOR_SIGMA)
     assert support is not None and abs(support.level) < 0.03 and support.normal[2] > 0.999
     assert above[statue].mean() > 0.95 and above[~statue].mean() < 0.01
     # One choice away: the statue with its pedestal (the region the cut was made in).
@@ -198,7 +201,7 @@ def test_a_box_grid_point_on_the_support_under_another_points_object_is_ground()
     on_statue = g.nearest(np.array([0.15, 0.0, 0.5]), 8)
     on_top = g.nearest(np.array([0.3, 0.3, 0.0]), 8)
     whole = graph3d.grow(g, on_statue)
-    _, support = graph3d.support_cut(g, whole, on_statue, np.array([0.0, 0.0, 1.0]))
+    _, support = graph3d.support_cut(g, whole, on_statue, np.array([0.0, 0.0, 1.0]), color_tol=COLOR_SIGMA)
     assert support is not None
     assert seg._on_ground(g, [(on_top, None), (on_statue, support)], 0)
     assert not seg._on_ground(g, [(on_statue, None), (on_statue, support)], 0)
@@ -214,7 +217,7 @@ def test_support_cut_finds_nothing_under_an_object_alone():
     g = graph3d.build_graph(alone)
     seeds = g.nearest(np.array([0.15, 0.0, 0.5]), 8)
     whole = graph3d.grow(g, seeds)
-    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]))
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]), color_tol=COLOR_SIGMA)
     assert support is None and above is whole
 
 
@@ -346,18 +349,22 @@ def test_split_keeps_the_whole_region_when_its_cut_would_leave_the_clicks_own_sp
 
 def test_split_parts_two_colours_across_a_fold_but_not_on_one_flat_surface():
     # An L of two faces (a box's side meeting another's top) coloured apart: the links at the seam are
-    # not smooth, so the colour edge there counts.
-    flat, lab = _squares()
-    top = flat.means[:900].astype(np.float64)
+    # not smooth, so the colour edge there counts. Each face holds 1,600 splats: a side under
+    # graph3d.NEIGHBOURHOOD nodes is a part, never parted.
+    n = 40
+    grid = (np.stack(np.meshgrid(np.arange(n), np.arange(n)), -1).reshape(-1, 2) + 0.5) / n
+    top = np.column_stack([grid, np.zeros(n * n)])
     side = top[:, [2, 1, 0]] + [1.0, 0, 0]
-    nrm = np.concatenate([np.tile([0.0, 0, 1], (900, 1)), np.tile([1.0, 0, 0], (900, 1))])
-    cols = np.concatenate([np.full((900, 3), 0.2), np.full((900, 3), 0.8)])
-    g = graph3d.build_graph(_splats(np.concatenate([top, side]), nrm, cols, 0.03))
+    nrm = np.concatenate([np.tile([0.0, 0, 1], (n * n, 1)), np.tile([1.0, 0, 0], (n * n, 1))])
+    cols = np.concatenate([np.full((n * n, 3), 0.2), np.full((n * n, 3), 0.8)])
+    g = graph3d.build_graph(_splats(np.concatenate([top, side]), nrm, cols, 1.0 / n))
     every = np.ones(g.n_nodes, bool)
     kept = _split(g, every, np.array([0]), g.colors)
-    assert kept[:900].mean() > 0.95 and kept[900:].mean() < 0.05
+    on_top = g.nodes < n * n
+    assert kept[on_top].mean() > 0.95 and kept[~on_top].mean() < 0.05
     # The same two colours side by side on one flat surface are paint: one object.
-    g = graph3d.build_graph(flat)
+    flat = np.concatenate([top, top + [1.0, 0, 0]])
+    g = graph3d.build_graph(_splats(flat, np.tile([0.0, 0, 1], (2 * n * n, 1)), cols, 1.0 / n))
     assert _split(g, np.ones(g.n_nodes, bool), np.array([0]), g.colors).all()
 
 
@@ -374,7 +381,7 @@ def test_isoperimetric_number_is_the_cut_over_degree_and_the_smaller_sides_root(
     assert sweep_cut(np.array([3.0, 2.5, 2.0, -1.0, -2.0, -3.0]), src, dst, w, 4)[0] == np.inf  # sides too small
 
 
-def test_a_cut_parts_objects_below_max_h_and_a_small_piece_only_below_piece_h():
+def test_a_cut_parts_objects_below_max_h_never_a_small_piece_and_one_lying_in_the_grass_below_piece_h():
     from sago_core.segmenters.graph3d import NEIGHBOURHOOD
     from sago_core.segmenters.split import SplitConfig, parts_objects
 
@@ -384,12 +391,13 @@ def test_a_cut_parts_objects_below_max_h_and_a_small_piece_only_below_piece_h():
     big = np.arange(3 * NEIGHBOURHOOD) < NEIGHBOURHOOD  # both sides hold NEIGHBOURHOOD nodes
     small = np.arange(3 * NEIGHBOURHOOD) < NEIGHBOURHOOD - 1  # one side a node short
     assert parts_objects(h, big, cfg) and parts_objects(h, ~big, cfg)
+    # A piece under NEIGHBOURHOOD nodes never parts: a clump's leaf group, however thin its link.
     assert not parts_objects(h, small, cfg) and not parts_objects(h, ~small, cfg)
-    assert parts_objects(0.9 * cfg.piece_h, small, cfg)
+    assert not parts_objects(0.0, small, cfg)
     assert not parts_objects(cfg.max_h, big, cfg) and not parts_objects(float("inf"), big, cfg)
-    # A side cut off that lies mostly under the support's level (a tail in the grass) needs piece_h too.
-    assert not parts_objects(h, big, cfg, rising=0.15) and parts_objects(0.9 * cfg.piece_h, big, cfg, rising=0.15)
-    assert parts_objects(h, big, cfg, rising=0.9)
+    # A side cut off that does not rise out of the layer (a tail lying in the grass) needs piece_h.
+    assert not parts_objects(h, big, cfg, rises=False) and parts_objects(0.9 * cfg.piece_h, big, cfg, rises=False)
+    assert parts_objects(h, big, cfg, rises=True)
 
 
 @pytest.mark.parametrize("prompt", ["click", "box"])
@@ -468,7 +476,7 @@ def test_support_cut_finds_grassy_ground_under_a_bush(bowl):
     seeds = g.nearest(np.array([0.0, -0.3, 0.35]), 8)
     whole = graph3d.grow(g, seeds)
     assert whole[~is_bush].mean() > 0.9  # the bush touches the lawn: one region
-    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]))
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]), color_tol=COLOR_SIGMA)
     assert support is not None and support.normal[2] > 0.99
     # The bush's foot, among the grass blades, stays with the lawn; of the lawn only blades hidden under
     # the bush come with it.
@@ -658,11 +666,36 @@ def test_support_cut_takes_an_object_standing_in_grass_without_the_lawn():
     whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, -0.8, 0.0]), 2.0))
     node_post = is_post[g.nodes]
     assert whole[node_post].mean() > 0.99 and whole[~node_post].sum() > 3 * node_post.sum()  # post and lawn: one region
-    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, -0.94, 0.34]))
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, -0.94, 0.34]), color_tol=COLOR_SIGMA)
     assert support is not None and support.normal @ [0.0, -1.0, 0.0] > 0.99
     buried = node_post & (g.points[:, 1] > -support.level)  # the foot, under the layer's top
     assert above[node_post].mean() > 0.97 and above[buried].mean() > 0.8
     assert above[~node_post].sum() < 0.05 * node_post.sum()
+
+
+def test_continued_follows_an_object_into_the_scatter_along_its_own_smooth_surface_only():
+    """A dark wall whose lower part lies in the support's scatter (``into``): it goes on there, along one
+    smooth surface of one colour. A light patch in the same plane (another colour) and a floor of the
+    wall's colour meeting it at a right angle (not one smooth surface) stay out."""
+    step = 1.0 / 30
+    grid = (np.stack(np.meshgrid(np.arange(45), np.arange(30)), -1).reshape(-1, 2) + 0.5) * step  # x, z
+    wall_pts = np.column_stack([grid[:, 0], np.zeros(len(grid)), grid[:, 1]])
+    dark = wall_pts[:, 0] < 1.0
+    floor_xy = (np.stack(np.meshgrid(np.arange(45), np.arange(1, 30)), -1).reshape(-1, 2) + 0.5) * step
+    floor_pts = np.column_stack([floor_xy, np.zeros(len(floor_xy))])
+    pts = np.concatenate([wall_pts, floor_pts])
+    normals = np.concatenate([np.tile([0.0, 1.0, 0.0], (len(wall_pts), 1)), np.tile([0.0, 0.0, 1.0], (len(floor_pts), 1))])
+    colours = np.concatenate([np.where(dark[:, None], 0.2, 0.8) * np.ones((1, 3)), np.full((len(floor_pts), 3), 0.2)])
+    scene = _splats(pts, normals, colours, step)
+    g = graph3d.build_graph(scene)
+    p = g.points
+    wall = np.abs(p[:, 1]) < 1e-6
+    obj = wall & (p[:, 0] < 1.0) & (p[:, 2] > 0.3)
+    into = ~obj & (p[:, 2] <= 0.3)
+    got = graph3d.continued(g, obj, into, 0.2)
+    lower_wall = wall & (p[:, 0] < 1.0) & (p[:, 2] <= 0.3)
+    assert lower_wall.sum() > 200 and got[lower_wall].all()
+    assert not got[~lower_wall].any()
 
 
 def test_dense_in_layer_finds_a_surface_inside_a_layer_whatever_the_scale_and_turn():
@@ -733,7 +766,7 @@ def _drum_cut(pts, nrm, step, up, across, seed_at, centre):
     g = graph3d.build_graph(scene)
     seeds = g.nearest(seed_at, 8)
     whole = graph3d.grow(g, seeds, graph3d.within_ball(g, centre, 60 * step))
-    above, support = graph3d.support_cut(g, whole, seeds, up, across)
+    above, support = graph3d.support_cut(g, whole, seeds, up, across, color_tol=COLOR_SIGMA)
     return g, above, support
 
 

@@ -355,7 +355,11 @@ GROUND_FLOORS = {
     # A clump touching a kneeling angel on soil: the split's later cuts went through the clump and kept a piece
     # without the click's own splats, and the cut fell back to the angel and the clump (split_off_peers' own):
     ("a clump beside an angel on soil", 2, "click"): 0.74,  # 0.766 (0.158)
-    ("a clump between seal and narcissus on gravel", 2, "click"): 0.77,  # 0.796 (0.371 before GraphConfig.normal_deg)
+    ("a clump between seal and narcissus on gravel", 2, "click"): 0.82,  # 0.847 (0.796 while a leaf group of 234 nodes parted)
+    # Two clumps side by side in the grass: the click's clump rises from the grass as many leaves that meet
+    # only in it (graph3d.support_cut: its surface and its foot in the layer join them).
+    ("two clumps", 2, "click"): 0.91,  # 0.938 (0.418: its leaves that met only in the grass were lost)
+    ("a sign with a clump on soil", 2, "box"): 0.96,  # 0.992 (0.647)
     # Objects leaning on each other part up to h 0.05 when both sides hold 1,024 nodes (split.SplitConfig):
     ("guitar and biker on grass", 2, "click"): 0.92,  # 0.950 (0.336: the biker and the guitar cut at 0.045)
     ("kneeling angel against narcissus", 2, "click"): 0.96,  # 0.993 (0.178: the pair cut at 0.041)

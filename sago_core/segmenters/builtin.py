@@ -439,7 +439,7 @@ class BuiltinSegmenter:
             return correction.analysis
         whole = graph3d.grow(graph, seeds, within)
         # The foot's grid along the view's x axis: it turns and moves with the scene.
-        above, support = graph3d.support_cut(graph, whole, seeds, up, cam.rotation[0])
+        above, support = graph3d.support_cut(graph, whole, seeds, up, cam.rotation[0], color_tol=self.cut_cfg.color_sigma)
         region_key = np.packbits(above).tobytes()
         if shared is not None and region_key in shared:
             links, weight, cuts = shared[region_key]
@@ -452,7 +452,8 @@ class BuiltinSegmenter:
         # The click's side is the one its neighbourhood lies on (a click's own splats may sit on a
         # detail that a cut leaves on the other side).
         near = links.to_local(union(seeds, graph.nearest(graph.points[seeds].mean(0), self.cfg.side_vote)))
-        rises = None if support is None else graph.points[links.ids].astype(np.float64) @ support.normal > support.level
+        # What stands out of the layer the object stands in (a tail lying in the grass does not).
+        rises = None if support is None else graph.points[links.ids].astype(np.float64) @ support.normal > support.level + support.depth
         own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts, links.to_local(seeds), rises)
         peer = None
         if not own.all():

@@ -206,7 +206,7 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
 MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
 # The nodes around the seeds whose spacing sizes the support's cells: a patch 32 splats across, a few
 # percent of a captured object, so that clicks anywhere on one object agree. A piece smaller than that is
-# a part of an object, not one touching it (``split.SplitConfig.piece_h``).
+# a part of an object, not one touching it (``split.parts_objects``).
 NEIGHBOURHOOD = 1024
 LAYER_SPLATS = 8  # splats per cell of the layer test: with a quarter of a layer's splats above the top, 9 cells in 10 hold one
 
@@ -905,11 +905,13 @@ def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray,
-                across: np.ndarray | None = None) -> tuple[np.ndarray, Support | None]:
+                across: np.ndarray | None = None, *, color_tol: float) -> tuple[np.ndarray, Support | None]:
     """``[G]`` bool: the part of ``region`` (``[G]`` bool) above the support face below the ``seeds``
     (node ids, see ``find_support``) that stays connected to them, less what spreads beyond its footprint
     there and with its foot in the support (``contact_band``, its grid along ``across`` ``[3]``), and the
-    support; ``region`` itself and None when no face is found."""
+    support; ``region`` itself and None when no face is found. In a layer the part is connected through
+    the object's own surface in the layer too (``continued``: its colour within ``color_tol``, the cut's
+    ``CutConfig.color_sigma``) and through its foot: a clump's leaves meet only there, under the level."""
     check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
     # Cells resolve both the object and what it stands on: the finer of the median spacing around the
@@ -926,10 +928,42 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     if not cut.any():
         return region, None
     if sup.depth > 0:
+        own = np.zeros(graph.n_nodes, dtype=bool)
+        if sup.layer:
+            # In a layer (grass, gravel) the object's surface goes on into it, and the parts that rise from
+            # there are the object's too: a leaf down to the neck where a clump's leaves meet, and what
+            # rises from its foot (a clump's bulbs a few cells apart). (Not on a face: there the contact's
+            # shadow continues a dark body's surface as smoothly, and is the face's.)
+            rising = height > 0
+            own = continued(graph, cut, region & ~rising & (height > -sup.depth), color_tol)
+            cut = grow(graph, seeds, rising | own) & rising
+            foot = contact_band(graph, cut, region, height, sup, cell, across)
+            cut = grow(graph, seeds, foot | own | rising) & rising
         allowed = contact_band(graph, cut, region, height, sup, cell, across)
         allowed[seeds] |= cut[seeds]  # a click on a low part the band takes away still starts there
-        cut = grow(graph, seeds, allowed)
+        cut = grow(graph, seeds, allowed | own)
     return cut, sup
+
+
+def continued(graph: SceneGraph, obj: np.ndarray, into: np.ndarray, color_tol: float) -> np.ndarray:
+    """``[G]`` bool: the nodes of ``into`` (``[G]`` bool) that ``obj``'s surface (``[G]`` bool) reaches
+    along links on one smooth surface (``smooth_links``) between colours within ``color_tol``
+    (Euclidean RGB in [0, 1]): where the object goes on into what surrounds it."""
+    both = obj | into
+    ids = np.flatnonzero(both)
+    loc = np.full(graph.n_nodes, -1, np.int64)
+    loc[ids] = np.arange(len(ids))
+    src, dst = _inner_links(graph, ids, np.ascontiguousarray(both), loc)
+    g_src, g_dst = ids[src], ids[dst]
+    along = smooth_links(graph.points, graph.normals, graph.flat, g_src, g_dst, graph.config.normal_deg)
+    step = graph.colors[g_src].astype(np.float64) - graph.colors[g_dst]
+    along &= (step * step).sum(1) <= color_tol**2
+    on = (obj[g_src] & obj[g_dst]) | along
+    _, label = components(len(ids), src[on], dst[on])
+    reached = np.isin(label, np.unique(label[obj[ids]]))
+    out = np.zeros(graph.n_nodes, dtype=bool)
+    out[ids[reached & into[ids]]] = True
+    return out
 
 
 def under_layer(graph: SceneGraph, region: np.ndarray, sup: Support) -> np.ndarray:

@@ -13,9 +13,9 @@ a contact of perimeter L crosses ~ L / spacing links: h is about the contact's p
 side's size, whatever the scene's scale or sampling density). The cut is searched as Cheeger's sweep over
 the graph's low eigenvectors of the normalized Laplacian (Shi-Malik's normalized cut; solved on an
 aggregated graph, prolonged and smoothed, then swept again over a random walk between the sides' far
-halves: the sweep's cut is only as sharp as the vector). Below ``max_h`` (``piece_h`` when a side is
-small) the region is two objects and the click's side is kept; that side is searched again (three
-objects in a row).
+halves: the sweep's cut is only as sharp as the vector). Below ``max_h`` (``piece_h`` for a side lying in
+the grass; never for a small one) the region is two objects and the click's side is kept; that side is
+searched again (three objects in a row).
 
 References: J. Shi and J. Malik, "Normalized Cuts and Image Segmentation", IEEE TPAMI 22(8), 2000;
 L. Grady and E. L. Schwartz, "Isoperimetric Graph Partitioning for Image Segmentation", IEEE TPAMI
@@ -42,11 +42,11 @@ class SplitConfig:
         max_h: a cut with a smaller isoperimetric number parts two objects (default 0.05: two objects
             touching cut lower than a whole object at its own narrowest part, a guitar's neck or an
             angel's wing at 0.062-0.07; docs/eval.md lists every least cut of the composite's clicks).
-        piece_h: a side of fewer than ``graph3d.NEIGHBOURHOOD`` nodes (a patch 32 splats across) parts
-            only below this (default 0.03): a clump's leaves meet only at their bulbs, and its leaf groups
-            cut at 0.033-0.053, as low as statues leaning on each other; no object of the composite
-            touching another is that small. So does a side cut off that lies mostly under the support's
-            level: a seal's tail lying in the grass (0.038), not an object standing beside it.
+        piece_h: a side cut off that lies wholly in the layer the object stands in parts only below this
+            (default 0.03): a seal's tail lying in the grass cuts at 0.038, as low as statues leaning on
+            each other. A side of fewer than ``graph3d.NEIGHBOURHOOD`` nodes (a patch 32 splats across)
+            never parts: a clump's leaf groups cut at 0.000-0.053, and no object of the composite
+            touching another is that small (``parts_objects``).
         min_share: the smaller side holds at least this share of the region (default 0.05, a twentieth;
             smaller pieces are splat noise or an object's own small parts).
         coarse_nodes: the eigenvectors are solved on the graph aggregated to about this many nodes
@@ -268,14 +268,17 @@ def least_cut(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, conf
     return min((h, side), walked, key=lambda t: t[0])
 
 
-def parts_objects(h: float, side: np.ndarray, config: SplitConfig, rising: float = 1.0) -> bool:
+def parts_objects(h: float, side: np.ndarray, config: SplitConfig, rises: bool = True) -> bool:
     """Whether a least cut of isoperimetric number ``h`` between ``side`` (``[n]`` bool) and the rest
-    parts two objects: below ``max_h``, or below ``piece_h`` when a side holds fewer than
-    ``graph3d.NEIGHBOURHOOD`` nodes (a leaf group of a clump, not an object touching another) or when
-    no more than half the side cut off rises above the support (``rising``: the share of it that does; a
-    body's tail lying in the grass, not an object standing beside it)."""
+    parts two objects. Never when a side holds fewer than ``graph3d.NEIGHBOURHOOD`` nodes: a piece that
+    small is a part (a clump's leaf group, splat noise), not an object touching another. Otherwise below
+    ``max_h``, or below ``piece_h`` when the side cut off does not rise out of the layer the object stands
+    in (``rises``: some of it stands more than the layer's depth above its level): a body's tail lying in
+    the grass, not an object standing beside it."""
     small = min(int(side.sum()), int((~side).sum()))
-    return h < (config.max_h if small >= NEIGHBOURHOOD and rising > 0.5 else config.piece_h)
+    if small < NEIGHBOURHOOD:
+        return False
+    return h < (config.max_h if rises else config.piece_h)
 
 
 def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, seeds: np.ndarray,
@@ -287,8 +290,8 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
     click's own splats, which lie on its object) on that side ends the splitting: it cuts the object,
     not off it (a clump's leaves). ``cuts``: a dict of least cuts by the part they cut, kept by the
     caller for other seeds in the same region (the cut of a part does not depend on the seeds; which
-    side is kept does). ``rises``: ``[n]`` bool, the nodes above the support's level (None: no support;
-    see ``parts_objects``)."""
+    side is kept does). ``rises``: ``[n]`` bool, the nodes that rise out of the layer the object stands
+    in, more than its depth above its level (None: no support; see ``parts_objects``)."""
     dims = check_shape(src, ["E"], "src")
     check_shape(dst, ["E"], "dst", dims)
     check_shape(weight, ["E"], "weight", dims)
@@ -316,7 +319,7 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
         if not len(in_side):
             break
         part = side if in_side.mean() >= 0.5 else ~side
-        if not parts_objects(h, side, cfg, 1.0 if rises is None or part.all() else float(rises[ids[~part]].mean())):
+        if not parts_objects(h, side, cfg, rises is None or part.all() or bool(rises[ids[~part]].any())):
             break
         if own is not None and len(own) and not part[loc[own[keep[own]]]].any():
             break
