@@ -929,6 +929,7 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
         return region, None
     if sup.depth > 0:
         own = np.zeros(graph.n_nodes, dtype=bool)
+        allowed = None
         if sup.layer:
             # In a layer (grass, gravel) the object's surface goes on into it, and the parts that rise from
             # there are the object's too: a leaf down to the neck where a clump's leaves meet, and what
@@ -936,10 +937,14 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
             # shadow continues a dark body's surface as smoothly, and is the face's.)
             rising = height > 0
             own = continued(graph, cut, region & ~rising & (height > -sup.depth), color_tol)
-            cut = grow(graph, seeds, rising | own) & rising
-            foot = contact_band(graph, cut, region, height, sup, cell, across)
-            cut = grow(graph, seeds, foot | own | rising) & rising
-        allowed = contact_band(graph, cut, region, height, sup, cell, across)
+            if own.any():
+                cut = grow(graph, seeds, rising | own) & rising
+            allowed = contact_band(graph, cut, region, height, sup, cell, across)
+            joined = grow(graph, seeds, allowed | own | rising) & rising
+            if (joined & ~cut).any():
+                cut, allowed = joined, None  # its foot is found again
+        if allowed is None:
+            allowed = contact_band(graph, cut, region, height, sup, cell, across)
         allowed[seeds] |= cut[seeds]  # a click on a low part the band takes away still starts there
         cut = grow(graph, seeds, allowed | own)
     return cut, sup
