@@ -347,6 +347,39 @@ def test_split_keeps_the_whole_region_when_its_cut_would_leave_the_clicks_own_sp
     assert split_off_peers(len(links.ids), links.src, links.dst, w, vote, own=own).all()
 
 
+def _grid_links(n: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
+    """The 4-neighbour links of an ``n`` x ``n`` grid of nodes numbered from ``offset``."""
+    idx = np.arange(n * n).reshape(n, n) + offset
+    return (np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()]),
+            np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()]))
+
+
+@pytest.mark.parametrize("tail_of", ["peer", "clicked"])
+def test_split_sets_a_tail_in_the_grass_aside_and_cuts_on(tail_of):
+    """Three patches of 1,600 nodes: the clicked object A, a peer B touching it over 7 links and a tail T
+    lying in the grass (it does not rise out of the layer) over 6: h 0.038 for the tail, the least cut,
+    above piece_h; 0.045 for the peer. The tail is set aside, the peer cut off, and the tail goes with
+    whatever it holds to: the peer (gone) or the clicked object."""
+    from sago_core.segmenters.split import split_off_peers
+
+    n, side = 40, 1600
+    parts = [_grid_links(n, k * side) for k in range(3)]
+    src = [p[0] for p in parts]
+    dst = [p[1] for p in parts]
+    rng = np.random.default_rng(2)
+    holder = 1 if tail_of == "peer" else 0
+    for a, b, k in ((0, 1, 7), (holder, 2, 6)):
+        src.append(a * side + rng.choice(side, k, replace=False))
+        dst.append(b * side + rng.choice(side, k, replace=False))
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    w = np.ones(len(src))
+    rises = np.arange(3 * side) < 2 * side
+    keep = split_off_peers(3 * side, src, dst, w, np.arange(0, 64), rises=rises)
+    label = np.arange(3 * side) // side
+    assert keep[label == 0].all() and not keep[label == 1].any()
+    assert keep[label == 2].all() == (tail_of == "clicked") and keep[label == 2].any() == (tail_of == "clicked")
+
+
 def test_split_parts_two_colours_across_a_fold_but_not_on_one_flat_surface():
     # An L of two faces (a box's side meeting another's top) coloured apart: the links at the seam are
     # not smooth, so the colour edge there counts. Each face holds 1,600 splats: a side under

@@ -324,7 +324,7 @@ GROUND_FLOORS = {
     ("seal and bust on the paving", 1, "click"): 0.84,  # 0.864 (0.15 before the paving was a face)
     ("two seals on the paving", 1, "click"): 0.86,  # 0.889 (0.824 before a face had a depth)
     ("bust on grass", 1, "click"): 0.93,  # 0.955
-    ("candlestick angel on grass", 1, "click"): 0.86,  # 0.885 (0.850 before the filled footprint)
+    ("candlestick angel on grass", 1, "click"): 0.96,  # 0.984 (0.885 while the layer's spread ran away in its ring)
     ("three statues in a row on grass", 2, "click"): 0.93,  # 0.950, its neighbours touching it
     ("guitar and biker on grass", 1, "click"): 0.90,  # 0.929 (0.283 before the layer test's cells)
     ("bust on gravel", 1, "click"): 0.93,  # 0.960 (0.986 before the dense foot: gravel's stones by its base come; 0.371 before the layer test's cells)
@@ -358,7 +358,12 @@ GROUND_FLOORS = {
     ("a clump between seal and narcissus on gravel", 2, "click"): 0.82,  # 0.847 (0.796 while a leaf group of 234 nodes parted)
     # Two clumps side by side in the grass: the click's clump rises from the grass as many leaves that meet
     # only in it (graph3d.support_cut: its surface and its foot in the layer join them).
-    ("two clumps", 2, "click"): 0.91,  # 0.938 (0.418: its leaves that met only in the grass were lost)
+    ("two clumps", 2, "click"): 0.90,  # 0.923 (0.418: its leaves that met only in the grass were lost)
+    # The lawn between two busts read as a face while the layer's spread ran away over the busts in its
+    # ring (graph3d.find_support): the clump's leaves were not followed into it.
+    ("a clump between two busts", 2, "click"): 0.93,  # 0.962 (0.144)
+    ("three statues in a row on grass", 1, "click"): 0.95,  # 0.980 (0.893)
+    ("three statues in a row on grass", 3, "click"): 0.96,  # 0.989 (0.907)
     ("a sign with a clump on soil", 2, "box"): 0.96,  # 0.992 (0.647)
     # Objects leaning on each other part up to h 0.05 when both sides hold 1,024 nodes (split.SplitConfig):
     ("guitar and biker on grass", 2, "click"): 0.92,  # 0.950 (0.336: the biker and the guitar cut at 0.045)

@@ -660,10 +660,11 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
             far = ring_beyond(reach)
             layered = far[2].sum() < 16 or risen(*far)
     if layered:
-        # A layer is thicker than the slab it was found in: its spread is measured in the ring,
-        # widening from the slab's until it holds. It is the layer found under the object only when
-        # its centre lies in that slab (the ring of a false face on the object is the object's body).
-        centre, spread = layer_spread(ring, mid, max(sigma, 0.5 * cell))
+        # A layer is thicker than the slab it was found in: its spread is measured in the ring, near the
+        # face (as the rise test: other objects in the ring would widen the window without end), widening
+        # from the slab's until it holds. It is the layer found under the object only when its centre
+        # lies in that slab (the ring of a false face on the object is the object's body).
+        centre, spread = layer_spread(ring[near_face], mid, max(sigma, 0.5 * cell))
         if abs(centre - mid) <= 2.0 * cell:
             return Support(direction, centre + 2.0 * spread, 4.0 * spread, layer=True)
     # The top is the upper edge of the support's scatter, two sigmas above its median; what stands on it

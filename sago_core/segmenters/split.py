@@ -31,7 +31,7 @@ import numpy as np
 
 from ..arrays import unique
 from ..checks import check_shape
-from .graph3d import NEIGHBOURHOOD
+from .graph3d import NEIGHBOURHOOD, components
 
 
 @dataclass(frozen=True)
@@ -299,6 +299,7 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
         check_shape(rises, [n], "rises")
     cfg = config or SplitConfig()
     keep = np.ones(n, dtype=bool)
+    held = np.zeros(n, dtype=bool)  # tails lying in the grass, set aside
     seeds = unique(seeds)
     for _ in range(cfg.max_splits):
         ids = np.flatnonzero(keep)
@@ -319,11 +320,23 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
         if not len(in_side):
             break
         part = side if in_side.mean() >= 0.5 else ~side
-        if not parts_objects(h, side, cfg, rises is None or part.all() or bool(rises[ids[~part]].any())):
-            break
+        out = rises is None or part.all() or bool(rises[ids[~part]].any())
+        if not parts_objects(h, side, cfg, out):
+            if out or not parts_objects(h, side, cfg, True):
+                break
+            # A tail lying in the grass: set aside, and the rest searched on (the seal it belongs to may
+            # be a peer still to cut off).
+            held[ids[~part]] = True
+            keep[ids[~part]] = False
+            continue
         if own is not None and len(own) and not part[loc[own[keep[own]]]].any():
             break
         keep[ids[~part]] = False
+    if held.any():
+        # What was set aside goes with the object when it still holds to it.
+        on = (keep | held)[src] & (keep | held)[dst]
+        _, label = components(n, src[on], dst[on])
+        keep |= held & np.isin(label, np.unique(label[keep]))
     return keep
 
 
