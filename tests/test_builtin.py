@@ -896,10 +896,30 @@ def test_the_up_is_refined_on_a_sample_that_a_few_nodes_leave_as_it_was():
     np.testing.assert_array_equal(sample_ids(small), small)
 
 
-def test_a_box_takes_the_whole_mug_when_its_body_alone_fits_the_box_as_well():
-    """On the tabletop the mug's cut leaves its handle (it fits the box 0.95) and the region above the
-    table holds it (0.96): of regions from one grid point whose fits are a hundredth apart, the largest
-    leads."""
+def test_a_box_fits_an_object_with_a_thin_arm_and_a_speckled_neck_but_not_a_stray_splat():
+    """``_box_score`` reads a mask's extent as its pieces of at least a hundredth of its pixels, specks
+    ``BOX_SLACK_PX`` apart joined: a thin arm (1.5 % of the pixels) and a speckled neck reach the box's
+    sides (the 1st-99th percentile extent cut both off, and a candlestick angel fitted worse than it with
+    the bust on its candlestick), a stray splat far off does not stretch it, and a side two pixels off
+    is on it."""
+    m = np.zeros((300, 300), bool)
+    m[100:200, 50:150] = True  # the body
+    m[148:151, 150:200] = True  # a thin arm out to x = 200
+    m[40:100:2, 98:102] = True  # a speckled neck up to y = 40: every other row
+    box = np.array([50.0, 40.0, 200.0, 200.0])
+    assert BuiltinSegmenter._box_score(m, box) == 1.0
+    stray = m.copy()
+    stray[280:283, 280:283] = True
+    assert BuiltinSegmenter._box_score(stray, box) == 1.0
+    assert BuiltinSegmenter._box_score(m, box + [2, -2, 2, 2]) == 1.0
+    assert BuiltinSegmenter._box_score(m, box + [0, 0, 20, 0]) < 0.9
+
+
+def test_a_box_takes_the_whole_mug_behind_the_occluder():
+    """On the tabletop the box frames what the prompt view shows of the mug; its hidden side projects
+    outside the box. Left out as a box leaves out what lies outside it, it was cut off (the cut fitted
+    the box 0.95 and the region above the table 0.96, by a pixel's luck). A box leaves out only what the
+    view shows outside it."""
     from sago_core.plan import SegmentConfig, prepare_scene, segment
     from sago_core.prompts import Prompt
 

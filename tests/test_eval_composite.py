@@ -196,7 +196,13 @@ COMPOSITE_FLOORS = {
     ("seal and bust", 2, "click"): 0.84,  # 0.861 (0.989 before, as the biker's)
     ("guitar leaning on the biker", 2, "click"): 0.95,  # 0.985
     ("two seals", 1, "click"): 0.91,  # 0.939
-    ("seal on narcissus", 2, "box"): 0.97,  # 1.000 (0.954 when the seal's finer part led by a hundredth of fit)
+    ("seal on narcissus", 2, "box"): 0.97,
+    # A box's fit reads the mask's whole extent, thin arms and specks two pixels apart included, and
+    # ends the search at 0.9 (builtin `_box_score`, `box_fit`): 0.909 and 0.939 (0.316: a seal's region
+    # short of its flippers fitted worse than the seal with the slab's top; 0.340: the candlestick angel,
+    # the bust on its candlestick standing on it, was dropped as the bust's ground).
+    ("two seals", 2, "box"): 0.88,
+    ("bust on an angel's candlestick", 1, "box"): 0.91,  # 1.000 (0.954 when the seal's finer part led by a hundredth of fit)
     # 0.996 (0.581 when a splat faced up within 25 degrees of up and a crease began at a turn of 0.5: one
     # angle, GraphConfig.normal_deg, now does both)
     ("guitar and biker", 1, "click"): 0.97,

@@ -351,6 +351,11 @@ GROUND_FLOORS = {
     ("guitar and biker on grass", 1, "box"): 0.91,  # 0.934 (0.815: the guitar's finer colour part fitted the box a hundredth better)
     # No region fills the box: its best region's most interior pixel read as a click (a grid point on a seal's fine neck read the lawn as a face):
     ("seal on grass", 1, "box"): 0.89,  # 0.920 (0.647)
+    # A box's fit reads the mask's whole extent (builtin `_box_score`): the bust beside the clump 0.970
+    # (0.591: the 1st-99th percentile extent fitted it with its neighbour better); the guitar leaning on
+    # a bust 0.991 (0.383 when a fit of 0.8, the guitar with the bust's shoulder, ended the search).
+    ("a clump between two busts", 3, "box"): 0.94,
+    ("guitar and bust on the paving", 1, "box"): 0.96,
     ("biker and seal on the paving", 2, "box"): 0.91,  # 0.938 (0.675)
     # A clump touching a kneeling angel on soil: the split's later cuts went through the clump and kept a piece
     # without the click's own splats, and the cut fell back to the angel and the clump (split_off_peers' own):

@@ -35,6 +35,10 @@ from .graph3d import GraphConfig, SceneGraph, build_graph
 from .protocol import Answer3D, SegmenterView
 from .split import SplitConfig, seam_weights, split_off_peers
 
+# Pixels: how far a box's side may lie from the object's and still frame it, and how far apart a
+# silhouette's specks may lie and still be one piece (a soft edge, a speckled thin neck, a drawn box).
+BOX_SLACK_PX = 2
+
 
 @dataclass(frozen=True)
 class BuiltinConfig:
@@ -53,8 +57,9 @@ class BuiltinConfig:
         max_seed_sets: most grid points of a box that start a region of their own, nearest first
             (default 8 of the 5 x 5 grid: bounds a box's cost).
         box_fit: a grid point's region (the object, or it with its support or a peer) whose bounding box
-            fits the box this well (IoU) ends the search (default 0.8: the box's object; the other grid
-            points would find it again). When none does, the best region's most interior pixel is read
+            fits the box this well (IoU) ends the search (default 0.9: the box's object; the other grid
+            points would find it again. At 0.8 a piece of the object, or the object with a strip of its
+            shadow, ended it first). When none does, the best region's most interior pixel is read
             as one more click.
         finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate (default 0.12, under
             the cut's ``color_sigma``: a part of one colour within the object).
@@ -72,7 +77,7 @@ class BuiltinConfig:
     seed_neighbours: int = 8
     domain_factor: float = 1.5
     max_seed_sets: int = 8
-    box_fit: float = 0.8
+    box_fit: float = 0.9
     finer_tol: float = 0.12
     side_vote: int = 256
 
@@ -195,7 +200,6 @@ class BuiltinSegmenter:
             seed_sets = self._box_seeds(v, np.asarray(box, dtype=np.float64))
         else:
             seed_sets = []
-        excluded = None if box is None else self._outside_box(v, graph, np.asarray(box, dtype=np.float64))
         if not seed_sets:
             return _empty(h, w)
         # Per view, not per seed set: the up axis, and which nodes this view shows (orients normals).
@@ -203,11 +207,14 @@ class BuiltinSegmenter:
         shown = np.zeros(v.scene.n + 1, dtype=bool)
         shown[v.index] = True  # index -1 lands on the spare last slot
         shown = shown[graph.nodes]
+        # A box bounds what the view shows of the object: what it hides may lie outside (an occluded mug).
+        excluded = None if box is None else self._outside_box(v, graph, np.asarray(box, dtype=np.float64)) & shown
         regions: list[np.ndarray] = []  # node masks, in the order of preference for a click
         scores: list[float] = []  # with a box: how well each region's bounding box fits it
         origin: list[int] = []  # with a box: the seed set each region came from
         part: list[bool] = []  # with a box: whether a region lies inside its seed set's first (its finer part)
         found_by: list[tuple[np.ndarray, graph3d.Support | None]] = []  # per seed set: its seeds, its support
+        framed: list[bool] = []  # per seed set: whether its object lies inside the box
         objects: list[np.ndarray] = []
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
         def take(ids: np.ndarray, seeds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -223,6 +230,7 @@ class BuiltinSegmenter:
             part.extend(j > 0 and 0 < r.sum() < found[0].sum() and not (r & ~found[0]).any() for j, r in enumerate(found))
             found_by.append((seeds, support))
             visible = [_visible(v, graph.nodes[r]) for r in found]
+            framed.append(self._inside_box(visible[0], box))
             scores.extend(self._box_score(m, box) for m in visible)
             return found, visible
 
@@ -239,7 +247,7 @@ class BuiltinSegmenter:
             if box is None:
                 objects.append(found[0])
             else:
-                if self._inside_box(visible[0], box):
+                if framed[-1]:
                     objects.append(found[0])
                 if max(scores[-len(found):]) >= self.cfg.box_fit:
                     break  # a region that fills the box (the object, or it with its support or peer): the
@@ -255,17 +263,21 @@ class BuiltinSegmenter:
             if len(seeds):
                 take(ids, seeds)
         if box is not None:
-            ground = [i for i in range(len(found_by)) if self._on_ground(graph, found_by, i)]
+            # A grid point on the ground grows the ground within the box grown by a tenth; one whose
+            # object lies inside the box is on an object, though another may stand on it.
+            ground = [i for i in range(len(found_by)) if not framed[i] and self._on_ground(graph, found_by, i)]
             keep = [j for j in range(len(regions)) if origin[j] not in ground]
             if keep:
                 regions, scores, part = [regions[j] for j in keep], [scores[j] for j in keep], [part[j] for j in keep]
         if not regions:
             return _empty(h, w)
         if box is not None:
-            # A grid point's finer colour part of its object leads only when it fits the box more than a
-            # hundredth (a pixel or two, ``_box_score``) better than the object: a box frames the whole
-            # object, and a part that spans it as well is still a part.
-            order = sorted(range(len(regions)), key=lambda i: -scores[i] + (0.011 if part[i] else 0.0))
+            # A grid point's finer colour part of its object leads only when it fits the box better than
+            # the object by more than the box's slack makes (``BOX_SLACK_PX`` on every side): a box frames
+            # the whole object, and a part that spans it as well is still a part.
+            x0, y0, x1, y1 = (float(b) for b in box)
+            slack = 1.0 - (x1 - x0) * (y1 - y0) / ((x1 - x0 + 2 * BOX_SLACK_PX) * (y1 - y0 + 2 * BOX_SLACK_PX))
+            order = sorted(range(len(regions)), key=lambda i: -scores[i] + (slack if part[i] else 0.0))
         else:
             order, scores = list(range(len(regions))), [1.0 - 0.1 * i for i in range(len(regions))]
         picked, keys = [], set()
@@ -511,15 +523,24 @@ class BuiltinSegmenter:
     @staticmethod
     def _box_score(mask: np.ndarray, box: np.ndarray) -> float:
         """How well a visible mask ``[H, W]`` answers a box, read as the object's bounding box (as SAM
-        reads it): the IoU of the mask's bounding box with the box, to a hundredth. The mask's box spans
-        the 1st to 99th percentile of its pixels, so that a few stray splats do not stretch it; finer
-        differences than a hundredth are a pixel or two of it, and on such a tie the region found first
-        (from the grid point nearest the box's centre) stays first."""
-        ys, xs = np.nonzero(mask)
-        if not len(xs):
+        reads it): the IoU of the mask's bounding box with the box, to a hundredth. The mask's box bounds
+        its pieces (pixels within ``BOX_SLACK_PX`` of each other are one: a thin neck shows speckled) of
+        at least a hundredth of its pixels, so that a few stray splats do not stretch it (trimming a
+        share of the pixels instead cut off a thin arm or a head); a side within ``BOX_SLACK_PX`` of the
+        box's is on it. On a tie the region found first (from the grid point nearest the box's centre)
+        stays first."""
+        import cv2
+
+        if not mask.any():
             return 0.0
+        k = 2 * BOX_SLACK_PX + 1
+        joined = cv2.dilate(mask.astype(np.uint8), np.ones((k, k), np.uint8))
+        n, label = cv2.connectedComponents(joined, connectivity=8)
+        size = np.bincount(label[mask], minlength=n)
+        ys, xs = np.nonzero(mask & (size >= min(0.01 * mask.sum(), size[1:].max()))[label])
         x0, y0, x1, y1 = (float(b) for b in box)
-        (mx0, my0), (mx1, my1) = np.percentile(np.stack([xs, ys], 1), [1, 99], axis=0) + [[0, 0], [1, 1]]
+        m = (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+        mx0, my0, mx1, my1 = (b if abs(a - b) <= BOX_SLACK_PX else float(a) for a, b in zip(m, (x0, y0, x1, y1)))
         iw = max(0.0, min(x1, mx1) - max(x0, mx0))
         ih = max(0.0, min(y1, my1) - max(y0, my0))
         inter = iw * ih

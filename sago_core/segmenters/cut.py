@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..checks import check_shape
+from .graph3d import color_d2
 
 
 @dataclass(frozen=True)
@@ -61,24 +62,6 @@ class CutConfig:
     core_weight: float = 0.5
     core_band: int = 1
     precision: float = 1e-3
-
-
-def _color_d2_kernel():
-    from numba import njit
-
-    @njit(cache=True, nogil=True)
-    def color_d2(colors, src, dst):
-        # In float64, summed over the channels in order: numpy's ((c_a - c_b) ** 2).sum(1), exactly.
-        out = np.empty(len(src), np.float64)
-        for e in range(len(src)):
-            acc = 0.0
-            for c in range(3):
-                t = np.float64(colors[src[e], c]) - np.float64(colors[dst[e], c])
-                acc += t * t
-            out[e] = acc
-        return out
-
-    return color_d2
 
 
 def _adjacency_kernel():
@@ -125,15 +108,6 @@ def _adjacency_kernel():
 
 
 _KERNELS: dict = {}
-
-
-def color_d2(colors: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """``[E]`` float64 squared RGB distances between the ends of links ``src``/``dst`` ``[E]`` (``colors``
-    ``[M, 3]``), in one compiled pass over the links."""
-    check_shape(colors, ["M", 3], "colors")
-    if "color_d2" not in _KERNELS:
-        _KERNELS["color_d2"] = _color_d2_kernel()
-    return _KERNELS["color_d2"](np.ascontiguousarray(colors, dtype=np.float32), np.asarray(src, np.int64), np.asarray(dst, np.int64))
 
 
 def link_weights(colors: np.ndarray, fold: np.ndarray, src: np.ndarray, dst: np.ndarray, config: CutConfig) -> np.ndarray:
@@ -365,4 +339,4 @@ def _keep_reached(n: int, src: np.ndarray, dst: np.ndarray, obj: np.ndarray, sta
     return obj & reached(n, src[inner], dst[inner], start & obj) if (start & obj).any() else np.zeros(n, dtype=bool)
 
 
-__all__ = ["CutConfig", "aggregate", "color_d2", "cut_object", "fold_of", "link_weights", "random_walk", "reached", "symmetric_adjacency"]
+__all__ = ["CutConfig", "aggregate", "cut_object", "fold_of", "link_weights", "random_walk", "reached", "symmetric_adjacency"]

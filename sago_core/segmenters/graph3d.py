@@ -284,13 +284,33 @@ def _link_kernels():
                         total[c, k] += np.float64(points[far[e], k])
         return count, total
 
-    return unit_dirs, smooth, turns, across
+    @njit(cache=True, nogil=True)
+    def color_d2(colors, src, dst):
+        # In float64, summed over the channels in order: numpy's ((c_a - c_b) ** 2).sum(1), exactly.
+        out = np.empty(len(src), np.float64)
+        for e in range(len(src)):
+            acc = 0.0
+            for c in range(3):
+                t = np.float64(colors[src[e], c]) - np.float64(colors[dst[e], c])
+                acc += t * t
+            out[e] = acc
+        return out
+
+    return unit_dirs, smooth, turns, across, color_d2
 
 
 def _links_kernel(name: str):
     if "links" not in _KERNELS:
-        _KERNELS["links"] = dict(zip(("unit_dirs", "smooth", "turns", "across"), _link_kernels()))
+        _KERNELS["links"] = dict(zip(("unit_dirs", "smooth", "turns", "across", "color_d2"), _link_kernels()))
     return _KERNELS["links"][name]
+
+
+def color_d2(colors: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """``[E]`` float64 squared RGB distances between the ends of links ``src``/``dst`` ``[E]`` (``colors``
+    ``[M, 3]``), in one compiled pass over the links."""
+    check_shape(colors, ["M", 3], "colors")
+    return _links_kernel("color_d2")(np.ascontiguousarray(colors, dtype=np.float32), np.asarray(src, np.int64),
+                                     np.asarray(dst, np.int64))
 
 
 def unit_directions(points: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -962,8 +982,7 @@ def continued(graph: SceneGraph, obj: np.ndarray, into: np.ndarray, color_tol: f
     src, dst = _inner_links(graph, ids, np.ascontiguousarray(both), loc)
     g_src, g_dst = ids[src], ids[dst]
     along = smooth_links(graph.points, graph.normals, graph.flat, g_src, g_dst, graph.config.normal_deg)
-    step = graph.colors[g_src].astype(np.float64) - graph.colors[g_dst]
-    along &= (step * step).sum(1) <= color_tol**2
+    along &= color_d2(graph.colors, g_src, g_dst) <= color_tol**2
     on = (obj[g_src] & obj[g_dst]) | along
     _, label = components(len(ids), src[on], dst[on])
     reached = np.isin(label, np.unique(label[obj[ids]]))

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..arrays import unique
 from ..checks import check_shape
-from .graph3d import NEIGHBOURHOOD, components
+from .graph3d import NEIGHBOURHOOD, color_d2, components
 
 
 @dataclass(frozen=True)
@@ -66,8 +66,6 @@ def seam_weights(colors: np.ndarray, src: np.ndarray, dst: np.ndarray, smooth: n
     """``[E]`` conductances of links ``src``/``dst`` between nodes of ``colors`` ``[M, 3]``: 1 where the link
     is ``smooth`` (``[E]`` bool, on one smooth surface), else its colour likeness
     ``exp(-|dRGB|^2 / (2 color_sigma^2))`` (as ``cut.link_weights``, without the fold)."""
-    from .cut import color_d2
-
     check_shape(smooth, [len(src)], "smooth")
     d2 = color_d2(colors, src, dst)
     return np.where(smooth, 1.0, np.exp(-0.5 * d2 / color_sigma**2))
@@ -320,10 +318,10 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
         if not len(in_side):
             break
         part = side if in_side.mean() >= 0.5 else ~side
-        out = rises is None or part.all() or bool(rises[ids[~part]].any())
-        if not parts_objects(h, side, cfg, out):
-            if out or not parts_objects(h, side, cfg, True):
-                break
+        stands_out = rises is None or part.all() or bool(rises[ids[~part]].any())
+        if not parts_objects(h, side, cfg, stands_out):
+            if stands_out or not parts_objects(h, side, cfg, True):
+                break  # no object parted off (one standing out would have been: a tail in the grass)
             # A tail lying in the grass: set aside, and the rest searched on (the seal it belongs to may
             # be a peer still to cut off).
             held[ids[~part]] = True
