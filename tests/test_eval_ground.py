@@ -355,6 +355,9 @@ GROUND_FLOORS = {
     # (0.591: the 1st-99th percentile extent fitted it with its neighbour better); the guitar leaning on
     # a bust 0.991 (0.383 when a fit of 0.8, the guitar with the bust's shoulder, ended the search).
     ("a clump between two busts", 3, "box"): 0.94,
+    # The box's nearest grid points lie on the seal and narcissus beside the clump; their points no
+    # longer use up `max_seed_sets` (0.912; 0.074: no grid point reached the clump's leaves).
+    ("a clump between seal and narcissus on gravel", 2, "box"): 0.88,
     ("guitar and bust on the paving", 1, "box"): 0.96,
     ("biker and seal on the paving", 2, "box"): 0.91,  # 0.938 (0.675)
     # A clump touching a kneeling angel on soil: the split's later cuts went through the clump and kept a piece

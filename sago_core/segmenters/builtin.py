@@ -54,8 +54,8 @@ class BuiltinConfig:
         domain_factor: a region stays within a ball around the seeds of this x the view's half-diagonal at
             their depth (default 1.5: an object the user points at shows whole in the view, and 1.5 leaves
             room for a click off its centre). Keeps big scenes cheap.
-        max_seed_sets: most grid points of a box that start a region of their own, nearest first
-            (default 8 of the 5 x 5 grid: bounds a box's cost).
+        max_seed_sets: most grid points of a box examined, nearest first, not counting those on a
+            neighbour already found (default 8 of the 5 x 5 grid: bounds a box's cost).
         box_fit: a grid point's region (the object, or it with its support or a peer) whose bounding box
             fits the box this well (IoU) ends the search (default 0.9: the box's object; the other grid
             points would find it again. At 0.8 a piece of the object, or the object with a strip of its
@@ -215,7 +215,7 @@ class BuiltinSegmenter:
         part: list[bool] = []  # with a box: whether a region lies inside its seed set's first (its finer part)
         found_by: list[tuple[np.ndarray, graph3d.Support | None]] = []  # per seed set: its seeds, its support
         framed: list[bool] = []  # per seed set: whether its object lies inside the box
-        objects: list[np.ndarray] = []
+        objects: list[tuple[np.ndarray, bool]] = []  # regions found, and whether each is a box's neighbour
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
         def take(ids: np.ndarray, seeds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
             # One seed set's regions, and with a box their visible pixels, each region's fit, seed set and
@@ -234,21 +234,29 @@ class BuiltinSegmenter:
             scores.extend(self._box_score(m, box) for m in visible)
             return found, visible
 
-        for ids in seed_sets[: self.cfg.max_seed_sets]:
+        examined = 0
+        for ids in seed_sets:
+            if examined == self.cfg.max_seed_sets:
+                break
             seeds = self._nodes_at(v, graph, ids, allowed)
-            # A box's grid point on an object already found inside the box finds it again: skipped. "On"
-            # is read from the pixel's own Gaussians (the seeds add their nearest nodes, which on a thin
-            # object are mostly what lies around it).
+            # A box's grid point on an object already found finds it again: skipped. An object is one
+            # found inside the box, or a neighbour: one standing on a support, reaching out of the box (a
+            # region grown from the ground holds all that stands on it). A neighbour's grid points do not
+            # count against ``max_seed_sets``: in front of a thin object (a clump between two statues)
+            # they used them all up. "On" is read from the pixel's own Gaussians (the seeds add their
+            # nearest nodes, which on a thin object are mostly what lies around it).
             own = graph.to_local(ids)
             own = own[allowed[own]]
-            if not len(seeds) or any(o[own if len(own) else seeds].all() for o in objects):
+            on = [neighbour for o, neighbour in objects if o[own if len(own) else seeds].all()]
+            examined += not (on and all(on))
+            if not len(seeds) or on:
                 continue
             found, visible = take(ids, seeds)
             if box is None:
-                objects.append(found[0])
+                objects.append((found[0], False))
             else:
-                if framed[-1]:
-                    objects.append(found[0])
+                if framed[-1] or found_by[-1][1] is not None:
+                    objects.append((found[0], not framed[-1]))
                 if max(scores[-len(found):]) >= self.cfg.box_fit:
                     break  # a region that fills the box (the object, or it with its support or peer): the
                     # other grid points would find it again
