@@ -198,7 +198,7 @@ COMPOSITE_FLOORS = {
     ("two seals", 1, "click"): 0.91,  # 0.939
     ("seal on narcissus", 2, "box"): 0.97,
     # A box's fit reads the mask's whole extent, thin arms and specks two pixels apart included, and
-    # ends the search at 0.9 (builtin `_box_score`, `box_fit`): 0.909 and 0.939 (0.316: a seal's region
+    # ends the search at 0.85 (builtin `_box_score`, `box_fit`): 0.909 and 0.939 (0.316: a seal's region
     # short of its flippers fitted worse than the seal with the slab's top; 0.340: the candlestick angel,
     # the bust on its candlestick standing on it, was dropped as the bust's ground).
     ("two seals", 2, "box"): 0.88,
