@@ -58,10 +58,9 @@ class BuiltinConfig:
             neighbour already found (default 8 of the 5 x 5 grid: bounds a box's cost).
         box_fit: a grid point's region (the object, or it with its support or a peer) whose bounding box
             fits the box this well (IoU) ends the search (default 0.85: the box's object; the other grid
-            points would find it again. At 0.8 a piece of the object, or the object with a strip of its
-            shadow, ended it first; at 0.9 a box's grid points on its object, fitting it 0.85-0.9, were
-            searched on and the box cost twice as much). When none does, the best region's most interior pixel is read
-            as one more click.
+            points would find it again. Lower, a piece of the object ends it; higher, the grid points on
+            the object are searched on; docs/eval.md). When none does, the best region's most interior
+            pixel is read as one more click.
         finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate (default 0.12, under
             the cut's ``color_sigma``: a part of one colour within the object).
         side_vote: the nodes nearest the click that say which side of a split is the click's, and whether a
