@@ -954,3 +954,64 @@ def test_a_later_click_beside_the_foot_brings_back_a_part_not_the_table():
     far = background[np.linalg.norm(synth.scene.means[background, :2], axis=1) > 4 * h]
     assert chosen[synth.object_indices(ids["target"])].mean() > 0.95
     assert chosen[far].mean() < 0.01
+
+
+def _seal_on_paving(rng, body_col, floor_col, flipper_col, flipper_end=0.35):
+    """A long low body (an elliptic drum, semi-axes 0.4 and 0.2, 0.2 high) on a paved floor (z up) whose
+    splat centres scatter about its plane, and a flat flipper lying on the paving beside its long side
+    (0.2 wide, from its wall out to ``flipper_end``: by default within its length), a splat above the
+    floor's scatter in place of the floor there: ``(points, normals, colours, is_body, is_flipper, step)``."""
+    step = 0.02
+    xy = rng.uniform(-1.5, 1.5, (int(9 / step**2), 2))
+    inside = (xy[:, 0] / 0.4) ** 2 + (xy[:, 1] / 0.2) ** 2 < 1
+    strip = (np.abs(xy[:, 0]) < 0.1) & (xy[:, 1] > 0) & (xy[:, 1] < flipper_end) & ~inside
+    floor_pts = np.column_stack([xy, rng.normal(0, 0.3 * step, len(xy))])
+    flip_pts = floor_pts[strip] + [0.0, 0.0, 0.3 * step]
+    floor_pts = floor_pts[~strip]
+    a, z = rng.uniform(0, 2 * np.pi, 6000), rng.uniform(0.0, 0.2, 6000)
+    wall = np.column_stack([0.4 * np.cos(a), 0.2 * np.sin(a), z])
+    wall_nrm = np.column_stack([np.cos(a) / 0.4, np.sin(a) / 0.2, 0 * a])
+    cap = rng.uniform([-0.4, -0.2], [0.4, 0.2], (3000, 2))
+    cap = cap[(cap[:, 0] / 0.4) ** 2 + (cap[:, 1] / 0.2) ** 2 < 1]
+    pts = np.concatenate([floor_pts, flip_pts, wall, np.column_stack([cap, np.full(len(cap), 0.2)])])
+    up = np.tile([0.0, 0.0, 1.0], (len(floor_pts) + len(flip_pts), 1))
+    nrm = np.concatenate([up, wall_nrm, np.tile([0.0, 0.0, 1.0], (len(cap), 1))])
+    kind = np.repeat([0, 1, 2], [len(floor_pts), len(flip_pts), len(wall) + len(cap)])
+    cols = np.array([floor_col, flipper_col, body_col])[kind][:, None] + rng.normal(0, 0.02, (len(pts), 3))
+    return pts, nrm, cols, kind == 2, kind == 1, step
+
+
+@pytest.mark.parametrize("body_col, floor_col, flipper_col, flipper_end, taken",
+                         [(0.15, 0.75, 0.15, 0.35, True), (0.15, 0.15, 0.15, 0.35, False), (0.75, 0.75, 0.75, 0.35, False),
+                          (0.75, 0.5, 0.15, 0.35, False), (0.15, 0.75, 0.15, 1.2, False)])
+def test_what_lies_flat_on_a_face_in_the_bodys_colours_is_the_bodys(body_col, floor_col, flipper_col, flipper_end, taken):
+    """A dark body with a dark flipper lying flat on a light paving beside it (a seal's): the flipper is the
+    body's, the paving stays out. A paving of the body's colour tells nothing apart: the flipper is the
+    paving's, as a dark stain beside a light body (not in its colours) and a dark strip running out
+    beyond the body's reach (a path, a shadow)."""
+    pts, nrm, cols, drum, flipper, step = _seal_on_paving(np.random.default_rng(5), body_col, floor_col, flipper_col, flipper_end)
+    scene = _splats(pts, nrm, cols, step)
+    g = graph3d.build_graph(scene)
+    seeds = g.nearest(np.array([0.0, -0.2, 0.1]), 8)
+    whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, 0.0, 0.1]), 60 * step))
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]), color_tol=COLOR_SIGMA)
+    assert support is not None and not support.layer
+    is_body, is_flipper = drum[g.nodes], flipper[g.nodes]
+    assert above[is_body].mean() > 0.99
+    share = above[is_flipper].mean()
+    assert share > 0.9 if taken else share < 0.1
+    p = g.points[above & ~is_body & ~is_flipper]
+    assert np.all((p[:, 0] / (0.4 + 2.5 * step)) ** 2 + (p[:, 1] / (0.2 + 2.5 * step)) ** 2 < 1)  # only under the body
+
+
+def test_color_share_counts_the_sample_within_the_radius_of_each_colour():
+    """Half a sample lies in a dark cluster and half in a light one: each cluster's centre sees its half,
+    a grey between them (farther than the radius from both) none, as a brute-force count does."""
+    rng = np.random.default_rng(0)
+    sample = np.concatenate([rng.normal(0.15, 0.02, (500, 3)), rng.normal(0.75, 0.02, (500, 3))])
+    query = np.array([[0.15, 0.15, 0.15], [0.75, 0.75, 0.75], [0.45, 0.45, 0.45]])
+    share = graph3d.color_share(sample, query, 0.2)
+    brute = (np.linalg.norm(sample[None] - query[:, None], axis=2) <= 0.2).mean(1)
+    assert np.allclose(share, [0.5, 0.5, 0.0], atol=0.02) and np.allclose(share, brute, atol=0.02)
+    with pytest.raises(ValueError, match="query"):
+        graph3d.color_share(sample, query[:, :2], 0.2)

@@ -248,7 +248,8 @@ class BuiltinSegmenter:
             own = graph.to_local(ids)
             own = own[allowed[own]]
             on = [neighbour for o, neighbour in objects if o[own if len(own) else seeds].all()]
-            examined += not (on and all(on))
+            if not (on and all(on)):  # a grid point on neighbours alone is free
+                examined += 1
             if not len(seeds) or on:
                 continue
             found, visible = take(ids, seeds)

@@ -932,7 +932,8 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     there and with its foot in the support (``contact_band``, its grid along ``across`` ``[3]``), and the
     support; ``region`` itself and None when no face is found. In a layer the part is connected through
     the object's own surface in the layer too (``continued``: its colour within ``color_tol``, the cut's
-    ``CutConfig.color_sigma``) and through its foot: a clump's leaves meet only there, under the level."""
+    ``CutConfig.color_sigma``) and through its foot: a clump's leaves meet only there, under the level. On
+    a face, what lies flat on it in the body's colours is the body's too (``lying_on``)."""
     check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
     # Cells resolve both the object and what it stands on: the finer of the median spacing around the
@@ -955,7 +956,8 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
             # In a layer (grass, gravel) the object's surface goes on into it, and the parts that rise from
             # there are the object's too: a leaf down to the neck where a clump's leaves meet, and what
             # rises from its foot (a clump's bulbs a few cells apart). (Not on a face: there the contact's
-            # shadow continues a dark body's surface as smoothly, and is the face's.)
+            # shadow continues a dark body's surface as smoothly, and is the face's; what lies flat on a
+            # face is told by its colours, below.)
             rising = height > 0
             own = continued(graph, cut, region & ~rising & (height > -sup.depth), color_tol)
             if own.any():
@@ -966,6 +968,15 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
                 cut, allowed = joined, None  # its foot is found again
         if allowed is None:
             allowed = contact_band(graph, cut, region, height, sup, cell, across)
+        if not sup.layer:
+            # On a face, what lies flat on it in the colours of the body above (a seal's flippers) is the
+            # body's: the band keeps only its cross-section. The body is what the seeds reach above the
+            # band in colours within the tolerance: not a neighbour of another colour that it touches.
+            band = 2.0 * cell
+            body = grow(graph, seeds, allowed & (height > band), color_tol)
+            if body.any():
+                own = lying_on(graph, body, region & ~body & (height <= band) & (height > -sup.depth), sup.normal,
+                               cell, color_tol)
         allowed[seeds] |= cut[seeds]  # a click on a low part the band takes away still starts there
         cut = grow(graph, seeds, allowed | own)
     return cut, sup
@@ -989,6 +1000,71 @@ def continued(graph: SceneGraph, obj: np.ndarray, into: np.ndarray, color_tol: f
     out = np.zeros(graph.n_nodes, dtype=bool)
     out[ids[reached & into[ids]]] = True
     return out
+
+
+def lying_on(graph: SceneGraph, body: np.ndarray, low: np.ndarray, up: np.ndarray, cell: float,
+             color_tol: float) -> np.ndarray:
+    """``[G]`` bool: the parts of ``low`` (``[G]`` bool: a face's band, under what rises above it) that lie
+    flat on the face in the colours of ``body`` (``[G]`` bool, what rises above the band along ``up``
+    ``[3]``): a seal's flippers on a paving.
+
+    The face's colours are the band's beyond the body's reach (a ``cell`` beyond its farthest node from
+    its vertical): only the face lies there. A node's colour is the body's where the share of
+    the body's splats within ``color_tol`` of it is at least ``most`` x the median such share over the
+    body's own splats (one of its main colours, not a speck of it) and ``contrast`` x the share of the
+    face's; none is when the face's median splat's colour is the body's by the first test (colour tells
+    nothing apart there). Such nodes are its parts where links between colours within ``color_tol`` join them to it
+    and not to such nodes beyond its reach: the face in the body's own colour (a dark seal on a dark
+    slab) is the face, and so is a flipper reaching farther out than the body."""
+    ids_low, b = np.flatnonzero(low), np.flatnonzero(body)
+    axis = medoid(graph.points[b])
+    reach = float(_horizontal_distance(graph.points[b], axis, up).max())
+    face = ids_low[_horizontal_distance(graph.points[ids_low], axis, up) > reach + cell]
+    out = np.zeros(graph.n_nodes, dtype=bool)
+    if len(face) < 16:
+        return out
+    low_c, body_c, face_c = graph.colors[ids_low], graph.colors[b], graph.colors[face]
+    typical = float(np.median(color_share(body_c, body_c, color_tol)))
+    if float(np.median(color_share(body_c, face_c, color_tol))) >= graph.config.most * typical:
+        return out  # the face's own colour is one of the body's (a white statue on a cream pedestal)
+    share_body = color_share(body_c, low_c, color_tol)
+    share_face = color_share(face_c, low_c, color_tol)
+    likely = np.zeros(graph.n_nodes, dtype=bool)
+    likely[ids_low[(share_body >= graph.config.most * typical) & (share_body >= graph.config.contrast * share_face)]] = True
+    both = body | likely
+    ids = np.flatnonzero(both)
+    loc = np.full(graph.n_nodes, -1, np.int64)
+    loc[ids] = np.arange(len(ids))
+    src, dst = _inner_links(graph, ids, np.ascontiguousarray(both), loc)
+    alike = color_d2(graph.colors, ids[src], ids[dst]) <= color_tol**2
+    count, label = components(len(ids), src[alike], dst[alike])
+    runs_out = np.zeros(count, dtype=bool)
+    runs_out[label[loc[face[likely[face]]]]] = True
+    joined = np.zeros(count, dtype=bool)
+    joined[label[body[ids]]] = True
+    out[ids[likely[ids] & joined[label] & ~runs_out[label]]] = True
+    return out
+
+
+def color_share(sample: np.ndarray, query: np.ndarray, radius: float) -> np.ndarray:
+    """``[K]`` the share of the colours ``sample`` ``[M, 3]`` that lie within ``radius`` (Euclidean RGB in
+    [0, 1]) of each of ``query`` ``[K, 3]``, counted on a grid of half ``radius`` over the ball of its
+    cells around each (linear in the counts; a tree's ball queries cost their product)."""
+    from scipy.ndimage import convolve
+
+    check_shape(sample, ["M", 3], "sample")
+    check_shape(query, ["K", 3], "query")
+    size = radius / 2.0
+    n = int(math.ceil(1.0 / size)) + 1
+    r = np.arange(-2, 3)
+    ball = (r[:, None, None] ** 2 + r[None, :, None] ** 2 + r[None, None, :] ** 2 <= 4).astype(np.float64)
+
+    def cells(colors: np.ndarray) -> np.ndarray:
+        q = np.clip((np.asarray(colors, dtype=np.float64) / size).astype(np.int64), 0, n - 1)
+        return np.ravel_multi_index((q[:, 0], q[:, 1], q[:, 2]), (n, n, n))
+
+    hist = np.bincount(cells(sample), minlength=n**3).reshape(n, n, n) / max(len(sample), 1)
+    return convolve(hist, ball, mode="constant").ravel()[cells(query)]
 
 
 def under_layer(graph: SceneGraph, region: np.ndarray, sup: Support) -> np.ndarray:
