@@ -1009,13 +1009,13 @@ def lying_on(graph: SceneGraph, body: np.ndarray, low: np.ndarray, up: np.ndarra
     ``[3]``): a seal's flippers on a paving.
 
     The face's colours are the band's beyond the body's reach (a ``cell`` beyond its farthest node from
-    its vertical): only the face lies there. A node's colour is the body's where the share of
-    the body's splats within ``color_tol`` of it is at least ``most`` x the median such share over the
-    body's own splats (one of its main colours, not a speck of it) and ``contrast`` x the share of the
-    face's; none is when the face's median splat's colour is the body's by the first test (colour tells
-    nothing apart there). Such nodes are its parts where links between colours within ``color_tol`` join them to it
-    and not to such nodes beyond its reach: the face in the body's own colour (a dark seal on a dark
-    slab) is the face, and so is a flipper reaching farther out than the body."""
+    its vertical): only the face lies there. A node's colour is the body's where the share of the body's
+    splats within ``color_tol`` of it is at least ``most`` x the median such share over the body's own
+    splats (one of its main colours, not a speck of it) and ``contrast`` x the share of the face's; none
+    is when the face's median splat's colour is the body's by the first test (colour tells nothing apart
+    there). Such nodes are its parts where links between colours within ``color_tol`` join them to it and
+    not to such nodes beyond its reach: the face in the body's own colour (a dark seal on a dark slab) is
+    the face, and so is a flipper reaching farther out than the body."""
     ids_low, b = np.flatnonzero(low), np.flatnonzero(body)
     axis = medoid(graph.points[b])
     reach = float(_horizontal_distance(graph.points[b], axis, up).max())
