@@ -971,7 +971,7 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
         if not sup.layer:
             # On a face, what lies flat on it in the colours of the body above (a seal's flippers) is the
             # body's: the band keeps only its cross-section. The body is what the seeds reach above the
-            # band in colours within the tolerance: not a neighbour of another colour that it touches.
+            # band in colours within the tolerance: not a neighbour across a colour edge.
             band = 2.0 * cell
             body = grow(graph, seeds, allowed & (height > band), color_tol)
             if body.any():
