@@ -1024,10 +1024,12 @@ def lying_on(graph: SceneGraph, body: np.ndarray, low: np.ndarray, up: np.ndarra
     if len(face) < 16:
         return out
     low_c, body_c, face_c = graph.colors[ids_low], graph.colors[b], graph.colors[face]
-    typical = float(np.median(color_share(body_c, body_c, color_tol)))
-    if float(np.median(color_share(body_c, face_c, color_tol))) >= graph.config.most * typical:
+    # The body's shares at its own splats, the face's and the band's, from one count of the body.
+    at_body, at_face, share_body = np.split(color_share(body_c, np.concatenate([body_c, face_c, low_c]), color_tol),
+                                            [len(b), len(b) + len(face)])
+    typical = float(np.median(at_body))
+    if float(np.median(at_face)) >= graph.config.most * typical:
         return out  # the face's own colour is one of the body's (a white statue on a cream pedestal)
-    share_body = color_share(body_c, low_c, color_tol)
     share_face = color_share(face_c, low_c, color_tol)
     likely = np.zeros(graph.n_nodes, dtype=bool)
     likely[ids_low[(share_body >= graph.config.most * typical) & (share_body >= graph.config.contrast * share_face)]] = True
