@@ -986,9 +986,9 @@ def _seal_on_paving(rng, body_col, floor_col, flipper_col, flipper_end=0.35):
                           (0.75, 0.5, 0.15, 0.35, False), (0.15, 0.75, 0.15, 1.2, False)])
 def test_what_lies_flat_on_a_face_in_the_bodys_colours_is_the_bodys(body_col, floor_col, flipper_col, flipper_end, taken):
     """A dark body with a dark flipper lying flat on a light paving beside it (a seal's): the flipper is the
-    body's, the paving stays out. A paving of the body's colour tells nothing apart: the flipper is the
-    paving's, as a dark stain beside a light body (not in its colours) and a dark strip running out
-    beyond the body's reach (a path, a shadow)."""
+    body's, the paving stays out. On a paving of the body's colour the flipper is the paving's, as a
+    dark stain beside a light body (not in its colours) and a dark strip running out beyond the body's
+    reach (a path, a shadow)."""
     pts, nrm, cols, drum, flipper, step = _seal_on_paving(np.random.default_rng(5), body_col, floor_col, flipper_col, flipper_end)
     scene = _splats(pts, nrm, cols, step)
     g = graph3d.build_graph(scene)
@@ -1006,12 +1006,16 @@ def test_what_lies_flat_on_a_face_in_the_bodys_colours_is_the_bodys(body_col, fl
 
 def test_color_share_counts_the_sample_within_the_radius_of_each_colour():
     """Half a sample lies in a dark cluster and half in a light one: each cluster's centre sees its half,
-    a grey between them (farther than the radius from both) none, as a brute-force count does."""
+    a grey between them (farther than the radius from both) none, as a brute-force count does. Colours
+    spread evenly over the cube: the share within the radius is the ball's volume, to a tenth."""
     rng = np.random.default_rng(0)
     sample = np.concatenate([rng.normal(0.15, 0.02, (500, 3)), rng.normal(0.75, 0.02, (500, 3))])
     query = np.array([[0.15, 0.15, 0.15], [0.75, 0.75, 0.75], [0.45, 0.45, 0.45]])
     share = graph3d.color_share(sample, query, 0.2)
     brute = (np.linalg.norm(sample[None] - query[:, None], axis=2) <= 0.2).mean(1)
     assert np.allclose(share, [0.5, 0.5, 0.0], atol=0.02) and np.allclose(share, brute, atol=0.02)
+    even = rng.uniform(0, 1, (200_000, 3))
+    centre = graph3d.color_share(even, np.array([[0.5, 0.5, 0.5]]), 0.2)[0]
+    assert abs(centre / (4 / 3 * np.pi * 0.2**3) - 1) < 0.1
     with pytest.raises(ValueError, match="query"):
         graph3d.color_share(sample, query[:, :2], 0.2)
