@@ -287,6 +287,33 @@ def test_crease_split_cuts_one_of_two_touching_cans_and_leaves_one_can_whole():
     assert graph3d.crease_split(g, one, seeds, graph3d.object_links(g, one, eye, every)) is None
 
 
+def test_plane_overlap_is_zero_for_bodies_side_by_side_and_large_for_interleaved_ones():
+    rng = np.random.default_rng(0)
+    left, right = rng.uniform(0, 1, (400, 3)) - [1, 0, 0], rng.uniform(0, 1, (300, 3))
+    assert graph3d.plane_overlap(left, right) < 0.02  # the centroids' line is off x by sampling noise
+    assert graph3d.plane_overlap(left, right + [[-0.1, 0, 0]]) == pytest.approx(0.1, abs=0.03)  # a tenth overlaps
+    # Two fans of blades about one vertical axis, every other blade to each: no plane parts them.
+    t = rng.uniform(0, 1, 2000)
+    angle = rng.integers(0, 12, 2000) * np.pi / 6
+    blades = np.stack([t * np.cos(angle), t * np.sin(angle), t], 1)
+    odd = (np.round(angle / (np.pi / 6)) % 2).astype(bool)
+    assert graph3d.plane_overlap(blades[odd], blades[~odd]) > 0.3
+    with pytest.raises(ValueError, match="a"):
+        graph3d.plane_overlap(left[:, :2], right)
+
+
+@pytest.mark.parametrize("seed, at", [(4, 997), (5, 997), (5, 3 * 997), (5, 4 * 997)])
+def test_crease_split_leaves_a_clump_whole(seed, at):
+    """The leaves of one clump meet at concave creases at its base; they interleave, so no plane parts
+    two groups of them as one parts two touching cans. The old split cut these clumps in two."""
+    from sago_core.scene.ground import make_plant
+
+    g = graph3d.build_graph(make_plant(np.random.default_rng(seed), h=0.3))
+    every = np.ones(g.n_nodes, bool)
+    seeds = g.nearest(g.points[at].astype(np.float64), 8)
+    assert graph3d.crease_split(g, every, seeds, graph3d.object_links(g, every, np.array([0.0, -1.0, 0.3]), every)) is None
+
+
 def _split(g, region, seeds, colours):
     """``split_off_peers`` over ``region`` (``[G]`` bool) of graph ``g`` with node ``colours``, weighted as
     the segmenter weighs it (``seam_weights``): ``[G]`` bool."""

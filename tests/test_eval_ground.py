@@ -371,6 +371,8 @@ GROUND_FLOORS = {
     # Two clumps side by side in the grass: the click's clump rises from the grass as many leaves that meet
     # only in it (graph3d.support_cut: its surface and its foot in the layer join them).
     ("two clumps", 2, "click"): 0.90,  # 0.923 (0.418: its leaves that met only in the grass were lost)
+    # 0.965 (0.530 while a crease split parted its leaves where they meet: graph3d.plane_overlap)
+    ("two clumps", 1, "click"): 0.94,
     # The lawn between two busts read as a face while the layer's spread ran away over the busts in its
     # ring (graph3d.find_support): the clump's leaves were not followed into it.
     ("a clump between two busts", 2, "click"): 0.93,  # 0.962 (0.144)

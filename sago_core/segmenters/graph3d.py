@@ -79,7 +79,8 @@ class GraphConfig:
         crease_share: nearly all (default 0.9): a crease split is offered only when at least this share
             of the links between its two sides run along the crease (two objects meet only there), and
             a side holding more than this share of the object is the object less crease noise, not a
-            touching peer.
+            touching peer; and a plane parts this share of each side (touching bodies lie on either side
+            of their contact, a clump's leaves interleave).
     """
 
     knn: int = 10
@@ -1228,6 +1229,21 @@ def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: n
     return ObjectLinks(ids, src, dst, turn, turn < -cfg.crease, smooth)
 
 
+def plane_overlap(a: np.ndarray, b: np.ndarray) -> float:
+    """The share of the smaller of point sets ``a`` ``[n, 3]`` and ``b`` ``[m, 3]`` that lies on the other's
+    side of the best plane normal to the line between their centroids (0: a plane parts them)."""
+    check_shape(a, ["n", 3], "a")
+    check_shape(b, ["m", 3], "b")
+    if not len(a) or not len(b):
+        return 0.0
+    axis = b.mean(0) - a.mean(0)
+    axis /= max(float(np.linalg.norm(axis)), 1e-300)
+    sa, sb = np.sort(a @ axis), np.sort(b @ axis)
+    cuts = np.concatenate([sa, sb])
+    wrong = (len(sa) - np.searchsorted(sa, cuts, "right")) + np.searchsorted(sb, cuts, "right")
+    return float(wrong.min()) / min(len(sa), len(sb))
+
+
 def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: ObjectLinks) -> np.ndarray | None:
     """``[G]`` bool: the seeds' side of ``obj`` (``[G]`` bool, its ``links``) when it is two objects of
     one colour that touch at a concave crease (LCCP-style: the normals of flat splats turn towards each
@@ -1236,7 +1252,8 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: O
     The crease is cut as a band ``crease_band`` splats wide. The seeds' piece keeps the pieces across the
     band that are smaller than ``part_ratio`` x its own (a mug's handle, crease noise); the rest must be a
     peer: both sides well cut over the links that do not cross the crease (``peer_cut``), at least
-    ``crease_share`` of the links between them at the band, and the seeds' side not most of ``obj``.
+    ``crease_share`` of the links between them at the band, the seeds' side not most of ``obj``, and the
+    sides on either side of a plane but for ``1 - crease_share`` of the smaller (``plane_overlap``).
     """
     cfg = graph.config
     ids, src, dst, concave = links.ids, links.src, links.dst, links.concave
@@ -1281,6 +1298,10 @@ def crease_split(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, links: O
     between = side[src] != side[dst]
     creased = concave | barrier[src] | barrier[dst]
     if max(cut(side), cut(rest)) > cfg.peer_cut or (between & creased).sum() < cfg.crease_share * max(between.sum(), 1):
+        return None
+    # Two bodies that touch lie on either side of their contact; the leaves of one clump interleave.
+    p = graph.points[ids].astype(np.float64)
+    if plane_overlap(p[side], p[rest]) > 1.0 - cfg.crease_share:
         return None
     out = np.zeros(graph.n_nodes, dtype=bool)
     out[ids[side]] = True
