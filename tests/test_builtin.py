@@ -407,6 +407,27 @@ def test_split_sets_a_tail_in_the_grass_aside_and_cuts_on(tail_of):
     assert keep[label == 2].all() == (tail_of == "clicked") and keep[label == 2].any() == (tail_of == "clicked")
 
 
+def test_split_reports_each_region_a_later_cut_parted():
+    """Three patches in a row, the clicked A, B over 5 links and C beyond B over 2: C is cut off first
+    (the least cut), then B. The region the second cut parted, A with B, is reported (a box that frames
+    A and B picks it); the whole region, which the first cut parted, is not."""
+    from sago_core.segmenters.split import split_off_peers
+
+    n, side = 40, 1600
+    parts = [_grid_links(n, k * side) for k in range(3)]
+    src, dst = [p[0] for p in parts], [p[1] for p in parts]
+    rng = np.random.default_rng(3)
+    for a, b, k in ((0, 1, 5), (1, 2, 2)):
+        src.append(a * side + rng.choice(side, k, replace=False))
+        dst.append(b * side + rng.choice(side, k, replace=False))
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    label = np.arange(3 * side) // side
+    parted: list = []
+    keep = split_off_peers(3 * side, src, dst, np.ones(len(src)), np.arange(0, 64), parted=parted)
+    assert (keep == (label == 0)).all()
+    assert len(parted) == 1 and (parted[0] == (label <= 1)).all()
+
+
 def test_split_parts_two_colours_across_a_fold_but_not_on_one_flat_surface():
     # An L of two faces (a box's side meeting another's top) coloured apart: the links at the seam are
     # not smooth, so the colour edge there counts. Each face holds 1,600 splats: a side under

@@ -305,6 +305,9 @@ NOC_FLOORS = {
     # 0.895 and 0.904 after a later positive click on a flipper, and 0.184 before that click's flood
     # stopped short of twice the object's reach).
     ("seal on gravel", 1): [0.93],
+    # One click takes the clump whole (0.965; 0.530, 0.49, 0.74, 0.71, 0.73 while a crease split parted
+    # its leaves where they meet: graph3d.plane_overlap).
+    ("two clumps", 1): [0.94],
 }
 
 
@@ -358,10 +361,13 @@ GROUND_FLOORS = {
     # a bust 0.991 (0.383 when a fit of 0.8, the guitar with the bust's shoulder, ended the search).
     ("a clump between two busts", 3, "box"): 0.94,
     # The box's nearest grid points lie on the seal and narcissus beside the clump; their points no
-    # longer use up `max_seed_sets` (0.074: no grid point reached the clump's leaves). 0.451 (0.912
-    # before graph3d.lying_on: a grid point's piece of the clump, with its low leaves now down to the
-    # box's bottom, fits the box 0.85 and ends the search before the whole clump, 0.92, is found).
-    ("a clump between seal and narcissus on gravel", 2, "box"): 0.43,
+    # longer use up `max_seed_sets` (0.074: no grid point reached the clump's leaves). 0.912 (0.451 while
+    # a grid point's piece of the clump, which the split cut between its leaves, fitted the box 0.85 and
+    # ended the search: the region it was parted from fits too, so the search goes on, builtin
+    # `parted_fit`).
+    ("a clump between seal and narcissus on gravel", 2, "box"): 0.89,
+    # 0.943 (0.680: the split cut the clump between its leaves; the region it parted fits the box best)
+    ("a clump beside an angel on soil", 2, "box"): 0.92,
     ("guitar and bust on the paving", 1, "box"): 0.96,
     ("biker and seal on the paving", 2, "box"): 0.91,  # 0.938 (0.675)
     # A clump touching a kneeling angel on soil: the split's later cuts went through the clump and kept a piece

@@ -59,8 +59,8 @@ class BuiltinConfig:
         box_fit: a grid point's region (the object, or it with its support or a peer) whose bounding box
             fits the box this well (IoU) ends the search (default 0.85: the box's object; the other grid
             points would find it again. Lower, a piece of the object ends it; higher, the grid points on
-            the object are searched on; docs/eval.md). When none does, the best region's most interior
-            pixel is read as one more click.
+            the object are searched on; docs/eval.md), unless a region the split parted around the object
+            fits as well. When none does, the best region's most interior pixel is read as one more click.
         finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate (default 0.12, under
             the cut's ``color_sigma``: a part of one colour within the object).
         side_vote: the nodes nearest the click that say which side of a split is the click's, and whether a
@@ -93,6 +93,9 @@ class RegionAnalysis:
         support: the support face found below the seeds (``graph3d.Support``), None when none was.
         peer: ``[G]`` bool the seeds' object once touching ones were split off; None when none was.
         links: the links the first click's cut walks over (within ``peer`` when there is one).
+        parted: ``[G]`` bool regions the split parted after its first cut, the smallest first: the
+            object with the peers cut off last (a box that frames a clump may frame what a cut between
+            its leaves parted).
         whole_links: the links over ``whole`` (a correction's), built by the first correction.
     """
 
@@ -101,6 +104,7 @@ class RegionAnalysis:
     support: graph3d.Support | None
     peer: np.ndarray | None
     links: graph3d.ObjectLinks
+    parted: list[np.ndarray]
     whole_links: graph3d.ObjectLinks | None = None
 
 
@@ -212,14 +216,16 @@ class BuiltinSegmenter:
         regions: list[np.ndarray] = []  # node masks, in the order of preference for a click
         scores: list[float] = []  # with a box: how well each region's bounding box fits it
         origin: list[int] = []  # with a box: the seed set each region came from
-        part: list[bool] = []  # with a box: whether a region lies inside its seed set's first (its finer part)
+        nested: list[bool] = []  # with a box: whether a region is nested in or around its seed set's object (below)
         found_by: list[tuple[np.ndarray, graph3d.Support | None]] = []  # per seed set: its seeds, its support
         framed: list[bool] = []  # per seed set: whether its object lies inside the box
+        parted_fit: list[float] = []  # per seed set: the best fit of a region the split parted around its object
         objects: list[tuple[np.ndarray, bool]] = []  # regions found, and whether each is a box's neighbour
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
         def take(ids: np.ndarray, seeds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
             # One seed set's regions, and with a box their visible pixels, each region's fit, seed set and
-            # whether it is the seed set's finer part (inside its first region).
+            # whether it is nested: strictly inside the seed set's object (its finer part), or strictly
+            # between it and the region above the support (a region the split parted).
             within = self._within(v, graph, ids, allowed)
             found, support = self._candidates(v, graph, seeds, within, up, shown, clicks or [seeds], negatives,
                                               excluded, correction, shared)
@@ -227,11 +233,13 @@ class BuiltinSegmenter:
             if box is None:
                 return found, []
             origin.extend([len(found_by)] * len(found))
-            part.extend(j > 0 and 0 < r.sum() < found[0].sum() and not (r & ~found[0]).any() for j, r in enumerate(found))
+            around = [j > 0 and len(found) > 1 and _inside(found[0], r) and _inside(r, found[1]) for j, r in enumerate(found)]
+            nested.extend(a or (j > 0 and _inside(r, found[0])) for j, (a, r) in enumerate(zip(around, found)))
             found_by.append((seeds, support))
             visible = [_visible(v, graph.nodes[r]) for r in found]
             framed.append(self._inside_box(visible[0], box))
             scores.extend(self._box_score(m, box) for m in visible)
+            parted_fit.append(max([sc for sc, a in zip(scores[-len(found):], around) if a], default=0.0))
             return found, visible
 
         examined = 0
@@ -258,9 +266,11 @@ class BuiltinSegmenter:
             else:
                 if framed[-1] or found_by[-1][1] is not None:
                     objects.append((found[0], not framed[-1]))
-                if max(scores[-len(found):]) >= self.cfg.box_fit:
+                if max(scores[-len(found):]) >= self.cfg.box_fit and parted_fit[-1] < self.cfg.box_fit:
                     break  # a region that fills the box (the object, or it with its support or peer): the
-                    # other grid points would find it again
+                    # other grid points would find it again. Unless a region the split parted around it
+                    # fills the box too: the split's cut may run inside the boxed object (between a
+                    # clump's leaves), and a grid point on the other side finds it whole.
         if box is not None and regions and max(scores) < self.cfg.box_fit:
             # No region fills the box: the best one's most interior pixel, read as a click. Of the
             # object's own points it is the farthest from its edges and from what it stands on, where its
@@ -277,16 +287,18 @@ class BuiltinSegmenter:
             ground = [i for i in range(len(found_by)) if not framed[i] and self._on_ground(graph, found_by, i)]
             keep = [j for j in range(len(regions)) if origin[j] not in ground]
             if keep:
-                regions, scores, part = [regions[j] for j in keep], [scores[j] for j in keep], [part[j] for j in keep]
+                regions, scores, nested = [regions[j] for j in keep], [scores[j] for j in keep], [nested[j] for j in keep]
         if not regions:
             return _empty(h, w)
         if box is not None:
-            # A grid point's finer colour part of its object leads only when it fits the box better than
-            # the object by more than the box's slack makes (``BOX_SLACK_PX`` on every side): a box frames
-            # the whole object, and a part that spans it as well is still a part.
+            # A nested region (a grid point's finer colour part of its object, or a region the split
+            # parted around it) leads only when it fits the box better than the object by more than the
+            # box's slack makes (``BOX_SLACK_PX`` on every side): a box frames the whole object, and a part
+            # that spans it as well is still a part; a region around it that fits as well adds a neighbour
+            # it hides (a statue behind a bust).
             x0, y0, x1, y1 = (float(b) for b in box)
             slack = 1.0 - (x1 - x0) * (y1 - y0) / ((x1 - x0 + 2 * BOX_SLACK_PX) * (y1 - y0 + 2 * BOX_SLACK_PX))
-            order = sorted(range(len(regions)), key=lambda i: -scores[i] + (slack if part[i] else 0.0))
+            order = sorted(range(len(regions)), key=lambda i: -scores[i] + (slack if nested[i] else 0.0))
         else:
             order, scores = list(range(len(regions))), [1.0 - 0.1 * i for i in range(len(regions))]
         picked, keys = [], set()
@@ -440,6 +452,8 @@ class BuiltinSegmenter:
         finer = graph3d.grow(graph, seeds, out[0], self.cfg.finer_tol)
         if 0 < finer.sum() < out[0].sum():
             out.append(finer)
+        if excluded is not None:
+            out.extend(an.parted)  # a box picks by fit: it may frame what the split parted
         return out, an.support
 
     def _analysis(self, v: SegmenterView, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray,
@@ -475,7 +489,13 @@ class BuiltinSegmenter:
         near = links.to_local(union(seeds, graph.nearest(graph.points[seeds].mean(0), self.cfg.side_vote)))
         # What stands out of the layer the object stands in (a tail lying in the grass does not).
         rises = None if support is None else graph.points[links.ids].astype(np.float64) @ support.normal > support.level + support.depth
-        own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts, links.to_local(seeds), rises)
+        parted_local: list[np.ndarray] = []
+        own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts, links.to_local(seeds), rises,
+                              parted_local)
+        parted = []
+        for local in reversed(parted_local):
+            parted.append(np.zeros(graph.n_nodes, dtype=bool))
+            parted[-1][links.ids[local]] = True
         peer = None
         if not own.all():
             peer = np.zeros(graph.n_nodes, dtype=bool)
@@ -485,7 +505,7 @@ class BuiltinSegmenter:
         if creased is not None:
             peer = creased
             links = links.within(creased)  # the peer is cut off where it touches
-        an = RegionAnalysis(whole, above, support, peer, links)
+        an = RegionAnalysis(whole, above, support, peer, links, parted)
         correction.graph, correction.key, correction.analysis = graph, key, an
         return an
 
@@ -560,6 +580,11 @@ def _checked(view: SegmenterView) -> SegmenterView:
     if view.index is None or view.scene is None:
         raise RuntimeError("BuiltinSegmenter: needs a rendered view with its scene and index map")
     return view
+
+
+def _inside(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether region ``a`` (``[G]`` bool) lies strictly inside region ``b``: not empty, smaller, none outside."""
+    return 0 < int(a.sum()) < int(b.sum()) and not (a & ~b).any()
 
 
 def _empty(h: int, w: int) -> Answer3D:

@@ -281,7 +281,7 @@ def parts_objects(h: float, side: np.ndarray, config: SplitConfig, rises: bool =
 
 def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray, seeds: np.ndarray,
                     config: SplitConfig | None = None, cuts: dict | None = None, own: np.ndarray | None = None,
-                    rises: np.ndarray | None = None) -> np.ndarray:
+                    rises: np.ndarray | None = None, parted: list | None = None) -> np.ndarray:
     """``[n]`` bool: the seeds' object in a region of ``n`` nodes (links ``src``/``dst``/``weight``
     ``[E]``, ``seeds`` local node ids): the region less the touching objects its least cuts part off.
     The side most ``seeds`` lie on is kept; a cut that would leave none of ``own`` (local ids: the
@@ -289,7 +289,8 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
     not off it (a clump's leaves). ``cuts``: a dict of least cuts by the part they cut, kept by the
     caller for other seeds in the same region (the cut of a part does not depend on the seeds; which
     side is kept does). ``rises``: ``[n]`` bool, the nodes that rise out of the layer the object stands
-    in, more than its depth above its level (None: no support; see ``parts_objects``)."""
+    in, more than its depth above its level (None: no support; see ``parts_objects``). ``parted``: a list
+    that gets each region (``[n]`` bool) a later cut parted, the first cut's (the whole region) left out."""
     dims = check_shape(src, ["E"], "src")
     check_shape(dst, ["E"], "dst", dims)
     check_shape(weight, ["E"], "weight", dims)
@@ -329,6 +330,8 @@ def split_off_peers(n: int, src: np.ndarray, dst: np.ndarray, weight: np.ndarray
             continue
         if own is not None and len(own) and not part[loc[own[keep[own]]]].any():
             break
+        if parted is not None and not keep.all():
+            parted.append(keep.copy())
         keep[ids[~part]] = False
     if held.any():
         # What was set aside goes with the object when it still holds to it.
