@@ -209,6 +209,9 @@ MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimat
 # percent of a captured object, so that clicks anywhere on one object agree. A piece smaller than that is
 # a part of an object, not one touching it (``split.parts_objects``).
 NEIGHBOURHOOD = 1024
+# Cells: what lies within this many cells of a support's top is the contact (an object's foot), and the
+# object's cross-section this many cells thick above it gives its footprint (a cell resolves both).
+BAND_CELLS = 2.0
 LAYER_SPLATS = 8  # splats per cell of the layer test: with a quarter of a layer's splats above the top, 9 cells in 10 hold one
 
 
@@ -532,12 +535,16 @@ def _inner_links_kernel():
     return inner_links
 
 
-def _inner_links(graph: SceneGraph, ids: np.ndarray, obj: np.ndarray, loc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The links among the nodes ``ids`` (sorted; ``obj`` ``[G]`` bool marks them, ``loc`` ``[G]`` their
-    positions in ``ids``), each once: local ends ``(src [E], dst [E])`` in CSR order."""
+def _inner_links(graph: SceneGraph, obj: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(ids [M], loc [G], src [E], dst [E])``: the nodes of ``obj`` (``[G]`` bool; sorted), each node's
+    position in ``ids`` (-1 outside), and the links among them, each once, by local ends in CSR order."""
     if "inner_links" not in _KERNELS:
         _KERNELS["inner_links"] = _inner_links_kernel()
-    return _KERNELS["inner_links"](graph.indptr, graph.indices, ids, obj, loc)
+    ids = np.flatnonzero(obj)
+    loc = np.full(graph.n_nodes, -1, np.int64)
+    loc[ids] = np.arange(len(ids))
+    src, dst = _KERNELS["inner_links"](graph.indptr, graph.indices, ids, np.ascontiguousarray(obj, dtype=bool), loc)
+    return ids, loc, src, dst
 
 
 # -- support ----------------------------------------------------------------------------------------------
@@ -973,7 +980,7 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
             # On a face, what lies flat on it in the colours of the body above (a seal's flippers) is the
             # body's: the band keeps only its cross-section. The body is what the seeds reach above the
             # band in colours within the tolerance: not a neighbour across a colour edge.
-            band = 2.0 * cell
+            band = BAND_CELLS * cell
             body = grow(graph, seeds, allowed & (height > band), color_tol)
             if body.any():
                 own = lying_on(graph, body, region & ~body & (height <= band) & (height > -sup.depth), sup.normal,
@@ -987,11 +994,7 @@ def continued(graph: SceneGraph, obj: np.ndarray, into: np.ndarray, color_tol: f
     """``[G]`` bool: the nodes of ``into`` (``[G]`` bool) that ``obj``'s surface (``[G]`` bool) reaches
     along links on one smooth surface (``smooth_links``) between colours within ``color_tol``
     (Euclidean RGB in [0, 1]): where the object goes on into what surrounds it."""
-    both = obj | into
-    ids = np.flatnonzero(both)
-    loc = np.full(graph.n_nodes, -1, np.int64)
-    loc[ids] = np.arange(len(ids))
-    src, dst = _inner_links(graph, ids, np.ascontiguousarray(both), loc)
+    ids, _loc, src, dst = _inner_links(graph, obj | into)
     g_src, g_dst = ids[src], ids[dst]
     along = smooth_links(graph.points, graph.normals, graph.flat, g_src, g_dst, graph.config.normal_deg)
     along &= color_d2(graph.colors, g_src, g_dst) <= color_tol**2
@@ -1018,8 +1021,7 @@ def lying_on(graph: SceneGraph, body: np.ndarray, low: np.ndarray, up: np.ndarra
     not to such nodes beyond its reach: the face in the body's own colour (a dark seal on a dark slab) is
     the face, and so is a flipper reaching farther out than the body."""
     ids_low, b = np.flatnonzero(low), np.flatnonzero(body)
-    axis = medoid(graph.points[b])
-    reach = float(_horizontal_distance(graph.points[b], axis, up).max())
+    axis, reach = _reach(graph, b, up)
     face = ids_low[_horizontal_distance(graph.points[ids_low], axis, up) > reach + cell]
     out = np.zeros(graph.n_nodes, dtype=bool)
     if len(face) < 16:
@@ -1034,11 +1036,7 @@ def lying_on(graph: SceneGraph, body: np.ndarray, low: np.ndarray, up: np.ndarra
     share_face = color_share(face_c, low_c, color_tol)
     likely = np.zeros(graph.n_nodes, dtype=bool)
     likely[ids_low[(share_body >= graph.config.most * typical) & (share_body >= graph.config.contrast * share_face)]] = True
-    both = body | likely
-    ids = np.flatnonzero(both)
-    loc = np.full(graph.n_nodes, -1, np.int64)
-    loc[ids] = np.arange(len(ids))
-    src, dst = _inner_links(graph, ids, np.ascontiguousarray(both), loc)
+    ids, loc, src, dst = _inner_links(graph, body | likely)
     alike = color_d2(graph.colors, ids[src], ids[dst]) <= color_tol**2
     count, label = components(len(ids), src[alike], dst[alike])
     runs_out = np.zeros(count, dtype=bool)
@@ -1081,12 +1079,18 @@ def under_layer(graph: SceneGraph, region: np.ndarray, sup: Support) -> np.ndarr
     return out
 
 
+def _reach(graph: SceneGraph, obj: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(axis [3], reach)``: the medoid of the nodes ``obj`` (a ``[G]`` bool mask or node ids, non-empty)
+    and the farthest of them from the vertical through it (along ``up`` ``[3]``)."""
+    axis = medoid(graph.points[obj])
+    return axis, float(_horizontal_distance(graph.points[obj], axis, up).max())
+
+
 def beyond_reach(graph: SceneGraph, region: np.ndarray, obj: np.ndarray, up: np.ndarray) -> np.ndarray:
     """``[G]`` bool: the nodes of ``region`` (``[G]`` bool) farther from the vertical (along ``up``
     ``[3]``) through the centre of ``obj`` (``[G]`` bool, non-empty) than twice the farthest of
     ``obj``'s own: the ground far around the object, and what stands beyond its neighbours."""
-    axis = medoid(graph.points[obj])
-    reach = float(_horizontal_distance(graph.points[obj], axis, up).max())
+    axis, reach = _reach(graph, obj, up)
     ids = np.flatnonzero(region)
     out = np.zeros(graph.n_nodes, dtype=bool)
     out[ids[_horizontal_distance(graph.points[ids], axis, up) > 2.0 * reach]] = True
@@ -1113,8 +1117,8 @@ def contact_band(graph: SceneGraph, obj: np.ndarray, region: np.ndarray, height:
 
     from scipy.ndimage import binary_dilation, binary_fill_holes
 
-    band = 2.0 * cell
-    above = np.flatnonzero(obj & (height > band) & (height <= band + 2.0 * cell))
+    band = BAND_CELLS * cell
+    above = np.flatnonzero(obj & (height > band) & (height <= 2.0 * band))
     if not len(above):
         return obj
 
@@ -1215,10 +1219,7 @@ def object_links(graph: SceneGraph, obj: np.ndarray, eye: np.ndarray, visible: n
     """The links inside ``obj`` (``[G]`` bool) and how they turn, normals oriented towards ``eye``
     ``[3]`` where ``visible`` (``[G]`` bool, see ``link_turns``)."""
     cfg = graph.config
-    ids = np.flatnonzero(obj)
-    loc = np.full(graph.n_nodes, -1, np.int64)
-    loc[ids] = np.arange(len(ids))
-    src, dst = _inner_links(graph, ids, np.ascontiguousarray(obj, dtype=bool), loc)
+    ids, _loc, src, dst = _inner_links(graph, obj)
     if len(src):
         pts, nrm, flat = graph.points[ids], graph.normals[ids], graph.flat[ids]
         dirs = unit_directions(pts, src, dst)
