@@ -1004,11 +1004,13 @@ def test_a_later_click_beside_the_foot_brings_back_a_part_not_the_table():
     assert chosen[far].mean() < 0.01
 
 
-def _seal_on_paving(rng, body_col, floor_col, flipper_col, flipper_end=0.35):
+def _seal_on_paving(rng, body_col, floor_col, flipper_col, flipper_end=0.35, top_col=None):
     """A long low body (an elliptic drum, semi-axes 0.4 and 0.2, 0.2 high) on a paved floor (z up) whose
     splat centres scatter about its plane, and a flat flipper lying on the paving beside its long side
     (0.2 wide, from its wall out to ``flipper_end``: by default within its length), a splat above the
-    floor's scatter in place of the floor there: ``(points, normals, colours, is_body, is_flipper, step)``."""
+    floor's scatter in place of the floor there: ``(points, normals, colours, is_body, is_flipper, step)``.
+    With ``top_col`` the body is two-tone: ``body_col`` up to 0.12, ``top_col`` from 0.18 and on its
+    top, blended between (the colour grow follows it)."""
     step = 0.02
     xy = rng.uniform(-1.5, 1.5, (int(9 / step**2), 2))
     inside = (xy[:, 0] / 0.4) ** 2 + (xy[:, 1] / 0.2) ** 2 < 1
@@ -1025,8 +1027,27 @@ def _seal_on_paving(rng, body_col, floor_col, flipper_col, flipper_end=0.35):
     up = np.tile([0.0, 0.0, 1.0], (len(floor_pts) + len(flip_pts), 1))
     nrm = np.concatenate([up, wall_nrm, np.tile([0.0, 0.0, 1.0], (len(cap), 1))])
     kind = np.repeat([0, 1, 2], [len(floor_pts), len(flip_pts), len(wall) + len(cap)])
-    cols = np.array([floor_col, flipper_col, body_col])[kind][:, None] + rng.normal(0, 0.02, (len(pts), 3))
+    cols = np.array([floor_col, flipper_col, body_col], dtype=np.float64)[kind][:, None] + rng.normal(0, 0.02, (len(pts), 3))
+    if top_col is not None:
+        t = np.clip((pts[:, 2] - 0.12) / 0.06, 0.0, 1.0)[kind == 2]
+        cols[kind == 2] += ((top_col - body_col) * t)[:, None]
     return pts, nrm, cols, kind == 2, kind == 1, step
+
+
+@pytest.mark.parametrize("floor_col, taken", [(0.45, True), (0.75, False)])
+def test_nothing_lies_on_a_face_whose_own_colour_is_one_of_the_bodys(floor_col, taken):
+    """A two-tone body, dark below and light above, with a dark flipper: on a grey paving the flipper is
+    the body's. On a light paving, the colour of the body's top, colour tells nothing apart there and
+    nothing is taken (a white statue on a cream pedestal), though the paving holds no dark."""
+    pts, nrm, cols, drum, flipper, step = _seal_on_paving(np.random.default_rng(5), 0.15, floor_col, 0.15, top_col=0.75)
+    g = graph3d.build_graph(_splats(pts, nrm, cols, step))
+    seeds = g.nearest(np.array([0.0, -0.2, 0.07]), 8)  # on the dark lower wall
+    whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, 0.0, 0.1]), 60 * step))
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]), color_tol=COLOR_SIGMA)
+    assert support is not None and not support.layer
+    assert above[drum[g.nodes]].mean() > 0.99
+    share = above[flipper[g.nodes]].mean()
+    assert share > 0.9 if taken else share < 0.1
 
 
 @pytest.mark.parametrize("body_col, floor_col, flipper_col, flipper_end, taken",
