@@ -298,7 +298,7 @@ def test_plane_overlap_is_zero_for_bodies_side_by_side_and_large_for_interleaved
     blades = np.stack([t * np.cos(angle), t * np.sin(angle), t], 1)
     odd = (np.round(angle / (np.pi / 6)) % 2).astype(bool)
     assert graph3d.plane_overlap(blades[odd], blades[~odd]) > 0.3
-    with pytest.raises(ValueError, match="a"):
+    with pytest.raises(ValueError, match=r"^a: expected shape \[n, 3\]"):
         graph3d.plane_overlap(left[:, :2], right)
 
 

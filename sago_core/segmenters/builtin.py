@@ -233,7 +233,7 @@ class BuiltinSegmenter:
             if box is None:
                 return found, []
             origin.extend([len(found_by)] * len(found))
-            around = [j > 0 and len(found) > 1 and _inside(found[0], r) and _inside(r, found[1]) for j, r in enumerate(found)]
+            around = [j > 0 and _inside(found[0], r) and _inside(r, found[1]) for j, r in enumerate(found)]
             nested.extend(a or (j > 0 and _inside(r, found[0])) for j, (a, r) in enumerate(zip(around, found)))
             found_by.append((seeds, support))
             visible = [_visible(v, graph.nodes[r]) for r in found]
