@@ -143,9 +143,9 @@ def test_faint_gaussians_go_with_the_node_beside_them():
     assert not set(range(5)) & set(g.scene_ids(lab[g.nodes] == 1).tolist())
 
 
-def _statue_on_pedestal(tilt_deg=0.0):
-    """A tall cylinder (the statue, r 0.15, 0.8 high) standing on a box pedestal (0.8 x 0.8, 0.6 high)
-    whose top is at z = 0, z up; all of one colour. ``(scene, [N] bool statue)``."""
+def _statue_on_pedestal(statue_h=0.8):
+    """A tall cylinder (the statue, r 0.15, ``statue_h`` high) standing on a box pedestal (0.8 x 0.8, 0.6
+    high) whose top is at z = 0, z up; all of one colour. ``(scene, [N] bool statue)``."""
     rng = np.random.default_rng(5)
     step = 0.012
     parts, normals, statue = [], [], []
@@ -165,8 +165,8 @@ def _statue_on_pedestal(tilt_deg=0.0):
             parts.append(p)
             normals.append(n)
     n_ped = sum(len(p) for p in parts)
-    k = int(2 * np.pi * 0.15 * 0.8 / step**2)
-    a, z = rng.uniform(0, 2 * np.pi, k), rng.uniform(0.005, 0.8, k)
+    k = int(2 * np.pi * 0.15 * statue_h / step**2)
+    a, z = rng.uniform(0, 2 * np.pi, k), rng.uniform(0.005, statue_h, k)
     ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(k)])
     parts.append(ring * 0.15 + np.column_stack([np.zeros((k, 2)), z]))
     normals.append(ring)
@@ -219,6 +219,66 @@ def test_support_cut_finds_nothing_under_an_object_alone():
     whole = graph3d.grow(g, seeds)
     above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]), color_tol=COLOR_SIGMA)
     assert support is None and above is whole
+
+
+@pytest.mark.parametrize("statue_h, set_aside", [(0.8, True), (0.2, False)])
+def test_what_stands_on_a_clicked_pedestal_is_set_aside_when_it_rises_half_the_pedestals_height(statue_h, set_aside):
+    """A click on the pedestal's side: the statue on its top is another object when it rises at least
+    ``most`` (half) of the pedestal's 0.6 above the face; a low cap on it is the pedestal's own. A click
+    on the statue is on what stands there: nothing is set aside."""
+    scene, statue = _statue_on_pedestal(statue_h)
+    g = graph3d.build_graph(scene)
+    whole = graph3d.grow(g, g.nearest(np.array([0.4, 0.0, -0.3]), 8))
+    up = np.array([0.0, 0.0, 1.0])
+    cap = graph3d.standing_on(g, whole, g.nearest(np.array([0.4, 0.0, -0.3]), 8), up)
+    if set_aside:
+        assert cap[statue].mean() > 0.95 and cap[~statue].mean() < 0.01
+    else:
+        assert not cap.any()
+    assert not graph3d.standing_on(g, whole, g.nearest(np.array([0.15, 0.0, 0.6 * statue_h]), 8), up).any()
+
+
+def _bell(step=0.01):
+    """A body of revolution, z up, 0.6 high, whose radius widens from 0.05 at its top to 0.4 at its foot
+    along one curve (a seal's flared base: r - 0.05 ~ depth below the top to the 5th), of flat splats
+    along its surface: ``scene``."""
+    rng = np.random.default_rng(3)
+    z = rng.uniform(0.0, 0.6, 200_000)
+    r = 0.05 + 0.35 * ((0.6 - z) / 0.6) ** 5
+    dr = -5 * 0.35 * (0.6 - z) ** 4 / 0.6**5  # dr/dz
+    # Even over the surface: each height kept with the chance of its band's area per unit height.
+    band = r * np.sqrt(1 + dr**2)
+    keep = np.flatnonzero(rng.uniform(0, band.max(), len(z)) < band)[: int(2 * np.pi * 0.18 * 0.9 / step**2)]
+    z, r, dr = z[keep], r[keep], dr[keep]
+    a = rng.uniform(0, 2 * np.pi, len(z))
+    pts = np.column_stack([r * np.cos(a), r * np.sin(a), z])
+    nrm = np.column_stack([np.cos(a), np.sin(a), -dr])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    return _splats(pts, nrm, np.full((len(pts), 3), 0.4), step)
+
+
+def test_a_bodys_gradual_flare_is_no_step_that_something_stands_on():
+    """A click low on a bell's flared side: the flare spreads far beyond the neck above, but gradually,
+    and nothing stands on it. (Without the step test a face is found on it and the neck, 2,600 of its
+    10,000 nodes, set aside.)"""
+    scene = _bell()
+    g = graph3d.build_graph(scene)
+    whole = graph3d.grow(g, np.array([0]))
+    low = g.nearest(np.array([0.3, 0.0, 0.03]), 8)
+    assert not graph3d.standing_on(g, whole, low, np.array([0.0, 0.0, 1.0])).any()
+
+
+def test_a_click_on_a_pedestal_takes_the_pedestal_without_its_statue():
+    from sago_core.cameras import look_at
+
+    scene, statue = _statue_on_pedestal()
+    cam = look_at(np.array([1.6, -1.2, 0.6]), np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]), width=160, height=160)
+    uv, _ = cam.project(np.array([[0.4, 0.0, -0.3]]))
+    r = render(scene, cam, want_index=True)
+    seg = BuiltinSegmenter()
+    view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene, up=np.array([0.0, 0.0, 1.0]))
+    answer = seg.segment(seg.prepare(scene), view, uv, np.array([1]))
+    assert _iou(answer.regions[0], np.flatnonzero(~statue)) > 0.9
 
 
 def _touching_cans(rng):

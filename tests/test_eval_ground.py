@@ -388,6 +388,11 @@ GROUND_FLOORS = {
     # Objects leaning on each other part up to h 0.05 when both sides hold 1,024 nodes (split.SplitConfig):
     ("guitar and biker on grass", 2, "click"): 0.92,  # 0.950 (0.336: the biker and the guitar cut at 0.045)
     ("kneeling angel against narcissus", 2, "click"): 0.96,  # 0.993 (0.178: the pair cut at 0.041)
+    # A click on a pedestal's side: the statue standing on its top is another object (graph3d.standing_on).
+    ("kneeling angel on its pedestal on paving", 1, "click"): 0.96,  # 0.987 (0.777: the angel came with it)
+    ("seal against the bust on its pedestal on grass", 1, "click"): 0.87,  # 0.899 (0.690: the bust came)
+    # 0.555 with planner none as here (0.631 with the drones, `sago eval`; 0.498); a patch of lawn still comes
+    ("narcissus on its pedestal on grass", 1, "click"): 0.53,
 }
 
 

@@ -416,7 +416,8 @@ class BuiltinSegmenter:
         sets, one per click, the support face below along ``up`` ``[3]``, the nodes a box leaves out
         ``excluded``; normals oriented by the nodes ``shown`` ``[G]`` bool in this view), on the object's
         side of the support less the touching objects its least cuts part off (``split.py``) and a peer
-        across a concave crease (``graph3d.crease_split``); then the region above the support, the region
+        across a concave crease (``graph3d.crease_split``), less what stands on it above the clicks
+        (``graph3d.standing_on``); then the region above the support, the region
         with its support, and a finer colour region; and the support found (None: none). ``correction`` and
         ``shared``: see ``_analysis``."""
         correcting = len(positives) > 1 or bool(negatives)
@@ -445,6 +446,8 @@ class BuiltinSegmenter:
             if bound.any():
                 far = graph3d.beyond_reach(graph, an.whole, bound, an.support.normal)  # a later click's flood stops short of it
         obj = cut_object(graph, links, bound, positives, negatives, excluded, self.cut_cfg, under, far)
+        # A click below a face that another object stands on is on its support: a pedestal, not its statue.
+        obj &= ~graph3d.standing_on(graph, obj, np.concatenate(positives), up, v.camera.rotation[0])
         out = [obj] if obj.any() else []
         out.append(an.above)
         if an.support is not None:

@@ -11,6 +11,8 @@ splats around it are spaced. Over it:
   found as a horizontal face below the seeds, and the region above it. A face shows as a height slab
   whose splats cover many more grid cells than the object's slabs above it (a face fills its area, a wall
   only outlines it), most of them flat splats facing up;
+* ``standing_on``: what stands on a face of the clicked object above the click (a statue on the clicked
+  pedestal), found as the support under the object's top where its cross-section steps out;
 * ``link_turns``: how the splats' normals fold along each link (concave where two surfaces meet, as
   where two objects touch): a term of the cut (``cut.py``);
 * ``crease_split``: the seeds' side of a concave crease (LCCP-style local convexity): a touching object of
@@ -49,14 +51,18 @@ class GraphConfig:
             neighbouring cells without gaps).
         contrast: a cross-section or a voxel holding this x the cells or splats of the typical one around
             it is something else (default 3): a support face spreading beyond the object's slabs above
-            it (a wall only outlines its area; an object's own narrow ledges stay under 3x), and a body
+            it (a wall only outlines its area; an object's own narrow ledges stay under 3x; the face a
+            statue stands on steps out so of the cross-section just above it, a body's flare widens
+            gradually: ``standing_on``), and a body
             lying in a layer (a lawn's own voxels reach 2.9x their median count at the 99th percentile,
             docs/eval.md).
         face_min_cells: a face also covers at least this many cells (default 16, 4 x 4: a face is wider
             than a thin object).
-        most: the share that makes most of a whole (default 0.5): a face's cells holding a flat splat
-            facing up, at ``contrast`` x the cells above (a wall's or a body's side does not), fewer the
-            wider it spreads, in proportion:
+        most: the share that makes most of a whole (default 0.5): what stands on a face of the clicked
+            object rises at least this share of the height holding it up (a statue on its pedestal, not a
+            head over a figure's bent back: ``standing_on``); a face's cells holding a flat splat facing
+            up, at ``contrast`` x the cells above (a wall's or a body's side does not), fewer the wider it
+            spreads, in proportion:
         ground_ratio: at this x the median cells of the slabs above none need to (default 10: the ground
             around an object, whatever its splats' shapes: grass). A support is a layer (grass, gravel)
             where around the object it rises above its face over ``most`` of its area.
@@ -615,7 +621,7 @@ def layer_normal(points: np.ndarray, up: np.ndarray, thin: float = 0.2) -> np.nd
 
 
 def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np.ndarray, cell: float,
-                 across: np.ndarray | None = None) -> Support | None:
+                 across: np.ndarray | None = None, step: bool = False) -> Support | None:
     """The support face below the ``seeds`` (node ids) in ``region`` (``[G]`` bool), looking
     along ``up`` ``[3]`` with slabs and grid cells of side ``cell`` (the grids along ``across`` ``[3]``,
     from the corner of what they cover: they turn and move with the scene); None when there is none.
@@ -629,7 +635,8 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     refitted to the region's upward splats within ``cell`` of it, both within twice the object's reach
     around the seeds' vertical. The level is the face's upper side: the median offset of its splats plus
     twice their robust spread; its depth four spreads (down to as far under the median). On a layer
-    (grass, gravel: ``rises_over``) the median and spread are the layer's, measured around the object."""
+    (grass, gravel: ``rises_over``) the median and spread are the layer's, measured around the object.
+    With ``step`` the face must step out of the cross-section just above it (see ``_face_slab``)."""
     ids = np.flatnonzero(region)
     if len(ids) < 16 or not cell > 0:
         return None
@@ -642,9 +649,9 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     axis = medoid(graph.points[seeds])
     # The slab grid's phase is arbitrary, and a face straddling two slabs of one grid may fail the
     # tests: a face found on either of two grids half a slab apart is a face.
-    found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.0, across)
+    found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.0, across, step)
     if found is None:
-        found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.5, across)
+        found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.5, across, step)
     if found is None:
         return None
     face, reach, own_reach, layered = found
@@ -788,15 +795,16 @@ def _sweep_kernel():
 
 
 def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.ndarray, up: np.ndarray,
-               cell: float, phase: float = 0.0,
-               across: np.ndarray | None = None) -> tuple[np.ndarray, float, float, bool] | None:
+               cell: float, phase: float = 0.0, across: np.ndarray | None = None,
+               step: bool = False) -> tuple[np.ndarray, float, float, bool] | None:
     """``(face, reach, own reach, layered)``: node ids of the upward-facing flat splats in (and beside)
     the first face slab below the seeds along ``up`` among the region's nodes ``ids`` (slabs of
     ``cell`` on a grid from the region's top, shifted up by ``phase`` x ``cell``; all its splats when
     few face up, which makes it ``layered``), the object's reach above it (the farthest its
     cross-sections spread from the vertical through ``axis`` ``[3]``, the seeds' centre) and above the
     first face found (before a plinth's step down); None when there is no face (see ``find_support``;
-    the cells' grid along ``across`` ``[3]``)."""
+    the cells' grid along ``across`` ``[3]``). With ``step`` a face is a step out of the cross-section
+    just above it too, and the first one is the face (no plinth's step down)."""
     cfg = graph.config
     p = graph.points[ids].astype(np.float64)
     h = p @ up
@@ -848,6 +856,17 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
         up_share = up_cells[j] / cells[j]
         return ratio * max(up_share, cfg.contrast * cfg.most / cfg.ground_ratio) >= cfg.contrast * cfg.most
 
+    if step:
+        # A step: a face that spreads ``contrast`` x beyond the cross-section just above it, ``most`` of
+        # its cells facing up (a pedestal's top under its statue; a body's own flare widens gradually).
+        face_at = next((j for j in range(1, n_slabs)
+                        if is_face(j, max(float(cells[j - 1]), float(np.median(cells[:j]))))
+                        and up_cells[j] >= cfg.most * cells[j]), None)
+        if face_at is None:
+            return None
+        spread = _horizontal_distance(graph.points[order[sl < face_at]], axis, up)
+        face = order[facing_up & (np.abs(sl - face_at) <= 1)]
+        return face, float(spread.max(initial=cell)), float(spread.max(initial=cell)), False
     # Below the seed's own slab: a click on a table top is on the face itself.
     face_at = next((j for j in range(1, n_slabs) if is_face(j, float(np.median(cells[:j])))), None)
     if face_at is None:
@@ -988,6 +1007,37 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
         allowed[seeds] |= cut[seeds]  # a click on a low part the band takes away still starts there
         cut = grow(graph, seeds, allowed | own)
     return cut, sup
+
+
+def standing_on(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, up: np.ndarray,
+                across: np.ndarray | None = None) -> np.ndarray:
+    """``[G]`` bool: the part of ``obj`` (``[G]`` bool) that stands on a support face of ``obj`` lying
+    above all the ``seeds`` (node ids): a statue on the clicked pedestal. The face is the one
+    ``find_support`` finds under the object's top (``step``, in cells from the object's own spacing);
+    none when there is none or a seed lies in or above it (the click is on what stands there)."""
+    check_shape(obj, [graph.n_nodes], "obj")
+    none = np.zeros(graph.n_nodes, dtype=bool)
+    ids = np.flatnonzero(obj)
+    if len(ids) < 16 or not len(seeds):
+        return none
+    up = np.asarray(up, np.float64) / np.linalg.norm(up)
+    h = graph.points[ids].astype(np.float64) @ up
+    spacing = float(np.median(graph.spacing[ids]))
+    cell = graph.config.slab_factor * spacing
+    top = ids[h >= h.max() - cell]
+    sup = find_support(graph, obj, top, up, cell, across, step=True)
+    if sup is None:
+        return none
+    height = np.full(graph.n_nodes, -np.inf)
+    height[ids] = graph.points[ids].astype(np.float64) @ sup.normal - sup.level
+    if (graph.points[seeds].astype(np.float64) @ sup.normal - sup.level > -sup.depth).any():
+        return none
+    cap = grow(graph, top, height > 0)
+    # An object standing there rises at least ``most`` of the height that holds it up (a statue on its
+    # pedestal); a part rising less is the body's own (a figure's head over its bent back, a seal's
+    # raised head), as is a piece under ``NEIGHBOURHOOD`` nodes (the split's own bound for a part).
+    rises, holds = float(height[cap].max(initial=0.0)), -float(height[obj & ~cap].min(initial=0.0))
+    return cap if cap.sum() >= NEIGHBOURHOOD and rises >= graph.config.most * holds else none
 
 
 def continued(graph: SceneGraph, obj: np.ndarray, into: np.ndarray, color_tol: float) -> np.ndarray:
