@@ -56,8 +56,6 @@ class GraphConfig:
             gradually: ``standing_on``), and a body
             lying in a layer (a lawn's own voxels reach 2.9x their median count at the 99th percentile,
             docs/eval.md).
-        face_min_cells: a face also covers at least this many cells (default 16, 4 x 4: a face is wider
-            than a thin object).
         most: the share that makes most of a whole (default 0.5): what stands on a face of the clicked
             object rises at least this share of the height holding it up (a statue on its pedestal, not a
             head over a figure's bent back: ``standing_on``); a face's cells holding a flat splat facing
@@ -72,10 +70,10 @@ class GraphConfig:
         flat_ratio: a splat is flat (its shortest axis is a normal) when that scale is below this share of
             the middle one (default 0.5: a disc at least twice as wide as it is thick).
         normal_deg: two normals within this angle point one way (default 30): a flat splat faces up
-            within it of up; normals within it, on a link within it of both tangent planes, lie on one
-            smooth surface (orientation is shared over such links); a link is concave when its oriented
-            normals turn towards each other by more than a fold of this angle
-            (``(n_a - n_b) . unit(p_a - p_b) < -2 sin(normal_deg / 2)``, ``crease``).
+            within it of up, and so does a support face's fitted plane; normals within it, on a link
+            within it of both tangent planes, lie on one smooth surface (orientation is shared over such
+            links); a link is concave when its oriented normals turn towards each other by more than a
+            fold of this angle (``(n_a - n_b) . unit(p_a - p_b) < -2 sin(normal_deg / 2)``, ``crease``).
         peer_cut: a side of a crease split is cut off from the rest when fewer links leave it than this
             share of its inner links (default 0.06).
         part_ratio: a piece across a crease smaller than this share of the seeds' piece is a part of the
@@ -94,7 +92,6 @@ class GraphConfig:
     min_opacity: float = 0.1
     slab_factor: float = 2.5
     contrast: float = 3.0
-    face_min_cells: int = 16
     most: float = 0.5
     ground_ratio: float = 10.0
     plinth_ratio: float = 0.1
@@ -211,6 +208,9 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
 
 
 MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
+# The fewest that a direction, a plane, a spread or a face is read from: 4 x 4 (a face covers at least
+# this many cells, wider than a thin object).
+MIN_SAMPLES = 16
 # The nodes around the seeds whose spacing sizes the support's cells: a patch 32 splats across, a few
 # percent of a captured object, so that clicks anywhere on one object agree. A piece smaller than that is
 # a part of an object, not one touching it (``split.parts_objects``).
@@ -593,7 +593,7 @@ def refine_up(normals: np.ndarray, flat: np.ndarray, up: np.ndarray, start_deg: 
     while cone >= 3.0:
         dots = normals @ up
         sel = np.abs(dots) > math.cos(math.radians(cone))
-        if sel.sum() < 16:
+        if sel.sum() < MIN_SAMPLES:
             break
         m = (normals[sel] * np.sign(dots[sel])[:, None]).sum(0)
         up = m / max(np.linalg.norm(m), 1e-12)
@@ -611,7 +611,7 @@ def layer_normal(points: np.ndarray, up: np.ndarray, thin: float = 0.2) -> np.nd
     within a view's reach is a wide disc a few percent as thick) and it lies within 45 degrees of the
     rough ``up`` ``[3]``; None otherwise."""
     p = points.astype(np.float64)
-    if len(p) < 16:
+    if len(p) < MIN_SAMPLES:
         return None
     _, sv, vt = np.linalg.svd(p - p.mean(0), full_matrices=False)
     normal = vt[2] if vt[2] @ up >= 0 else -vt[2]
@@ -629,7 +629,7 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     The region is swept from the top down, slab by slab; a slab's cross-section is its splats connected
     to the seeds through what lies above (so objects beside this one do not count). Going down from the
     seed, a face is the first cross-section covering at least ``contrast`` x the median cells of those
-    above it and ``face_min_cells``, ``most`` of them holding a flat splat facing up.
+    above it and ``MIN_SAMPLES``, ``most`` of them holding a flat splat facing up.
     A rough ``up`` (a camera's) smears a face over several slabs, so the search runs with slabs twice as
     thick along ``up`` refined to the region's upward normals; the plane fitted to the face it finds is
     refitted to the region's upward splats within ``cell`` of it, both within twice the object's reach
@@ -638,7 +638,7 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     (grass, gravel: ``rises_over``) the median and spread are the layer's, measured around the object.
     With ``step`` the face must step out of the cross-section just above it (see ``_face_slab``)."""
     ids = np.flatnonzero(region)
-    if len(ids) < 16 or not cell > 0:
+    if len(ids) < MIN_SAMPLES or not cell > 0:
         return None
     # A region that is mostly ground (a lawn around an object) has its up in its shape, not in a
     # cluster of flat normals (grass has none; the object's own flat parts would tilt it).
@@ -660,13 +660,13 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     radius = 2.0 * reach + 2 * cell
     local = _horizontal_distance(graph.points[face], axis, direction) <= radius
     face = face[local] if local.sum() >= 3 else face
-    direction, offsets = _fit_plane(graph.points[face].astype(np.float64), direction)
+    direction, offsets = _fit_plane(graph.points[face].astype(np.float64), direction, graph.config.normal_deg)
     # Refit to the region's upward splats near that plane (the thick slabs may have tilted it).
     near = ids[_faces_up(graph, ids, direction)]
     off = graph.points[near].astype(np.float64) @ direction - float(np.median(offsets))
     near = near[(np.abs(off) <= cell) & (_horizontal_distance(graph.points[near], axis, direction) <= radius)]
     if len(near) >= 3:
-        direction, offsets = _fit_plane(graph.points[near].astype(np.float64), direction)
+        direction, offsets = _fit_plane(graph.points[near].astype(np.float64), direction, graph.config.normal_deg)
     # The face's splat centres scatter about its surface; what rests on it starts above the scatter.
     mid = float(np.median(offsets))
     sigma = 1.4826 * float(np.median(np.abs(offsets - mid)))
@@ -687,13 +687,13 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
         return rises_over(graph.points[in_ring[near_face]], off[near_face], direction, top, 2 * cell, across, graph.config.most)
 
     in_ring, ring, near_face = ring_beyond(own_reach)
-    if not layered and near_face.sum() >= 16:
+    if not layered and near_face.sum() >= MIN_SAMPLES:
         layered = risen(in_ring, ring, near_face)
         if layered and reach > own_reach:
             # Above a plinth's step down (the search went on to a larger face below): a layer spreads
             # beyond the plinth too, and the plinth's own low rim (a pole's foot disc) does not.
             far = ring_beyond(reach)
-            layered = far[2].sum() < 16 or risen(*far)
+            layered = far[2].sum() < MIN_SAMPLES or risen(*far)
     if layered:
         # A layer is thicker than the slab it was found in: its spread is measured in the ring, near the
         # face (as the rise test: other objects in the ring would widen the window without end), widening
@@ -726,7 +726,7 @@ def layer_spread(offsets: np.ndarray, mid: float, sigma: float, iterations: int 
     or the floaters far under it), until the window holds."""
     for _ in range(iterations):
         win = offsets[np.abs(offsets - mid) <= 3.0 * sigma]
-        if len(win) < 16:
+        if len(win) < MIN_SAMPLES:
             break
         new_mid = float(np.median(win))
         new_sigma = max(1.4826 * float(np.median(np.abs(win - new_mid))), 1e-12)
@@ -851,7 +851,7 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
         # The wider a cross-section spreads beyond the object's above it, the fewer of its splats need
         # face up: ``most`` at ``contrast`` x, none at ground_ratio x (grass), in proportion between.
         ratio = cells[j] / max(above, 1.0)
-        if cells[j] < max(cfg.contrast * above, cfg.face_min_cells):
+        if cells[j] < max(cfg.contrast * above, MIN_SAMPLES):
             return False
         up_share = up_cells[j] / cells[j]
         return ratio * max(up_share, cfg.contrast * cfg.most / cfg.ground_ratio) >= cfg.contrast * cfg.most
@@ -934,10 +934,11 @@ def _horizontal_distance(points: np.ndarray, axis_point: np.ndarray, up: np.ndar
     return np.linalg.norm(d - np.outer(d @ up, up), axis=1)
 
 
-def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _fit_plane(points: np.ndarray, up: np.ndarray, facing_deg: float = GraphConfig.normal_deg) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares plane through ``points`` ``[F, 3]``, refitted once without its outliers (beyond
-    3 x the median residual): its normal ``[3]`` (on ``up``'s side) and the points' offsets along it
-    (of an even sample of at most ``MAX_SAMPLES`` of them)."""
+    3 x the median residual): its normal ``[3]`` (on ``up``'s side; ``up`` itself when the fit does not
+    face up, within ``facing_deg`` of it) and the points' offsets along it (of an even sample of at most
+    ``MAX_SAMPLES`` of them)."""
     points = points[:: max(1, len(points) // MAX_SAMPLES)]  # an even sample fits the same plane
     keep = np.ones(len(points), dtype=bool)
     normal = up
@@ -945,7 +946,7 @@ def _fit_plane(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarr
         c = points[keep].mean(0)
         _, _, vt = np.linalg.svd(points[keep] - c, full_matrices=False)
         normal = vt[2] if vt[2] @ up > 0 else -vt[2]
-        if normal @ up < math.cos(math.radians(30.0)):
+        if normal @ up < math.cos(math.radians(facing_deg)):
             normal = up  # a steep fit is not a support face: keep the slab's own direction
         res = (points - c) @ normal
         keep = np.abs(res) <= 3 * max(float(np.median(np.abs(res))), 1e-9)
@@ -1018,7 +1019,7 @@ def standing_on(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, up: np.nd
     check_shape(obj, [graph.n_nodes], "obj")
     none = np.zeros(graph.n_nodes, dtype=bool)
     ids = np.flatnonzero(obj)
-    if len(ids) < 16 or not len(seeds):
+    if len(ids) < MIN_SAMPLES or not len(seeds):
         return none
     up = np.asarray(up, np.float64) / np.linalg.norm(up)
     h = graph.points[ids].astype(np.float64) @ up
@@ -1074,7 +1075,7 @@ def lying_on(graph: SceneGraph, body: np.ndarray, low: np.ndarray, up: np.ndarra
     axis, reach = _reach(graph, b, up)
     face = ids_low[_horizontal_distance(graph.points[ids_low], axis, up) > reach + cell]
     out = np.zeros(graph.n_nodes, dtype=bool)
-    if len(face) < 16:
+    if len(face) < MIN_SAMPLES:
         return out
     low_c, body_c, face_c = graph.colors[ids_low], graph.colors[b], graph.colors[face]
     # The body's shares at its own splats, the face's and the band's, from one count of the body.
