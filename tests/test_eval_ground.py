@@ -411,12 +411,13 @@ def test_ground_targets_stay_above_their_floors(ec, lib):
 
 @needs_data
 @pytest.mark.slow
-@pytest.mark.parametrize("name,k", [("seal on grass", 1), ("seal on the paving", 1)])
+@pytest.mark.parametrize("name,k", [("seal on grass", 1), ("seal on the paving", 1), ("kneeling angel on its pedestal on paving", 1)])
 def test_a_click_on_the_ground_takes_the_same_object_scaled_and_turned(ec, lib, name, k):
     """Held-out scenes are also judged scaled and turned to other up axes, the cameras moved with them:
     the seal in the grass and on the real paving keep their Gaussians at x0.25 with z up, x40 with x up,
     and turned off every axis (0.815 and 0.966 turned, 0.806 at x40, when the support search's grids lay
-    along the world's axes and the seeds' centre was a per-axis median)."""
+    along the world's axes and the seeds' centre was a per-axis median); so does a clicked pedestal
+    without the angel standing on it (``graph3d.standing_on``)."""
     from scipy.spatial.transform import Rotation
     from test_transform import moved_camera
 

@@ -52,7 +52,7 @@ class GraphConfig:
         contrast: a cross-section or a voxel holding this x the cells or splats of the typical one around
             it is something else (default 3): a support face spreading beyond the object's slabs above
             it (a wall only outlines its area; an object's own narrow ledges stay under 3x; the face a
-            statue stands on steps out so of the cross-section just above it, a body's flare widens
+            statue stands on holds 3x the cross-section just above it too, where a body's flare widens
             gradually: ``standing_on``), and a body
             lying in a layer (a lawn's own voxels reach 2.9x their median count at the 99th percentile,
             docs/eval.md).
