@@ -57,8 +57,8 @@ class GraphConfig:
             lying in a layer (a lawn's own voxels reach 2.9x their median count at the 99th percentile,
             docs/eval.md).
         most: the share that makes most of a whole (default 0.5): what stands on a face of the clicked
-            object rises at least this share of the height holding it up (a statue on its pedestal, not a
-            head over a figure's bent back: ``standing_on``); a face's cells holding a flat splat facing
+            object rises at least this share of the height holding it up (a statue on its pedestal, not
+            a body's own top over a ledge of it: ``standing_on``); a face's cells holding a flat splat facing
             up, at ``contrast`` x the cells above (a wall's or a body's side does not), fewer the wider it
             spreads, in proportion:
         ground_ratio: at this x the median cells of the slabs above none need to (default 10: the ground
@@ -1035,8 +1035,8 @@ def standing_on(graph: SceneGraph, obj: np.ndarray, seeds: np.ndarray, up: np.nd
         return none
     cap = grow(graph, top, height > 0)
     # An object standing there rises at least ``most`` of the height that holds it up (a statue on its
-    # pedestal); a part rising less is the body's own (a figure's head over its bent back, a seal's
-    # raised head), as is a piece under ``NEIGHBOURHOOD`` nodes (the split's own bound for a part).
+    # pedestal); a part rising less from a ledge of the body is the body's own top, as is a piece under
+    # ``NEIGHBOURHOOD`` nodes (the split's own bound for a part).
     rises, holds = float(height[cap].max(initial=0.0)), -float(height[obj & ~cap].min(initial=0.0))
     return cap if cap.sum() >= NEIGHBOURHOOD and rises >= graph.config.most * holds else none
 
