@@ -814,6 +814,29 @@ def test_support_cut_takes_an_object_standing_in_grass_without_the_lawn():
     assert above[~node_post].sum() < 0.05 * node_post.sum()
 
 
+def test_a_broad_post_whose_reach_spans_its_region_still_finds_the_lawn_a_layer():
+    """A broad post (r 0.6) in the same grass, its region a ball only a little wider than twice its reach:
+    the lawn's blade tips leaning on its foot spread over the whole region, and no ring beyond that
+    reach is left for the layer test. The reach above those tips is the post's: the support is a layer
+    and the post keeps its foot (before, the lawn was a face and 5 % of the post went under it)."""
+    from sago_core.scene.ground import make_ground
+
+    rng = np.random.default_rng(11)
+    lawn = make_ground("grass", 6.0, 120_000, rng).scene
+    k = 30_000
+    ang, y = rng.uniform(0, 2 * np.pi, k), rng.uniform(-1.5, 0.05, k)
+    post = _splats(np.column_stack([0.6 * np.cos(ang), y, 0.6 * np.sin(ang)]),
+                   np.column_stack([np.cos(ang), np.zeros(k), np.sin(ang)]), np.full((k, 3), 0.45), 0.012)
+    scene = GaussianScene.concatenate([lawn, post])
+    g = graph3d.build_graph(scene)
+    node_post = (np.arange(scene.n) >= lawn.n)[g.nodes]
+    seeds = g.nearest(np.array([0.6, -0.8, 0.0]), 8)
+    whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, -0.8, 0.0]), 1.3))
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, -0.94, 0.34]), color_tol=COLOR_SIGMA)
+    assert support is not None and support.layer
+    assert above[node_post].mean() > 0.99 and above[~node_post].sum() < 0.15 * node_post.sum()
+
+
 def test_continued_follows_an_object_into_the_scatter_along_its_own_smooth_surface_only():
     """A dark wall whose lower part lies in the support's scatter (``into``): it goes on there, along one
     smooth surface of one colour. A light patch in the same plane (another colour) and a floor of the

@@ -391,8 +391,15 @@ GROUND_FLOORS = {
     # A click on a pedestal's side: the statue standing on its top is another object (graph3d.standing_on).
     ("kneeling angel on its pedestal on paving", 1, "click"): 0.96,  # 0.987 (0.777: the angel came with it)
     ("seal against the bust on its pedestal on grass", 1, "click"): 0.87,  # 0.899 (0.690: the bust came)
-    # 0.555 with planner none as here (0.631 with the drones, `sago eval`; 0.498); a patch of lawn still comes
-    ("narcissus on its pedestal on grass", 1, "click"): 0.53,
+    # 0.835 with planner none as here (0.847 with the drones, `sago eval`; 0.555 before the reach above
+    # the lawn's blade tips, below; 0.498):
+    ("narcissus on its pedestal on grass", 1, "click"): 0.81,
+    # A large object whose reach spanned the region, read off a lawn's blade tips leaning on its foot: the
+    # layer test had no ring, and the lawn was a face (graph3d.find_support, ``clear_reach``).
+    ("a clump between two busts", 3, "click"): 0.95,  # 0.975 (0.962)
+    ("candlestick angel on grass", 1, "box"): 0.96,  # 0.980 (0.890)
+    ("three statues in a row on grass", 3, "box"): 0.97,  # 0.990 (0.857)
+    ("three statues in a row on grass", 1, "box"): 0.95,  # 0.978 (0.940)
 }
 
 

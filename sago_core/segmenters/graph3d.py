@@ -654,7 +654,7 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
         found = _face_slab(graph, ids, seeds, axis, direction, 2 * cell, 0.5, across, step)
     if found is None:
         return None
-    face, reach, own_reach, layered = found
+    face, reach, (own_reach, clear_reach), layered = found
     # The face is fitted where the object stands on it: within twice the object's own reach around the
     # seeds' vertical (a lawn or a floor curves away from there).
     radius = 2.0 * reach + 2 * cell
@@ -687,6 +687,11 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
         return rises_over(graph.points[in_ring[near_face]], off[near_face], direction, top, 2 * cell, across, graph.config.most)
 
     in_ring, ring, near_face = ring_beyond(own_reach)
+    if near_face.sum() < MIN_SAMPLES and clear_reach < own_reach:
+        # No ring beyond the reach holds the support: the reach spans the region, read off a lawn's blade
+        # tips leaning on the object's foot. The object's own is its reach above them.
+        own_reach = clear_reach
+        in_ring, ring, near_face = ring_beyond(own_reach)
     if not layered and near_face.sum() >= MIN_SAMPLES:
         layered = risen(in_ring, ring, near_face)
         if layered and reach > own_reach:
@@ -797,12 +802,13 @@ def _sweep_kernel():
 def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.ndarray, up: np.ndarray,
                cell: float, phase: float = 0.0, across: np.ndarray | None = None,
                step: bool = False) -> tuple[np.ndarray, float, float, bool] | None:
-    """``(face, reach, own reach, layered)``: node ids of the upward-facing flat splats in (and beside)
-    the first face slab below the seeds along ``up`` among the region's nodes ``ids`` (slabs of
-    ``cell`` on a grid from the region's top, shifted up by ``phase`` x ``cell``; all its splats when
+    """``(face, reach, (own reach, clear reach), layered)``: node ids of the upward-facing flat splats in
+    (and beside) the first face slab below the seeds along ``up`` among the region's nodes ``ids`` (slabs
+    of ``cell`` on a grid from the region's top, shifted up by ``phase`` x ``cell``; all its splats when
     few face up, which makes it ``layered``), the object's reach above it (the farthest its
-    cross-sections spread from the vertical through ``axis`` ``[3]``, the seeds' centre) and above the
-    first face found (before a plinth's step down); None when there is no face (see ``find_support``;
+    cross-sections spread from the vertical through ``axis`` ``[3]``, the seeds' centre), above the first
+    face found (before a plinth's step down) and above the slab over that one; None when there is no
+    face (see ``find_support``;
     the cells' grid along ``across`` ``[3]``). With ``step`` a face is a step out of the cross-section
     just above it too, and the first one is the face (no plinth's step down)."""
     cfg = graph.config
@@ -866,7 +872,7 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
             return None
         spread = _horizontal_distance(graph.points[order[sl < face_at]], axis, up)
         face = order[facing_up & (np.abs(sl - face_at) <= 1)]
-        return face, float(spread.max(initial=cell)), float(spread.max(initial=cell)), False
+        return face, float(spread.max(initial=cell)), (float(spread.max(initial=cell)),) * 2, False
     # Below the seed's own slab: a click on a table top is on the face itself.
     face_at = next((j for j in range(1, n_slabs) if is_face(j, float(np.median(cells[:j])))), None)
     if face_at is None:
@@ -888,7 +894,11 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     # The object's reach: how far its cross-sections above the face spread from the seeds' vertical
     # (above the first face found: a plinth's face, or the slabs of a lawn's grass above its face).
     spread = _horizontal_distance(graph.points[order[sl < face_at]], axis, up)
-    return face, float(spread.max(initial=cell)), float(spread[sl[sl < face_at] < first].max(initial=cell)), layered
+    # Above the slab over the first face too: a lawn's blade tips there lean on the object's foot and spread
+    # with the lawn.
+    above_first = sl[sl < face_at]
+    own = float(spread[above_first < first].max(initial=cell)), float(spread[above_first < first - 1].max(initial=cell))
+    return face, float(spread.max(initial=cell)), own, layered
 
 
 def _plane_axes(up: np.ndarray, across: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
