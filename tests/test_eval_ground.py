@@ -308,6 +308,10 @@ NOC_FLOORS = {
     # One click takes the clump whole (0.965; 0.530, 0.49, 0.74, 0.71, 0.73 while a crease split parted
     # its leaves where they meet: graph3d.plane_overlap).
     ("two clumps", 1): [0.94],
+    # A pedestal on grass, its statue set aside (graph3d.standing_on) and the lawn a layer under it
+    # (find_support's clear reach), through two more positive clicks on what it missed (0.85, 0.89, 0.90;
+    # 0.50, 0.58, 0.63 before both).
+    ("narcissus on its pedestal on grass", 1): [0.83, 0.87, 0.88],
 }
 
 
