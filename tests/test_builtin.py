@@ -787,21 +787,26 @@ def test_layer_normal_is_the_thin_axis_of_a_wide_layer_only():
     assert graph3d.layer_normal(blob, camera_up) is None
 
 
+def _post_in_grass(radius, k):
+    """A grey post (a cylinder of ``k`` splats, ``radius`` wide) standing in generated grass
+    (``scene.ground``: the held-out lawn's thickness, floaters, elongated blades and wide colour spread),
+    y down, from 1.5 up to just under the lawn's median surface near y = 0: ``(scene, [N] bool post)``."""
+    from sago_core.scene.ground import make_ground
+
+    rng = np.random.default_rng(11)
+    lawn = make_ground("grass", 6.0, 120_000, rng).scene
+    ang, y = rng.uniform(0, 2 * np.pi, k), rng.uniform(-1.5, 0.05, k)
+    post = _splats(np.column_stack([radius * np.cos(ang), y, radius * np.sin(ang)]),
+                   np.column_stack([np.cos(ang), np.zeros(k), np.sin(ang)]), np.full((k, 3), 0.45), 0.012)
+    scene = GaussianScene.concatenate([lawn, post])
+    return scene, np.arange(scene.n) >= lawn.n
+
+
 def test_support_cut_takes_an_object_standing_in_grass_without_the_lawn():
     """A grey post standing in generated grass (``scene.ground``: the held-out lawn's thickness, floaters,
     elongated blades and wide colour spread), its foot hidden in the layer: the support is the lawn's
     top, the post keeps its foot, and no lawn comes with it."""
-    from sago_core.scene.ground import make_ground
-
-    rng = np.random.default_rng(11)
-    lawn = make_ground("grass", 6.0, 120_000, rng).scene  # y down, median surface near y = 0
-    k = 6000
-    ang, y = rng.uniform(0, 2 * np.pi, k), rng.uniform(-1.5, 0.05, k)  # from 1.5 h up to just under the surface
-    post_pts = np.column_stack([0.12 * np.cos(ang), y, 0.12 * np.sin(ang)])
-    post_nrm = np.column_stack([np.cos(ang), np.zeros(k), np.sin(ang)])
-    post = _splats(post_pts, post_nrm, np.full((k, 3), 0.45), 0.012)
-    scene = GaussianScene.concatenate([lawn, post])
-    is_post = np.arange(scene.n) >= lawn.n
+    scene, is_post = _post_in_grass(0.12, 6000)
     g = graph3d.build_graph(scene)
     seeds = g.nearest(np.array([0.12, -0.8, 0.0]), 8)
     whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, -0.8, 0.0]), 2.0))
@@ -819,17 +824,9 @@ def test_a_broad_post_whose_reach_spans_its_region_still_finds_the_lawn_a_layer(
     the lawn's blade tips leaning on its foot spread over the whole region, and no ring beyond that
     reach is left for the layer test. The reach above those tips is the post's: the support is a layer
     and the post keeps its foot (before, the lawn was a face and 5 % of the post went under it)."""
-    from sago_core.scene.ground import make_ground
-
-    rng = np.random.default_rng(11)
-    lawn = make_ground("grass", 6.0, 120_000, rng).scene
-    k = 30_000
-    ang, y = rng.uniform(0, 2 * np.pi, k), rng.uniform(-1.5, 0.05, k)
-    post = _splats(np.column_stack([0.6 * np.cos(ang), y, 0.6 * np.sin(ang)]),
-                   np.column_stack([np.cos(ang), np.zeros(k), np.sin(ang)]), np.full((k, 3), 0.45), 0.012)
-    scene = GaussianScene.concatenate([lawn, post])
+    scene, is_post = _post_in_grass(0.6, 30_000)
     g = graph3d.build_graph(scene)
-    node_post = (np.arange(scene.n) >= lawn.n)[g.nodes]
+    node_post = is_post[g.nodes]
     seeds = g.nearest(np.array([0.6, -0.8, 0.0]), 8)
     whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, -0.8, 0.0]), 1.3))
     above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, -0.94, 0.34]), color_tol=COLOR_SIGMA)

@@ -801,16 +801,15 @@ def _sweep_kernel():
 
 def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.ndarray, up: np.ndarray,
                cell: float, phase: float = 0.0, across: np.ndarray | None = None,
-               step: bool = False) -> tuple[np.ndarray, float, float, bool] | None:
+               step: bool = False) -> tuple[np.ndarray, float, tuple[float, float], bool] | None:
     """``(face, reach, (own reach, clear reach), layered)``: node ids of the upward-facing flat splats in
     (and beside) the first face slab below the seeds along ``up`` among the region's nodes ``ids`` (slabs
     of ``cell`` on a grid from the region's top, shifted up by ``phase`` x ``cell``; all its splats when
     few face up, which makes it ``layered``), the object's reach above it (the farthest its
     cross-sections spread from the vertical through ``axis`` ``[3]``, the seeds' centre), above the first
     face found (before a plinth's step down) and above the slab over that one; None when there is no
-    face (see ``find_support``;
-    the cells' grid along ``across`` ``[3]``). With ``step`` a face is a step out of the cross-section
-    just above it too, and the first one is the face (no plinth's step down)."""
+    face (see ``find_support``; the cells' grid along ``across`` ``[3]``). With ``step`` a face is a step
+    out of the cross-section just above it too, and the first one is the face (no plinth's step down)."""
     cfg = graph.config
     p = graph.points[ids].astype(np.float64)
     h = p @ up
