@@ -1153,6 +1153,59 @@ def test_what_lies_flat_on_a_face_in_the_bodys_colours_is_the_bodys(body_col, fl
     assert np.all((p[:, 0] / (0.4 + 2.5 * step)) ** 2 + (p[:, 1] / (0.2 + 2.5 * step)) ** 2 < 1)  # only under the body
 
 
+def _box_beside_the_seal(rng, gap, dark=0.15):
+    """``_seal_on_paving``'s dark body with its dark flipper on a light paving, and a box (0.8 x 0.8, 0.5
+    high, turned 45 degrees) whose upright edge stands ``gap`` from the middle of the body's other long
+    side: dark (``dark``) along that edge, fading to the paving's light colour 0.15 away from it (a shaded
+    edge). ``(scene, is_body, is_flipper, is_box)``."""
+    pts, nrm, cols, body, flipper, step = _seal_on_paving(rng, 0.15, 0.75, 0.15)
+    a, h = 0.4, 0.5
+    box_pts, box_nrm = [], []
+    for axis in (0, 1):
+        for sign in (-1.0, 1.0):
+            q = rng.uniform([-a, 0.0], [a, h], (int(2 * a * h / step**2), 2))
+            side = np.zeros((len(q), 3))
+            side[:, axis], side[:, 1 - axis], side[:, 2] = sign * a, q[:, 0], q[:, 1]
+            box_pts.append(side)
+            box_nrm.append(np.tile(np.eye(3)[axis] * sign, (len(q), 1)))
+    q = rng.uniform(-a, a, (int(4 * a * a / step**2), 2))
+    box_pts.append(np.column_stack([q, np.full(len(q), h)]))
+    box_nrm.append(np.tile([0.0, 0.0, 1.0], (len(q), 1)))
+    turn = np.array([[np.sqrt(0.5), -np.sqrt(0.5), 0.0], [np.sqrt(0.5), np.sqrt(0.5), 0.0], [0.0, 0.0, 1.0]])
+    edge = np.array([0.0, -0.2 - gap, 0.0])
+    box_pts = np.concatenate(box_pts) @ turn.T + edge - [0.0, a * np.sqrt(2.0), 0.0]
+    box_nrm = np.concatenate(box_nrm) @ turn.T
+    from_edge = np.linalg.norm(box_pts[:, :2] - edge[:2], axis=1)
+    box_cols = (dark + (0.75 - dark) * np.clip(from_edge / 0.15, 0.0, 1.0))[:, None] + rng.normal(0, 0.02, (len(box_pts), 3))
+    kind = np.concatenate([np.where(body, 2, np.where(flipper, 1, 0)), np.full(len(box_pts), 3)])
+    p = np.concatenate([pts, box_pts])
+    centre = edge[:2] - [0.0, a * np.sqrt(2.0)]
+    under = (kind == 0) & (np.abs(p[:, :2] - centre) @ [1.0, 1.0] < a * np.sqrt(2.0))  # the paving under the box
+    scene = _splats(p[~under], np.concatenate([nrm, box_nrm])[~under], np.concatenate([cols, box_cols])[~under], step)
+    kind = kind[~under]
+    return scene, kind == 2, kind == 1, kind == 3
+
+
+def test_what_lies_flat_beside_a_body_is_its_own_once_a_neighbour_of_the_faces_colour_is_parted():
+    """The dark body with its dark flipper on a light paving, and a box of the paving's colour whose dark
+    shaded edge touches the body's other side: the body's colours, grown from the click, run into the
+    box, and the paving's colour is one of theirs. Parted from the box, the body's own colours are dark
+    and the flipper is its (a dark seal beside a white bust on a light paving)."""
+    from sago_core.cameras import look_at
+
+    scene, body, flipper, box = _box_beside_the_seal(np.random.default_rng(5), 0.01)
+    cam = look_at(np.array([2.2, 1.6, 1.4]), np.array([0.0, 0.0, 0.1]), np.array([0.0, 0.0, 1.0]), width=200, height=200)
+    uv, _ = cam.project(np.array([[0.4, 0.0, 0.1]]))  # the body's far end
+    r = render(scene, cam, want_index=True)
+    seg = BuiltinSegmenter()
+    view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene, up=np.array([0.0, 0.0, 1.0]))
+    chosen = np.zeros(scene.n, dtype=bool)
+    chosen[seg.segment(seg.prepare(scene), view, uv, np.array([1])).regions[0]] = True
+    assert chosen[body].mean() > 0.98
+    assert chosen[flipper].mean() > 0.9
+    assert chosen[box].mean() < 0.01
+
+
 def test_color_share_counts_the_sample_within_the_radius_of_each_colour():
     """Half a sample lies in a dark cluster and half in a light one: each cluster's centre sees its half,
     a grey between them (farther than the radius from both) none, as a brute-force count does. Colours

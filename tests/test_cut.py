@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from sago_core.segmenters.cut import CutConfig, fold_of, link_weights, random_walk
+from sago_core.segmenters.graph3d import GraphConfig
 
 
 def _chain(n):
@@ -53,7 +54,7 @@ def _two_parts_joined_by_a_crease():
     src, dst = _chain(n)
     turn = np.zeros(n - 1)
     turn[9] = -1.4  # a right-angle concave fold between the two parts
-    graph = SimpleNamespace(n_nodes=n, colors=np.full((n, 3), 0.5, np.float32),
+    graph = SimpleNamespace(n_nodes=n, config=GraphConfig(), colors=np.full((n, 3), 0.5, np.float32),
                             points=np.column_stack([np.arange(n), np.zeros(n), np.zeros(n)]).astype(np.float32))
     return graph, ObjectLinks(np.arange(n), src, dst, turn, turn < -0.5, np.zeros(len(src), dtype=bool))
 
@@ -83,7 +84,7 @@ def test_a_later_positive_click_below_the_support_takes_all_its_strong_links_rea
 
     n = 40
     src, dst = _chain(n)
-    graph = SimpleNamespace(n_nodes=n, colors=np.full((n, 3), 0.5, np.float32),
+    graph = SimpleNamespace(n_nodes=n, config=GraphConfig(), colors=np.full((n, 3), 0.5, np.float32),
                             points=np.column_stack([np.arange(n), np.zeros(n), np.zeros(n)]).astype(np.float32))
     links = ObjectLinks(np.arange(n), src, dst, np.zeros(n - 1), np.zeros(n - 1, dtype=bool), np.zeros(n - 1, dtype=bool))
     above = np.arange(n) < 12
@@ -105,7 +106,7 @@ def test_a_later_positive_click_runs_along_its_smooth_surface_down_through_the_l
     n = 40
     src, dst = _chain(n)
     shade = np.where(np.arange(n) % 2 == 0, 0.2, 0.8)
-    graph = SimpleNamespace(n_nodes=n, colors=np.repeat(shade[:, None], 3, axis=1).astype(np.float32),
+    graph = SimpleNamespace(n_nodes=n, config=GraphConfig(), colors=np.repeat(shade[:, None], 3, axis=1).astype(np.float32),
                             points=np.column_stack([np.arange(n), np.zeros(n), np.zeros(n)]).astype(np.float32))
     above, under = np.arange(n) < 12, np.arange(n) >= 28
     no_fold, no_crease = np.zeros(n - 1), np.zeros(n - 1, dtype=bool)

@@ -211,6 +211,9 @@ COMPOSITE_FLOORS = {
     # 0.979 (0.907 before its flippers lying on the slab were its, graph3d.lying_on; 0.179 when the split
     # parted only below h 0.03: the seal and narcissus's legs cut at 0.047)
     ("seal beside narcissus", 2, "click"): 0.95,
+    # 0.979 (0.898 before what lies flat on the slab was read in its own colours once narcissus was
+    # parted, graph3d.flat_on_face)
+    ("seal beside narcissus", 2, "box"): 0.96,
 }
 
 

@@ -329,7 +329,10 @@ def test_corrections_on_the_ground_stay_above_their_floors(ec, name, k):
 # Floors a little under today's `sago eval --real --composite` figures (docs/eval.md, "Objects on the
 # ground"): one object per kind of ground that a click takes without the ground under it.
 GROUND_FLOORS = {
-    ("seal and bust on the paving", 1, "click"): 0.84,  # 0.864 (0.15 before the paving was a face)
+    # 0.950 (0.864 before what lies flat on the face was read in its own colours once the bust was
+    # parted, graph3d.flat_on_face; 0.15 before the paving was a face)
+    ("seal and bust on the paving", 1, "click"): 0.93,
+    ("seal and bust on the paving", 1, "box"): 0.93,  # 0.952 (0.855)
     ("two seals on the paving", 1, "click"): 0.94,  # 0.962 (0.898 before its flippers were its; 0.824 before a face had a depth)
     ("seal on the paving", 1, "click"): 0.94,  # 0.967 (0.900 before what lies flat on a face in its colours was its)
     ("bust on grass", 1, "click"): 0.93,  # 0.955

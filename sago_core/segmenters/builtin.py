@@ -91,7 +91,8 @@ class RegionAnalysis:
         whole: ``[G]`` bool the seeds' connected region within the view's reach.
         above: ``[G]`` bool its part above the support face (``whole`` when there is none).
         support: the support face found below the seeds (``graph3d.Support``), None when none was.
-        peer: ``[G]`` bool the seeds' object once touching ones were split off; None when none was.
+        peer: ``[G]`` bool the seeds' object once touching ones were split off, with what lies flat on its
+            face in its own colours (``graph3d.flat_on_face``); None when none was split off.
         links: the links the first click's cut walks over (within ``peer`` when there is one).
         parted: ``[G]`` bool regions the split parted after its first cut, the smallest first: the
             object with the peers cut off last (a box that frames a clump may frame what a cut between
@@ -508,6 +509,14 @@ class BuiltinSegmenter:
         if creased is not None:
             peer = creased
             links = links.within(creased)  # the peer is cut off where it touches
+        if peer is not None and support is not None and not support.layer:
+            # Parted from its neighbours, the object's own colours tell what lies flat on the face: with
+            # a neighbour of the face's colour in the body (a white bust beside a dark seal) the face's
+            # colour was the body's too, and nothing was.
+            flat = graph3d.flat_on_face(graph, whole & ~above | peer, peer, seeds, support, self.cut_cfg.color_sigma) & ~peer
+            if flat.any():
+                peer |= flat
+                links = graph3d.object_links(graph, peer, cam.position, shown)
         an = RegionAnalysis(whole, above, support, peer, links, parted)
         correction.graph, correction.key, correction.analysis = graph, key, an
         return an

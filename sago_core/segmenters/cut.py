@@ -46,8 +46,6 @@ class CutConfig:
         crease_gain: a link's conductance falls by exp(-crease_gain x fold), fold being how much the
             oriented normals turn towards each other along it (0 flat or convex, about 1 at a right-angle
             concave fold; default 3: such a fold conducts 5% of a smooth link).
-        core_weight: links conducting at least this share of a perfect one carry a click's core (default
-            0.5: colour within about 1.2 sigma, no crease).
         core_band: cores keep this many links away from a crease (``GraphConfig.crease``, a fold of
             ``normal_deg``; default 1).
         precision: the walk is solved to this share (default 1e-3): no link conducts less than it of a
@@ -59,7 +57,6 @@ class CutConfig:
 
     color_sigma: float = 0.2
     crease_gain: float = 3.0
-    core_weight: float = 0.5
     core_band: int = 1
     precision: float = 1e-3
 
@@ -267,7 +264,8 @@ def cut_object(graph, links, above: np.ndarray, positives: list[np.ndarray], neg
     for _ in range(cfg.core_band - 1):
         ring = band[src] | band[dst]
         band[src[ring]] = band[dst[ring]] = True
-    strong = (weight >= cfg.core_weight) & ~band[src] & ~band[dst]
+    # Links conducting ``most`` of a perfect one (colour within about 1.2 sigma, no crease) carry a core.
+    strong = (weight >= graph.config.most) & ~band[src] & ~band[dst]
     # Each positive click pulls its core: what its strong links reach. The first click's stays above
     # the support. A later one may add a part below it (the user says so): all that its strong links
     # reach, and, down through the layer the object stands in but not under it, what those and the

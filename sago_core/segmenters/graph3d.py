@@ -56,7 +56,8 @@ class GraphConfig:
             gradually: ``standing_on``), and a body
             lying in a layer (a lawn's own voxels reach 2.9x their median count at the 99th percentile,
             docs/eval.md).
-        most: the share that makes most of a whole (default 0.5): what stands on a face of the clicked
+        most: the share that makes most of a whole (default 0.5): a link conducting this share of a
+            perfect one carries a click's core (``cut.py``); what stands on a face of the clicked
             object rises at least this share of the height holding it up (a statue on its pedestal, not
             a body's own top over a ledge of it: ``standing_on``); a face's cells holding a flat splat facing
             up, at ``contrast`` x the cells above (a wall's or a body's side does not), fewer the wider it
@@ -561,12 +562,14 @@ class Support:
     """A support below an object: the plane ``normal . x = level`` (normal pointing up), the top of its
     layer; the object is what lies above it. ``depth``: how far the layer reaches below ``level`` (a
     pedestal's face: the scatter of its splats' centres; a lawn: its grass, in which the object's foot
-    stands). ``layer``: it is a layer (grass, gravel), not a face."""
+    stands). ``layer``: it is a layer (grass, gravel), not a face. ``cell``: the side of the slabs and grid
+    cells it was found with."""
 
     normal: np.ndarray
     level: float
     depth: float = 0.0
     layer: bool = False
+    cell: float = 0.0
 
 
 def sample_ids(ids: np.ndarray) -> np.ndarray:
@@ -706,10 +709,10 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
         # lies in that slab (the ring of a false face on the object is the object's body).
         centre, spread = layer_spread(ring[near_face], mid, max(sigma, 0.5 * cell))
         if abs(centre - mid) <= 2.0 * cell:
-            return Support(direction, centre + 2.0 * spread, 4.0 * spread, layer=True)
+            return Support(direction, centre + 2.0 * spread, 4.0 * spread, layer=True, cell=cell)
     # The top is the upper edge of the support's scatter, two sigmas above its median; what stands on it
     # reaches into the scatter, as far below: a foot among the grass, a seal's belly on a paving.
-    return Support(direction, mid + 2.0 * sigma, 4.0 * sigma)
+    return Support(direction, mid + 2.0 * sigma, 4.0 * sigma, cell=cell)
 
 
 def rises_over(points: np.ndarray, offsets: np.ndarray, up: np.ndarray, top: float, cell: float,
@@ -1009,11 +1012,7 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
             # On a face, what lies flat on it in the colours of the body above (a seal's flippers) is the
             # body's: the band keeps only its cross-section. The body is what the seeds reach above the
             # band in colours within the tolerance: not a neighbour across a colour edge.
-            band = BAND_CELLS * cell
-            body = grow(graph, seeds, allowed & (height > band), color_tol)
-            if body.any():
-                own = lying_on(graph, body, region & ~body & (height <= band) & (height > -sup.depth), sup.normal,
-                               cell, color_tol)
+            own = flat_on_face(graph, region, allowed, seeds, sup, color_tol)
         allowed[seeds] |= cut[seeds]  # a click on a low part the band takes away still starts there
         cut = grow(graph, seeds, allowed | own)
     return cut, sup
@@ -1064,6 +1063,22 @@ def continued(graph: SceneGraph, obj: np.ndarray, into: np.ndarray, color_tol: f
     out = np.zeros(graph.n_nodes, dtype=bool)
     out[ids[reached & into[ids]]] = True
     return out
+
+
+def flat_on_face(graph: SceneGraph, region: np.ndarray, obj: np.ndarray, seeds: np.ndarray, sup: Support,
+                 color_tol: float) -> np.ndarray:
+    """``[G]`` bool: what lies flat on the face ``sup`` in ``region`` (``[G]`` bool) in the colours of the
+    body of ``obj`` (``[G]`` bool) above its band: the nodes the ``seeds`` reach there in colours within
+    ``color_tol`` (``lying_on``)."""
+    height = np.full(graph.n_nodes, -np.inf)
+    ids = np.flatnonzero(region | obj)
+    height[ids] = graph.points[ids].astype(np.float64) @ sup.normal - sup.level
+    band = BAND_CELLS * sup.cell
+    body = grow(graph, seeds, obj & (height > band), color_tol)
+    if not body.any():
+        return np.zeros(graph.n_nodes, dtype=bool)
+    return lying_on(graph, body, region & ~body & (height <= band) & (height > -sup.depth), sup.normal, sup.cell,
+                    color_tol)
 
 
 def lying_on(graph: SceneGraph, body: np.ndarray, low: np.ndarray, up: np.ndarray, cell: float,
