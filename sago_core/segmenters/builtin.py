@@ -61,8 +61,6 @@ class BuiltinConfig:
             points would find it again. Lower, a piece of the object ends it; higher, the grid points on
             the object are searched on; docs/eval.md), unless a region the split parted around the object
             fits as well. When none does, the best region's most interior pixel is read as one more click.
-        finer_tol: colour tolerance (Euclidean RGB in [0, 1]) of the finer candidate (default 0.12, under
-            the cut's ``color_sigma``: a part of one colour within the object).
         side_vote: the nodes nearest the click that say which side of a split is the click's, and whether a
             box's grid point lies on the ground (default 256: a patch 16 splats across, wider than a detail
             the click may land on).
@@ -78,7 +76,6 @@ class BuiltinConfig:
     domain_factor: float = 1.5
     max_seed_sets: int = 8
     box_fit: float = 0.85
-    finer_tol: float = 0.12
     side_vote: int = 256
 
 
@@ -453,7 +450,8 @@ class BuiltinSegmenter:
         out.append(an.above)
         if an.support is not None:
             out.append(an.whole)
-        finer = graph3d.grow(graph, seeds, out[0], self.cfg.finer_tol)
+        # The finer candidate: a part of one colour within the object, at ``most`` of the cut's colour sigma.
+        finer = graph3d.grow(graph, seeds, out[0], graph.config.most * self.cut_cfg.color_sigma)
         if 0 < finer.sum() < out[0].sum():
             out.append(finer)
         if excluded is not None:

@@ -61,10 +61,10 @@ class GraphConfig:
             object rises at least this share of the height holding it up (a statue on its pedestal, not
             a body's own top over a ledge of it: ``standing_on``); a face's cells holding a flat splat facing
             up, at ``contrast`` x the cells above (a wall's or a body's side does not), fewer the wider it
-            spreads, in proportion:
-        ground_ratio: at this x the median cells of the slabs above none need to (default 10: the ground
-            around an object, whatever its splats' shapes: grass). A support is a layer (grass, gravel)
-            where around the object it rises above its face over ``most`` of its area.
+            spreads, in proportion: at ``contrast`` squared x none need to (the ground around an object,
+            whatever its splats' shapes: grass, spreading beyond the object as a face beyond the face).
+            A support is a layer (grass, gravel) where around the object it rises above its face over
+            ``most`` of its area.
         plinth_ratio: a face with a larger one less than this share of the object's height below it is a
             plinth standing on that one (default 0.1: a statue's own base on its pedestal is a low step):
             the lower one is the support.
@@ -94,7 +94,6 @@ class GraphConfig:
     slab_factor: float = 2.5
     contrast: float = 3.0
     most: float = 0.5
-    ground_ratio: float = 10.0
     plinth_ratio: float = 0.1
     flat_ratio: float = 0.5
     normal_deg: float = 30.0
@@ -857,12 +856,12 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
 
     def is_face(j: int, above: float) -> bool:
         # The wider a cross-section spreads beyond the object's above it, the fewer of its splats need
-        # face up: ``most`` at ``contrast`` x, none at ground_ratio x (grass), in proportion between.
+        # face up: ``most`` at ``contrast`` x, none at ``contrast`` squared x (grass), in proportion between.
         ratio = cells[j] / max(above, 1.0)
         if cells[j] < max(cfg.contrast * above, MIN_SAMPLES):
             return False
         up_share = up_cells[j] / cells[j]
-        return ratio * max(up_share, cfg.contrast * cfg.most / cfg.ground_ratio) >= cfg.contrast * cfg.most
+        return ratio * max(up_share, cfg.most / cfg.contrast) >= cfg.contrast * cfg.most
 
     if step:
         # A step: a face that spreads ``contrast`` x beyond the cross-section just above it, ``most`` of
