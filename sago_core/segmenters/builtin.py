@@ -463,11 +463,12 @@ class BuiltinSegmenter:
         """The region of ``seeds`` grown ``within`` (``[G]`` bool) in view ``v`` (see ``RegionAnalysis``):
         the part above the support along ``up``, less the touching objects its least cuts part off
         (``split.py``) or, of one colour touching along a line (two cans side by side), a peer across a
-        concave crease. The last one found is kept in ``correction``; with ``reuse`` (a correction) it is
-        taken from there when it is of these seeds in this very view and graph. ``shared`` (a dict, one
-        per prompt) keeps each region's links and least cuts for the prompt's other seed sets: a box's
-        grid points on one object find the same region above its support, and its cuts are the costly
-        part."""
+        concave crease; once either parts one, with what lies flat on the face in the object's own colours
+        (``graph3d.flat_on_face``). The last one found is kept in ``correction``; with ``reuse`` (a
+        correction) it is taken from there when it is of these seeds in this very view and graph.
+        ``shared`` (a dict, one per prompt) keeps each region's links and least cuts for the prompt's other
+        seed sets: a box's grid points on one object find the same region above its support, and its cuts
+        are the costly part."""
         cam = v.camera
         key = (cam.world_to_camera.tobytes(), (cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy),
                np.asarray(up, np.float64).tobytes(), np.asarray(seeds).tobytes(), v.subset is None,
@@ -511,7 +512,8 @@ class BuiltinSegmenter:
             # Parted from its neighbours, the object's own colours tell what lies flat on the face: with
             # a neighbour of the face's colour in the body (a white bust beside a dark seal) the face's
             # colour was the body's too, and nothing was.
-            flat = graph3d.flat_on_face(graph, whole & ~above | peer, peer, seeds, support, self.cut_cfg.color_sigma) & ~peer
+            candidates = (whole & ~above) | peer  # not what was parted
+            flat = graph3d.flat_on_face(graph, candidates, peer, seeds, support, self.cut_cfg.color_sigma) & ~peer
             if flat.any():
                 peer |= flat
                 links = graph3d.object_links(graph, peer, cam.position, shown)

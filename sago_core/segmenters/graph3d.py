@@ -62,7 +62,7 @@ class GraphConfig:
             a body's own top over a ledge of it: ``standing_on``); a face's cells holding a flat splat facing
             up, at ``contrast`` x the cells above (a wall's or a body's side does not), fewer the wider it
             spreads, in proportion: at ``contrast`` squared x none need to (the ground around an object,
-            whatever its splats' shapes: grass, spreading beyond the object as a face beyond the face).
+            whatever its splats' shapes, grass: it spreads beyond a face as far as a face beyond the object).
             A support is a layer (grass, gravel) where around the object it rises above its face over
             ``most`` of its area.
         plinth_ratio: a face with a larger one less than this share of the object's height below it is a
