@@ -1153,11 +1153,11 @@ def test_what_lies_flat_on_a_face_in_the_bodys_colours_is_the_bodys(body_col, fl
     assert np.all((p[:, 0] / (0.4 + 2.5 * step)) ** 2 + (p[:, 1] / (0.2 + 2.5 * step)) ** 2 < 1)  # only under the body
 
 
-def _box_beside_the_seal(rng, gap, dark=0.15):
+def _box_beside_the_seal(rng, gap):
     """``_seal_on_paving``'s dark body with its dark flipper on a light paving, and a box (0.8 x 0.8, 0.5
     high, turned 45 degrees) whose upright edge stands ``gap`` from the middle of the body's other long
-    side: dark (``dark``) along that edge, fading to the paving's light colour 0.15 away from it (a shaded
-    edge). ``(scene, is_body, is_flipper, is_box)``."""
+    side: as dark as the body along that edge, fading to the paving's light colour 0.15 away from it (a
+    shaded edge). ``(scene, is_body, is_flipper, is_box)``."""
     pts, nrm, cols, body, flipper, step = _seal_on_paving(rng, 0.15, 0.75, 0.15)
     a, h = 0.4, 0.5
     box_pts, box_nrm = [], []
@@ -1176,7 +1176,7 @@ def _box_beside_the_seal(rng, gap, dark=0.15):
     box_pts = np.concatenate(box_pts) @ turn.T + edge - [0.0, a * np.sqrt(2.0), 0.0]
     box_nrm = np.concatenate(box_nrm) @ turn.T
     from_edge = np.linalg.norm(box_pts[:, :2] - edge[:2], axis=1)
-    box_cols = (dark + (0.75 - dark) * np.clip(from_edge / 0.15, 0.0, 1.0))[:, None] + rng.normal(0, 0.02, (len(box_pts), 3))
+    box_cols = (0.15 + 0.6 * np.clip(from_edge / 0.15, 0.0, 1.0))[:, None] + rng.normal(0, 0.02, (len(box_pts), 3))
     kind = np.concatenate([np.where(body, 2, np.where(flipper, 1, 0)), np.full(len(box_pts), 3)])
     p = np.concatenate([pts, box_pts])
     centre = edge[:2] - [0.0, a * np.sqrt(2.0)]

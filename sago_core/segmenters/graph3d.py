@@ -1067,10 +1067,10 @@ def continued(graph: SceneGraph, obj: np.ndarray, into: np.ndarray, color_tol: f
 def flat_on_face(graph: SceneGraph, region: np.ndarray, obj: np.ndarray, seeds: np.ndarray, sup: Support,
                  color_tol: float) -> np.ndarray:
     """``[G]`` bool: what lies flat on the face ``sup`` in ``region`` (``[G]`` bool) in the colours of the
-    body of ``obj`` (``[G]`` bool) above its band: the nodes the ``seeds`` reach there in colours within
-    ``color_tol`` (``lying_on``)."""
+    body of ``obj`` (``[G]`` bool, within ``region``) above its band: the nodes the ``seeds`` reach there
+    in colours within ``color_tol`` (``lying_on``)."""
     height = np.full(graph.n_nodes, -np.inf)
-    ids = np.flatnonzero(region | obj)
+    ids = np.flatnonzero(region)
     height[ids] = graph.points[ids].astype(np.float64) @ sup.normal - sup.level
     band = BAND_CELLS * sup.cell
     body = grow(graph, seeds, obj & (height > band), color_tol)
