@@ -1206,6 +1206,28 @@ def test_what_lies_flat_beside_a_body_is_its_own_once_a_neighbour_of_the_faces_c
     assert chosen[box].mean() < 0.01
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_clumps_leaves_that_meet_under_a_faces_level_are_its_own(seed):
+    """A generated clump standing on generated soil, which reads as a face: its bulbs' necks lie under
+    the face's level, and leaves arching out from them join the clicked ones only there. What rises from
+    the foot in the clump's own colours is the clump's; the soil stays out. Before, 90 % and 58 % of the
+    clump were kept."""
+    from sago_core.scene.ground import make_ground, make_plant
+
+    rng = np.random.default_rng(seed)
+    soil = make_ground("soil", 3.0, 60_000, rng, h=0.4).scene
+    scene = GaussianScene.concatenate([soil, make_plant(rng, h=0.4)])
+    g = graph3d.build_graph(scene)
+    plant = (np.arange(scene.n) >= soil.n)[g.nodes]
+    ids = np.flatnonzero(plant)
+    seeds = ids[np.argsort(np.linalg.norm(g.points[ids] - [0.0, -0.25, 0.0], axis=1))[:8]]  # 0.6 of its height up
+    whole = graph3d.grow(g, seeds, graph3d.within_ball(g, np.array([0.0, -0.2, 0.0]), 1.0))
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, -1.0, 0.0]), color_tol=COLOR_SIGMA)
+    assert support is not None and not support.layer
+    assert above[plant].mean() > 0.95
+    assert above[~plant].sum() < 0.01 * plant.sum()
+
+
 def test_color_share_counts_the_sample_within_the_radius_of_each_colour():
     """Half a sample lies in a dark cluster and half in a light one: each cluster's centre sees its half,
     a grey between them (farther than the radius from both) none, as a brute-force count does. Colours

@@ -179,9 +179,10 @@ COMPOSITE_FLOORS = {
     ("two angels", 2, "box"): 0.95,
     ("three seals", 2, "click"): 0.90,
     ("bust on an angel's candlestick", 2, "click"): 0.96,
-    # 0.906 (0.992 before what lies flat on a face in the body's colours was the body's: 71 more nodes of
-    # the angel's own base move the split's least cut from the seal on its head to its neck)
-    ("seal on the kneeling angel", 1, "click"): 0.88,
+    # 0.987 (0.902 before what rises from its foot on a face in its colours was its; 0.992 before what lies
+    # flat on a face in the body's colours was the body's: 71 more nodes of the angel's own base moved the
+    # split's least cut from the seal on its head to its neck)
+    ("seal on the kneeling angel", 1, "click"): 0.96,
     # One click on one of two touching objects (split.py): 0.53, 0.65, 0.48, 0.54 before the split.
     ("two angels", 2, "click"): 0.96,
     # 0.957 (0.997 before the support's grids and the seeds' centre turned with the scene)

@@ -379,7 +379,10 @@ GROUND_FLOORS = {
     ("biker and seal on the paving", 2, "box"): 0.91,  # 0.938 (0.675)
     # A clump touching a kneeling angel on soil: the split's later cuts went through the clump and kept a piece
     # without the click's own splats, and the cut fell back to the angel and the clump (split_off_peers' own):
-    ("a clump beside an angel on soil", 2, "click"): 0.78,  # 0.805 (0.766 before what lies on a face in its colours was its; 0.158)
+    ("a clump beside an angel on soil", 2, "click"): 0.82,  # 0.848 (0.805 before what rises from its foot on a face in its colours was its; 0.766 before what lies on a face in its colours was its; 0.158)
+    # The clump between the sign's posts on soil (a face): its arching leaves meet the clicked ones only
+    # under the level, at its foot; what rises from there in its colours is its (graph3d.support_cut).
+    ("a sign with a clump on soil", 2, "click"): 0.97,  # 0.998 (0.687)
     ("a clump between seal and narcissus on gravel", 2, "click"): 0.89,  # 0.913 (0.847 before what lies on a face in its colours was its; 0.796 while a leaf group of 234 nodes parted)
     # Two clumps side by side in the grass: the click's clump rises from the grass as many leaves that meet
     # only in it (graph3d.support_cut: its surface and its foot in the layer join them).

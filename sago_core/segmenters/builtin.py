@@ -94,6 +94,8 @@ class RegionAnalysis:
         parted: ``[G]`` bool regions the split parted after its first cut, the smallest first: the
             object with the peers cut off last (a box that frames a clump may frame what a cut between
             its leaves parted).
+        dropped: ``[G]`` bool the sides the split's cuts took off, the first cut's first (a box that frames
+            a clump may frame a leaf group a cut took off with a neighbour).
         whole_links: the links over ``whole`` (a correction's), built by the first correction.
     """
 
@@ -103,6 +105,7 @@ class RegionAnalysis:
     peer: np.ndarray | None
     links: graph3d.ObjectLinks
     parted: list[np.ndarray]
+    dropped: list[np.ndarray]
     whole_links: graph3d.ObjectLinks | None = None
 
 
@@ -217,7 +220,7 @@ class BuiltinSegmenter:
         nested: list[bool] = []  # with a box: whether a region is nested in or around its seed set's object (below)
         found_by: list[tuple[np.ndarray, graph3d.Support | None]] = []  # per seed set: its seeds, its support
         framed: list[bool] = []  # per seed set: whether its object lies inside the box
-        parted_fit: list[float] = []  # per seed set: the best fit of a region the split parted around its object
+        split_inside: list[bool] = []  # per seed set: whether the split's cut may run inside the boxed object (below)
         objects: list[tuple[np.ndarray, bool]] = []  # regions found, and whether each is a box's neighbour
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
         def take(ids: np.ndarray, seeds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -225,8 +228,8 @@ class BuiltinSegmenter:
             # whether it is nested: strictly inside the seed set's object (its finer part), or strictly
             # between it and the region above the support (a region the split parted).
             within = self._within(v, graph, ids, allowed)
-            found, support = self._candidates(v, graph, seeds, within, up, shown, clicks or [seeds], negatives,
-                                              excluded, correction, shared)
+            found, support, cut_inside = self._candidates(v, graph, seeds, within, up, shown, clicks or [seeds], negatives,
+                                                          excluded, correction, shared)
             regions.extend(found)
             if box is None:
                 return found, []
@@ -237,7 +240,8 @@ class BuiltinSegmenter:
             visible = [_visible(v, graph.nodes[r]) for r in found]
             framed.append(self._inside_box(visible[0], box))
             scores.extend(self._box_score(m, box) for m in visible)
-            parted_fit.append(max([sc for sc, a in zip(scores[-len(found):], around) if a], default=0.0))
+            parted_fit = max([sc for sc, a in zip(scores[-len(found):], around) if a], default=0.0)
+            split_inside.append(cut_inside or parted_fit >= self.cfg.box_fit)
             return found, visible
 
         examined = 0
@@ -264,11 +268,12 @@ class BuiltinSegmenter:
             else:
                 if framed[-1] or found_by[-1][1] is not None:
                     objects.append((found[0], not framed[-1]))
-                if max(scores[-len(found):]) >= self.cfg.box_fit and parted_fit[-1] < self.cfg.box_fit:
+                if max(scores[-len(found):]) >= self.cfg.box_fit and not split_inside[-1]:
                     break  # a region that fills the box (the object, or it with its support or peer): the
                     # other grid points would find it again. Unless a region the split parted around it
-                    # fills the box too: the split's cut may run inside the boxed object (between a
-                    # clump's leaves), and a grid point on the other side finds it whole.
+                    # fills the box too, or a side the split cut off it shows only inside the box: the
+                    # split's cut may run inside the boxed object (between a clump's leaves), and a grid
+                    # point on the other side finds it whole.
         if box is not None and regions and max(scores) < self.cfg.box_fit:
             # No region fills the box: the best one's most interior pixel, read as a click. Of the
             # object's own points it is the farthest from its edges and from what it stands on, where its
@@ -408,7 +413,7 @@ class BuiltinSegmenter:
     def _candidates(self, v: SegmenterView, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray,
                     shown: np.ndarray, positives: list[np.ndarray], negatives: list[np.ndarray],
                     excluded: np.ndarray | None, correction: BuiltinCorrection,
-                    shared: dict | None = None) -> tuple[list[np.ndarray], graph3d.Support | None]:
+                    shared: dict | None = None) -> tuple[list[np.ndarray], graph3d.Support | None, bool]:
         """``[G]`` bool regions for one seed set grown ``within`` (``[G]`` bool), the object first: the
         cut of the seeds' connected region (``cut.cut_object``: the ``positives`` and ``negatives`` node
         sets, one per click, the support face below along ``up`` ``[3]``, the nodes a box leaves out
@@ -416,8 +421,9 @@ class BuiltinSegmenter:
         side of the support less the touching objects its least cuts part off (``split.py``) and a peer
         across a concave crease (``graph3d.crease_split``), less what stands on it above the clicks
         (``graph3d.standing_on``); then the region above the support, the region
-        with its support, and a finer colour region; and the support found (None: none). ``correction`` and
-        ``shared``: see ``_analysis``."""
+        with its support, and a finer colour region; the support found (None: none); and with a box
+        (``excluded``) whether a side the split cut off the object, linked to it, shows only inside the box.
+        ``correction`` and ``shared``: see ``_analysis``."""
         correcting = len(positives) > 1 or bool(negatives)
         an = self._analysis(v, graph, seeds, within, up, shown, correction, reuse=correcting, shared=shared)
         # The split holds when the click's object lies on its side. A later positive click on what it cut
@@ -456,7 +462,12 @@ class BuiltinSegmenter:
             out.append(finer)
         if excluded is not None:
             out.extend(an.parted)  # a box picks by fit: it may frame what the split parted
-        return out, an.support
+        # With a box: whether a side a cut took off the object shows only inside it (a leaf group of the
+        # boxed clump, cut off with a neighbour): the cut may run inside the boxed object.
+        cut_inside = excluded is not None and obj.any() and any(
+            c.any() and not (c & excluded).any() and (graph3d.grow(graph, np.flatnonzero(obj), obj | c) & c).any()
+            for c in an.dropped)
+        return out, an.support, cut_inside
 
     def _analysis(self, v: SegmenterView, graph, seeds: np.ndarray, within: np.ndarray, up: np.ndarray,
                   shown: np.ndarray, correction: BuiltinCorrection, reuse: bool, shared: dict | None = None) -> RegionAnalysis:
@@ -499,6 +510,12 @@ class BuiltinSegmenter:
         for local in reversed(parted_local):
             parted.append(np.zeros(graph.n_nodes, dtype=bool))
             parted[-1][links.ids[local]] = True
+        # The sides each cut took off: the region less the first kept, each kept less the next.
+        chain = [above, *reversed(parted)]
+        if not own.all():
+            chain.append(np.zeros(graph.n_nodes, dtype=bool))
+            chain[-1][links.ids[own]] = True
+        dropped = [a & ~b for a, b in zip(chain, chain[1:])]
         peer = None
         if not own.all():
             peer = np.zeros(graph.n_nodes, dtype=bool)
@@ -517,7 +534,7 @@ class BuiltinSegmenter:
             if flat.any():
                 peer |= flat
                 links = graph3d.object_links(graph, peer, cam.position, shown)
-        an = RegionAnalysis(whole, above, support, peer, links, parted)
+        an = RegionAnalysis(whole, above, support, peer, links, parted, dropped)
         correction.graph, correction.key, correction.analysis = graph, key, an
         return an
 

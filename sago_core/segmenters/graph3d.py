@@ -972,7 +972,8 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
     support; ``region`` itself and None when no face is found. In a layer the part is connected through
     the object's own surface in the layer too (``continued``: its colour within ``color_tol``, the cut's
     ``CutConfig.color_sigma``) and through its foot: a clump's leaves meet only there, under the level. On
-    a face, what lies flat on it in the body's colours is the body's too (``lying_on``)."""
+    a face, what lies flat on it in the body's colours is the body's too (``lying_on``), and so is what
+    rises from its foot there in its colours (within ``color_tol`` link by link: a clump's leaves on soil)."""
     check_shape(region, [graph.n_nodes], "region")
     ids = np.flatnonzero(region)
     # Cells resolve both the object and what it stands on: the finer of the median spacing around the
@@ -1012,6 +1013,12 @@ def support_cut(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: np
             # body's: the band keeps only its cross-section. The body is what the seeds reach above the
             # band in colours within the tolerance: not a neighbour across a colour edge.
             own = flat_on_face(graph, region, allowed, seeds, sup, color_tol)
+            # What rises from its foot in its colours is its own: a clump's leaves meet under the level.
+            joined = grow(graph, np.flatnonzero(cut | own), allowed | own | (height > 0), color_tol) & (height > 0)
+            if (joined & ~cut).any():
+                cut |= joined
+                allowed = contact_band(graph, cut, region, height, sup, cell, across)
+                own = flat_on_face(graph, region, allowed, seeds, sup, color_tol)
         allowed[seeds] |= cut[seeds]  # a click on a low part the band takes away still starts there
         cut = grow(graph, seeds, allowed | own)
     return cut, sup
