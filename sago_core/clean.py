@@ -49,7 +49,8 @@ class FloaterConfig:
     Attributes:
         knn: neighbours queried per Gaussian (8: PDAL's statistical outlier default, ``mean_k``).
         link_factor: a link is kept when shorter than this x the smaller local spacing of its ends (3, as
-            the segmenter's scene graph: neighbours on one surface, not across a gap).
+            the segmenter's scene graph, ``GraphConfig.contrast``: neighbours on one surface, not across a
+            gap).
         cluster_share: a component holding less than this share of the Gaussians may be a floater (0.01:
             about ten times the share of the largest floater cloud on the real captures, docs/app.md;
             a part of the subject is kept by the gap test whatever its size).

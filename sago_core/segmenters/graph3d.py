@@ -2,7 +2,7 @@
 
 The graph is built once per scene (``build_graph``, the built-in segmenter's ``prepare``; the caller
 keeps it, the app's session per scene object, built in the background when a scene loads): each opaque
-Gaussian links to those of its k nearest neighbours that lie within ``link_factor`` x the smaller of the
+Gaussian links to those of its k nearest neighbours that lie within ``contrast`` x the smaller of the
 two local spacings (median distance to the 4 nearest), so a link never bridges a gap wider than the
 splats around it are spaced. Over it:
 
@@ -41,21 +41,20 @@ class GraphConfig:
 
     Attributes:
         knn: neighbours queried per Gaussian (default 10: a splat's neighbours on its own surface all
-            round, of which ``link_factor`` keeps the near ones).
-        link_factor: a link is kept when shorter than this x the smaller local spacing of its two ends
-            (default 3: neighbours on one surface, not across a gap).
+            round, of which those within ``contrast`` x the smaller local spacing of the two ends are
+            links: neighbours on one surface, not across a gap).
         min_opacity: Gaussians at or below this opacity are not nodes (default 0.1: floaters and haze);
             those within a link of a node go with it (``SceneGraph.faint``).
         slab_factor: height slabs and grid cells of the support search are this x the local spacing
             (the finer of the seeds' and the region's median; default 2.5: a face's splats fill
             neighbouring cells without gaps).
-        contrast: a cross-section or a voxel holding this x the cells or splats of the typical one around
-            it is something else (default 3): a support face spreading beyond the object's slabs above
-            it (a wall only outlines its area; an object's own narrow ledges stay under 3x; the face a
-            statue stands on holds 3x the cross-section just above it too, where a body's flare widens
-            gradually: ``standing_on``), and a body
-            lying in a layer (a lawn's own voxels reach 2.9x their median count at the 99th percentile,
-            docs/eval.md).
+        contrast: a length, a cross-section or a voxel this x the typical one around it is something else
+            (default 3): a neighbour this x farther than the splats around it are spaced lies across a gap
+            (no link); a support face spreads beyond the object's slabs above it (a wall only outlines its
+            area; an object's own narrow ledges stay under 3x; the face a statue stands on holds 3x the
+            cross-section just above it too, where a body's flare widens gradually: ``standing_on``); a
+            body lies in a layer (a lawn's own voxels reach 2.9x their median count at the 99th
+            percentile, docs/eval.md).
         most: the share that makes most of a whole (default 0.5): a link conducting this share of a
             perfect one carries a click's core (``cut.py``); what stands on a face of the clicked
             object rises at least this share of the height holding it up (a statue on its pedestal, not
@@ -89,7 +88,6 @@ class GraphConfig:
     """
 
     knn: int = 10
-    link_factor: float = 3.0
     min_opacity: float = 0.1
     slab_factor: float = 2.5
     contrast: float = 3.0
@@ -187,7 +185,7 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
     del d_sorted, n_sorted
     # The query sorts distances: the median of the 4 nearest is the mean of the 2nd and 3rd.
     spacing = (0.5 * (dist[:, 1] + dist[:, 2]) if k >= 4 else np.median(dist, axis=1)).astype(np.float32)
-    ok = dist < cfg.link_factor * np.minimum(spacing[:, None], spacing[nbr])
+    ok = dist < cfg.contrast * np.minimum(spacing[:, None], spacing[nbr])
     src = np.repeat(np.arange(g, dtype=np.int64), ok.sum(1))
     dst = nbr[ok].astype(np.int64)
     # Symmetric CSR: a link found from either end is a link both ways (once).
@@ -202,7 +200,7 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
     faint = np.flatnonzero(local < 0)
     d, near = tree.query(scene.means[faint], k=1, workers=-1)
     near = np.asarray(near, dtype=np.int64)
-    close = d < cfg.link_factor * spacing[np.minimum(near, g - 1)]
+    close = d < cfg.contrast * spacing[np.minimum(near, g - 1)]
     return SceneGraph(nodes, local, indptr, b.astype(np.int32), points, scene.base_colors[nodes], spacing,
                       normals, flat, tree, cfg, faint[close], near[close])
 
