@@ -506,21 +506,18 @@ class BuiltinSegmenter:
         parted_local: list[np.ndarray] = []
         own = split_off_peers(len(links.ids), links.src, links.dst, weight, near, self.split_cfg, cuts, links.to_local(seeds), rises,
                               parted_local)
-        parted = []
-        for local in reversed(parted_local):
-            parted.append(np.zeros(graph.n_nodes, dtype=bool))
-            parted[-1][links.ids[local]] = True
-        # The sides each cut took off: the region less the first kept, each kept less the next.
-        chain = [above, *reversed(parted)]
-        if not own.all():
-            chain.append(np.zeros(graph.n_nodes, dtype=bool))
-            chain[-1][links.ids[own]] = True
-        dropped = [a & ~b for a, b in zip(chain, chain[1:])]
+        kept = []  # what each cut after the first parted, in the order of the cuts
+        for local in parted_local:
+            kept.append(np.zeros(graph.n_nodes, dtype=bool))
+            kept[-1][links.ids[local]] = True
         peer = None
         if not own.all():
             peer = np.zeros(graph.n_nodes, dtype=bool)
             peer[links.ids[own]] = True
             links = links.within(peer)
+        # The sides the cuts took off: the region less what the first kept, each kept less the next.
+        chain = [above, *kept] + ([peer] if peer is not None else [])
+        dropped = [a & ~b for a, b in zip(chain, chain[1:])]
         creased = graph3d.crease_split(graph, above if peer is None else peer, seeds, links)
         if creased is not None:
             peer = creased
@@ -534,7 +531,7 @@ class BuiltinSegmenter:
             if flat.any():
                 peer |= flat
                 links = graph3d.object_links(graph, peer, cam.position, shown)
-        an = RegionAnalysis(whole, above, support, peer, links, parted, dropped)
+        an = RegionAnalysis(whole, above, support, peer, links, kept[::-1], dropped)
         correction.graph, correction.key, correction.analysis = graph, key, an
         return an
 
