@@ -143,9 +143,10 @@ def test_faint_gaussians_go_with_the_node_beside_them():
     assert not set(range(5)) & set(g.scene_ids(lab[g.nodes] == 1).tolist())
 
 
-def _statue_on_pedestal(statue_h=0.8):
+def _statue_on_pedestal(statue_h=0.8, parts_of_statue=()):
     """A tall cylinder (the statue, r 0.15, ``statue_h`` high) standing on a box pedestal (0.8 x 0.8, 0.6
-    high) whose top is at z = 0, z up; all of one colour. ``(scene, [N] bool statue)``."""
+    high) whose top is at z = 0, z up; all of one colour, with ``parts_of_statue`` (points ``[M, 3]``,
+    normals ``[M, 3]``) on the statue. ``(scene, [N] bool statue)``."""
     rng = np.random.default_rng(5)
     step = 0.012
     parts, normals, statue = [], [], []
@@ -170,6 +171,9 @@ def _statue_on_pedestal(statue_h=0.8):
     ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(k)])
     parts.append(ring * 0.15 + np.column_stack([np.zeros((k, 2)), z]))
     normals.append(ring)
+    for p, n in parts_of_statue:
+        parts.append(p)
+        normals.append(n)
     pts, nrm = np.concatenate(parts), np.concatenate(normals)
     lab = np.arange(len(pts)) >= n_ped
     scene = _splats(pts, nrm, np.full((len(pts), 3), 0.8), step)
@@ -189,6 +193,36 @@ def test_support_cut_keeps_the_statue_above_its_pedestal_top(tilt_deg):
     assert above[statue].mean() > 0.95 and above[~statue].mean() < 0.01
     # One choice away: the statue with its pedestal (the region the cut was made in).
     assert whole.sum() > above.sum()
+
+
+def _tube(rng, a, b, r, step):
+    """The surface of a tube of radius ``r`` from ``a`` to ``b`` ``[3]``, sampled ``step`` apart: points
+    and outward normals ``[M, 3]``."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    axis = (b - a) / np.linalg.norm(b - a)
+    h = np.cross(axis, [0.0, 0.0, 1.0] if abs(axis[2]) < 0.9 else [1.0, 0.0, 0.0])
+    h /= np.linalg.norm(h)
+    v = np.cross(axis, h)
+    k = int(2 * np.pi * r * np.linalg.norm(b - a) / step**2)
+    t, phi = rng.uniform(0, 1, k), rng.uniform(0, 2 * np.pi, k)
+    n = np.outer(np.cos(phi), h) + np.outer(np.sin(phi), v)
+    return a + np.outer(t, b - a) + r * n, n
+
+
+def test_a_click_on_a_knob_that_joins_its_body_just_below_takes_the_body():
+    """A knob on the end of an arm (a hand held out from the chest): the click's cross-section is the
+    knob's top, and the statue joins it one slab lower, many times wider. That is the body the knob is on,
+    not a face under it: what stands on a face shows in ``MIN_SAMPLES`` cells above it."""
+    rng = np.random.default_rng(1)
+    arm = _tube(rng, [0.15, 0.0, 0.5], [0.32, 0.0, 0.5], 0.025, 0.012)
+    knob = _tube(rng, [0.32, 0.0, 0.5], [0.32, 0.0, 0.6], 0.012, 0.012)
+    scene, statue = _statue_on_pedestal(parts_of_statue=[arm, knob])
+    g = graph3d.build_graph(scene)
+    seeds = g.nearest(np.array([0.32, 0.0, 0.6]), 8)
+    whole = graph3d.grow(g, seeds)
+    above, support = graph3d.support_cut(g, whole, seeds, np.array([0.0, 0.0, 1.0]), color_tol=COLOR_SIGMA)
+    assert support is not None and abs(support.level) < 0.03
+    assert above[statue].mean() > 0.95 and above[~statue].mean() < 0.01
 
 
 def test_a_box_grid_point_on_the_support_under_another_points_object_is_ground():

@@ -158,6 +158,23 @@ def test_click_lies_on_the_target_and_box_frames_it(comps, ec):
             assert abs(cos - 0.5) < 1e-6
 
 
+def test_other_prompt_views_show_most_of_the_target_from_other_yaws(comps, ec):
+    from sago_core.render import render
+
+    comp = comps["two angels"]
+    tvs = ec.prompt_views(comp, 1, every=True)
+    best = ec.target_views(comp, 1)
+    assert tvs[0].yaw == -1 and tvs[0].click == best.click and tvs[0].visible == best.visible
+    assert len(tvs) > 1 and len({tv.yaw for tv in tvs}) == len(tvs)
+    for tv in tvs[1:]:
+        assert 0 <= tv.yaw < 6 and best.visible >= tv.visible >= best.visible / 2
+        assert not np.allclose(tv.camera.position, best.camera.position)
+        u, v = tv.click
+        idx = render(comp.scene, tv.camera, want_index=True).index
+        assert comp.labels[idx[int(v), int(u)]] == 1
+    assert len(ec.prompt_views(comp, 1)) == 1
+
+
 def test_one_composite_scored_end_to_end(comps, ec):
     from sago_core.plan import SegmentConfig
 
@@ -170,6 +187,27 @@ def test_one_composite_scored_end_to_end(comps, ec):
     assert r.n_reference == len(comp.reference(2)) and r.latency_ms > 0
     text = ec.format_composite_table(rows)
     assert "seal on a bust" in text and "| click |" in text
+
+
+@pytest.mark.slow
+def test_cli_scores_composite_targets_from_their_other_prompt_views(tmp_path, capsys):
+    import json
+
+    from sago_core.cli.main import main
+
+    out = tmp_path / "rows.json"
+    rc = main(["eval", "--real", "--composite", "--only", "seal on a bust", "--prompts", "click", "--prompt-views", "all",
+               "--json", str(out)])
+    assert rc == 0
+    rows = json.loads(out.read_text())
+    for k in (1, 2):
+        views = [r["view"] for r in rows if r["k"] == k]
+        assert views[0] == -1 and len(views) > 1 and all(0 <= v < 6 for v in views[1:])
+    assert all(r["error"] is None and 0.0 <= r["iou"] <= 1.0 for r in rows)
+    assert "(yaw " in capsys.readouterr().out
+    for bad in (["--noc"], ["--preview", str(tmp_path)]):
+        assert main(["eval", "--real", "--composite", "--prompt-views", "all", *bad]) == 2
+        assert "--prompt-views" in capsys.readouterr().err
 
 
 # Floors a little under `sago eval --real --composite` today (docs/eval.md): where a box or a click is

@@ -426,6 +426,34 @@ def test_ground_targets_stay_above_their_floors(ec, lib):
         assert r.iou >= floor, f"{name} {r.target} {kind}: {r.iou:.3f} < {floor}"
 
 
+# Floors a little under `sago eval --real --composite --prompt-views all`, planner none, for targets
+# prompted from another of their in-between yaws (arrangement, k, prompt, yaw): figures today (before).
+OTHER_VIEW_FLOORS = {
+    # A click on a knob whose body joins it one slab below (the kneeling angel's hand held before her
+    # chest; a fold of massa's robe): the body's section was read as a face under the knob.
+    ("narcissus and angel", 2, "click", 5): 0.97,  # 0.998 (0.000: one Gaussian)
+    ("seal and bust", 2, "click", 3): 0.96,  # 0.988 (0.001)
+    ("a clump between two busts", 2, "click", 0): 0.93,  # 0.961 (0.064)
+    ("a sign beside a bust on grass", 2, "click", 2): 0.93,  # 0.963 (0.288)
+}
+
+
+@needs_data
+@pytest.mark.slow
+def test_targets_prompted_from_other_views_stay_above_their_floors(ec, lib):
+    from sago_core.eval.real import ReferenceViews
+    from sago_core.plan import SegmentConfig, prepare_scene, segment
+
+    names = sorted({name for name, _k, _p, _y in OTHER_VIEW_FLOORS})
+    built = {c.name: c for c in ec.iter_composites(only=names, lib=lib)}
+    for (name, k, kind, yaw), floor in OTHER_VIEW_FLOORS.items():
+        comp = built[name]
+        (tv,) = [t for t in ec.prompt_views(comp, k, every=True) if t.yaw == yaw]
+        res = segment(comp.scene, tv.camera, tv.prompt(kind), SegmentConfig(planner="none"), prepared=prepare_scene(comp.scene))
+        iou = ReferenceViews(comp.scene, comp.reference(k), tv.views).score(res.selected)[0]
+        assert iou >= floor, f"{name} {comp.parts[k]} {kind} from yaw {yaw}: {iou:.3f} < {floor}"
+
+
 @needs_data
 @pytest.mark.slow
 @pytest.mark.parametrize("name,k", [("seal on grass", 1), ("seal on the paving", 1), ("kneeling angel on its pedestal on paving", 1)])

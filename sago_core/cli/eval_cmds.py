@@ -7,14 +7,16 @@
               [--prompts click,box] [--prompt-views one|all] [--no-candidates] [--out TABLE.md] [--json RESULTS.json]
     sago eval --real --noc [--targets TARGETS.json] [--data DIR] [--only NAME,...] [--out TABLE.md] [--json RESULTS.json]
     sago eval --real --composite [--noc] [--kinds KIND,...] [--only ARRANGEMENT,...] [--prompts click,box]
-              [--preview DIR] [--out TABLE.md] [--json RESULTS.json]
+              [--prompt-views one|all] [--preview DIR] [--out TABLE.md] [--json RESULTS.json]
 
 ``--prompt-views all`` (the default) scores every target from its prompt view and from each of its six
 ``prompts``; ``one`` from the prompt view only (quick runs). ``--noc`` runs the simulated-user interaction
 (NoC@90, the targets' README) instead of the one-prompt scores. With ``--composite``, ``--kinds`` picks
 kinds of scene (pedestal, paving, natural ground, plants, thin planar, small on large; default all),
 ``--only`` arrangements by name, ``--noc`` runs the simulated user on every composite target (NoC per
-kind), and ``--preview DIR`` writes a PNG of each arrangement from three sides instead of scoring.
+kind), and ``--preview DIR`` writes a PNG of each arrangement from three sides instead of scoring;
+``--prompt-views all`` prompts each composite target from every in-between yaw it shows from too
+(default ``one``: the yaw showing most of it).
 """
 
 from __future__ import annotations
@@ -190,8 +192,11 @@ def _run_composite(args) -> int:
         save_preview,
     )
 
-    if args.quick or args.ablations or args.variants or args.prompt_views or args.no_candidates:
-        raise SagoError("--composite: takes --kinds, --only, --prompts, --noc, --preview, --out and --json only")
+    if args.quick or args.ablations or args.variants or args.no_candidates:
+        raise SagoError("--composite: takes --kinds, --only, --prompts, --prompt-views, --noc, --preview, --out "
+                        "and --json only")
+    if args.prompt_views and (args.noc or args.preview):
+        raise SagoError(f"--prompt-views: not with --{'noc' if args.noc else 'preview'}")
     kinds = _names(args.kinds) if args.kinds else None
     only = _names(args.only) if args.only else None
     if args.preview:
@@ -220,6 +225,6 @@ def _run_composite(args) -> int:
         print(f"{r.arrangement:>34} {r.target:>20} {r.prompt:>5}  {msg}", file=sys.stderr, flush=True)
 
     rows = run_composite_benchmark(prompts=_prompts(args), targets_path=args.targets, data_dir=args.data, kinds=kinds,
-                                   only=only, progress=progress)
+                                   only=only, prompt_views=args.prompt_views or "one", progress=progress)
     text = format_composite_table(rows)
     return _emit(args, text, rows)

@@ -855,8 +855,10 @@ def _face_slab(graph: SceneGraph, ids: np.ndarray, seeds: np.ndarray, axis: np.n
     def is_face(j: int, above: float) -> bool:
         # The wider a cross-section spreads beyond the object's above it, the fewer of its splats need
         # face up: ``most`` at ``contrast`` x, none at ``contrast`` squared x (grass), in proportion between.
+        # The object above it must show in ``MIN_SAMPLES`` cells: a click on a knob whose body joins it
+        # just below would read the body's section as a face.
         ratio = cells[j] / max(above, 1.0)
-        if cells[j] < max(cfg.contrast * above, MIN_SAMPLES):
+        if cells[j] < max(cfg.contrast * above, MIN_SAMPLES) or cells[:j].sum() < MIN_SAMPLES:
             return False
         up_share = up_cells[j] / cells[j]
         return ratio * max(up_share, cfg.most / cfg.contrast) >= cfg.contrast * cfg.most

@@ -43,8 +43,8 @@ The modules, in the order a scene is made and scored: :mod:`.library` (the captu
 supports), :mod:`.arrangements` (what to build), :mod:`.touch` (sliding into contact), :mod:`.build`
 (the composites), :mod:`.views` (each target's views, click and box) and :mod:`.score` (the benchmark and
 its tables). Front doors, here: :func:`build_composites`, :func:`build_ground_composite`,
-:func:`iter_composites`, :func:`target_views`, :func:`run_composite_benchmark`, :func:`run_composite_noc`,
-:func:`format_composite_table`, :func:`format_composite_noc`, :func:`save_preview`.
+:func:`iter_composites`, :func:`target_views`, :func:`prompt_views`, :func:`run_composite_benchmark`,
+:func:`run_composite_noc`, :func:`format_composite_table`, :func:`format_composite_noc`, :func:`save_preview`.
 """
 
 from .arrangements import ARRANGEMENTS, GROUND_ARRANGEMENTS, KINDS, ArrangementSpec, GroundSpec
@@ -58,7 +58,7 @@ from .score import (
     run_composite_benchmark,
     run_composite_noc,
 )
-from .views import TargetViews, save_preview, target_views
+from .views import TargetViews, prompt_views, save_preview, target_views
 
 __all__ = [
     "ARRANGEMENTS",
@@ -82,6 +82,7 @@ __all__ = [
     "load_library",
     "run_composite_benchmark",
     "run_composite_noc",
+    "prompt_views",
     "save_preview",
     "target_views",
 ]

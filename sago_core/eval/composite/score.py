@@ -18,6 +18,7 @@ from ..real import NocResult, RealTarget, ReferenceViews, error_text, format_noc
 from .arrangements import ARRANGEMENTS, KINDS
 from .build import Composite, iter_composites
 from .library import load_library
+from . import views
 from .views import target_views
 
 
@@ -37,13 +38,18 @@ class CompositeResult:
     error: str | None = None
     note: str = ""
     kind: str = "pedestal"
+    view: int = -1          # the in-between yaw prompted from (0-5); -1: the target's prompt view
 
 
 def evaluate_composite(comp: Composite, prompts: Sequence[str] = ("click", "box"), *, config=None, backend="auto",
-                       targets: Sequence[int] | None = None,
+                       targets: Sequence[int] | None = None, prompt_views: str = "one",
                        progress: Callable[[CompositeResult], None] | None = None) -> list[CompositeResult]:
     """Every object of ``comp`` (or the 1-based ``targets``) as a target with every prompt kind, scored
-    by six-view mask IoU; the segmenter is a black box (``sago_core.plan.segment``, default config)."""
+    by six-view mask IoU; the segmenter is a black box (``sago_core.plan.segment``, default config).
+    ``prompt_views``: ``"one"`` (the target's prompt view) or ``"all"`` (also its other prompt views,
+    ``views.prompt_views``)."""
+    if prompt_views not in ("one", "all"):
+        raise SagoError(f"prompt_views: expected 'one' or 'all', got {prompt_views!r}")
     from ...plan import SegmentConfig, prepare_scene, segment
 
     config = config or SegmentConfig()
@@ -53,8 +59,8 @@ def evaluate_composite(comp: Composite, prompts: Sequence[str] = ("click", "box"
         ref = comp.reference(k)
         label = comp.parts[k] + (f" #{k}" if comp.parts.count(comp.parts[k]) > 1 else "")
         try:
-            tv = target_views(comp, k, backend=backend)
-            rv = ReferenceViews(comp.scene, ref, tv.views, backend=backend)
+            tvs = views.prompt_views(comp, k, every=prompt_views == "all", backend=backend)
+            rv = ReferenceViews(comp.scene, ref, tvs[0].views, backend=backend)
         except Exception as e:  # noqa: BLE001 - a target that cannot be set up is a row
             for kind in prompts:
                 rows.append(CompositeResult(comp.name, label, k, kind, n_reference=len(ref), error=error_text(e),
@@ -62,8 +68,8 @@ def evaluate_composite(comp: Composite, prompts: Sequence[str] = ("click", "box"
                 if progress:
                     progress(rows[-1])
             continue
-        for kind in prompts:
-            row = CompositeResult(comp.name, label, k, kind, n_reference=len(ref), kind=comp.kind)
+        for tv, kind in [(tv, kind) for tv in tvs for kind in prompts]:
+            row = CompositeResult(comp.name, label, k, kind, n_reference=len(ref), kind=comp.kind, view=tv.yaw)
             try:
                 t0 = time.perf_counter()
                 res = segment(comp.scene, tv.camera, tv.prompt(kind), config, prepared=prepared, backend=backend)
@@ -82,6 +88,7 @@ def evaluate_composite(comp: Composite, prompts: Sequence[str] = ("click", "box"
 def run_composite_benchmark(n: int = len(ARRANGEMENTS), seed: int = 0, prompts: Sequence[str] = ("click", "box"), *,
                             config=None, backend="auto", targets_path=None, data_dir=None,
                             kinds: Sequence[str] | None = None, only: Sequence[str] | None = None,
+                            prompt_views: str = "one",
                             progress: Callable[[CompositeResult], None] | None = None) -> list[CompositeResult]:
     """Builds the composites of :func:`iter_composites` (``n`` pedestal ones, then the ground ones of
     ``kinds``, or those named in ``only``) from ``seed`` and scores every object in each with each
@@ -92,7 +99,8 @@ def run_composite_benchmark(n: int = len(ARRANGEMENTS), seed: int = 0, prompts: 
     lib = load_library(targets_path, data_dir)
     rows: list[CompositeResult] = []
     for comp in iter_composites(kinds, only, seed, n, lib):      # one composite in memory at a time
-        for r in evaluate_composite(comp, prompts, config=config, backend=backend, progress=progress):
+        for r in evaluate_composite(comp, prompts, config=config, backend=backend, prompt_views=prompt_views,
+                                    progress=progress):
             r.note = comp.describe()
             rows.append(r)
     return rows
@@ -157,13 +165,13 @@ def format_composite_table(rows: Sequence[CompositeResult]) -> str:
     if not rows:
         return "(no results)\n"
     kinds = list(dict.fromkeys(r.prompt for r in rows))
-    by: dict[tuple[str, int], dict[str, CompositeResult]] = {}
+    by: dict[tuple[str, int, int], dict[str, CompositeResult]] = {}
     for r in rows:
-        by.setdefault((r.arrangement, r.k), {})[r.prompt] = r
+        by.setdefault((r.arrangement, r.k, r.view), {})[r.prompt] = r
     head = "| kind | arrangement | target |" + "".join(f" {k} IoU | {k} selected / reference | {k} ms |" for k in kinds)
     lines = ["### Composite scenes: touching objects from real captures (view IoU, six views)", "", head,
              "|---|---|---|" + "---|---|---|" * len(kinds)]
-    for (arr, _k), d in by.items():
+    for (arr, _k, view), d in by.items():
         first = next(iter(d.values()))
         cells = ""
         for kind in kinds:
@@ -174,7 +182,7 @@ def format_composite_table(rows: Sequence[CompositeResult]) -> str:
                 cells += f" error: {r.error.replace('|', '/')} | | |"
             else:
                 cells += f" {r.iou:.3f} | {r.n_selected} / {r.n_reference} | {r.latency_ms:.0f} |"
-        lines.append(f"| {first.kind} | {arr} | {first.target} |{cells}")
+        lines.append(f"| {first.kind} | {arr} | {first.target}{f' (yaw {view})' if view >= 0 else ''} |{cells}")
     lines += ["", "| prompt | targets | mean | worst | median ms |", "|---|---|---|---|---|"]
     notes = list(dict.fromkeys(r.note for r in rows if r.note))
     for kind in kinds:

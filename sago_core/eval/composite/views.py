@@ -2,7 +2,9 @@
 above it, at 1.55x its size, 512 px, 50 degree field of view: how ``views6`` of the targets file look),
 a prompt view between two of them (20 degrees above; of the six in-between yaws, the one where the scene
 shows most of the target), a click at the most interior pixel of the pixels where the target is what the
-full scene shows, and a box (the reference's alpha > 0.5 silhouette's bounding box plus 3 px)."""
+full scene shows, and a box (the reference's alpha > 0.5 silhouette's bounding box plus 3 px). The other
+in-between yaws where the scene shows at least half as much of the target are its other prompt views
+(``prompt_views``): a user may click it from any side it shows from."""
 
 from __future__ import annotations
 
@@ -39,6 +41,7 @@ class TargetViews:
     click: tuple[float, float]
     box: tuple[float, float, float, float]
     visible: int            # pixels where the scene shows the target in the prompt view
+    yaw: int = -1           # which in-between yaw the prompt view is (0-5); -1: the one showing most
 
     def prompt(self, kind: str):
         return PromptView(self.camera, self.click, self.box).prompt(kind)
@@ -67,6 +70,13 @@ def silhouette_box(alpha_mask: np.ndarray, pad: int = 3) -> tuple[float, float, 
 
 def target_views(comp: Composite, k: int, yaw0: float = 0.0, *, backend="auto") -> TargetViews:
     """Scoring views, prompt view, click and box for object ``k`` (1-based) of ``comp``."""
+    return prompt_views(comp, k, yaw0, backend=backend)[0]
+
+
+def prompt_views(comp: Composite, k: int, yaw0: float = 0.0, *, every: bool = False,
+                 backend="auto") -> list[TargetViews]:
+    """:func:`target_views` of object ``k``, and with ``every`` after it the same target prompted from
+    each other in-between yaw where the scene shows at least half as many of its pixels (``yaw`` set)."""
     from ...render import render
 
     pts = comp.scene.means[comp.solid(k)].astype(np.float64)
@@ -74,18 +84,22 @@ def target_views(comp: Composite, k: int, yaw0: float = 0.0, *, backend="auto") 
     center, size = (lo + hi) / 2, float(np.linalg.norm(hi - lo))
     views = object_views(center, size, yaw0)
     ref = comp.reference(k)
-    best = None
+    shown_in = []
     for cam in object_views(center, size, yaw0, PROMPT_PITCH_DEG, offset_deg=30.0):
         idx = render(comp.scene, cam, want_index=True, backend=backend).index
-        shown = (idx >= 0) & (comp.labels[np.maximum(idx, 0)] == k)
-        n = int(shown.sum())
-        if best is None or n > best[0]:
-            best = (n, cam, shown)
-    n, cam, shown = best
-    if n == 0:
+        shown_in.append((cam, (idx >= 0) & (comp.labels[np.maximum(idx, 0)] == k)))
+    counts = [int(shown.sum()) for _cam, shown in shown_in]
+    best = int(np.argmax(counts))  # the first of equals
+    if counts[best] == 0:
         raise SagoError(f"composite {comp.name!r}: the {comp.parts[k]} is hidden from every prompt view")
-    alpha = render(comp.scene, cam, subset=ref, backend=backend).alpha > 0.5
-    return TargetViews(comp.name, k, comp.parts[k], views, cam, interior_pixel(shown), silhouette_box(alpha), n)
+    others = [i for i, n in enumerate(counts) if every and i != best and 2 * n >= counts[best]]
+    out = []
+    for i in [best] + others:
+        cam, shown = shown_in[i]
+        alpha = render(comp.scene, cam, subset=ref, backend=backend).alpha > 0.5
+        out.append(TargetViews(comp.name, k, comp.parts[k], views, cam, interior_pixel(shown), silhouette_box(alpha),
+                               counts[i], -1 if i == best else i))
+    return out
 
 
 def save_preview(comp: Composite, path: str | Path, yaws: Sequence[float] = (30.0, 210.0), size: int = 512, *,
