@@ -309,9 +309,10 @@ NOC_FLOORS = {
     # its leaves where they meet: graph3d.plane_overlap).
     ("two clumps", 1): [0.94],
     # A pedestal on grass, its statue set aside (graph3d.standing_on) and the lawn a layer under it
-    # (find_support's clear reach), through two more positive clicks on what it missed (0.85, 0.89, 0.90;
-    # 0.50, 0.58, 0.63 before both).
-    ("narcissus on its pedestal on grass", 1): [0.83, 0.87, 0.88],
+    # (find_support's clear reach), through two more positive clicks on what it missed (0.845, 0.859,
+    # 0.908; 0.85, 0.89, 0.90 while the drones circled the surface the prompt view shows, not the region's
+    # centre, whose lawn patch they now frame too; 0.50, 0.58, 0.63 before both).
+    ("narcissus on its pedestal on grass", 1): [0.83, 0.84, 0.88],
 }
 
 
@@ -426,7 +427,7 @@ def test_ground_targets_stay_above_their_floors(ec, lib):
         assert r.iou >= floor, f"{name} {r.target} {kind}: {r.iou:.3f} < {floor}"
 
 
-# Floors a little under `sago eval --real --composite --prompt-views all`, planner none, for targets
+# Floors a little under `sago eval --real --composite --prompt-views all` (the drones on) for targets
 # prompted from another of their in-between yaws (arrangement, k, prompt, yaw): figures today (before).
 OTHER_VIEW_FLOORS = {
     # A click on a knob whose body joins it one slab below (the kneeling angel's hand held before her
@@ -435,6 +436,11 @@ OTHER_VIEW_FLOORS = {
     ("seal and bust", 2, "click", 3): 0.96,  # 0.988 (0.001)
     ("a clump between two busts", 2, "click", 0): 0.93,  # 0.961 (0.064)
     ("a sign beside a bust on grass", 2, "click", 2): 0.93,  # 0.963 (0.288)
+    # The drones circle the region's centre, not the surface the prompt view shows: the drone opposite
+    # no longer sits against the bust's back with its base out of every drone's frame.
+    ("seal and bust on the paving", 2, "click", 4): 0.95,  # 0.983 (0.745)
+    ("bust on the paving", 1, "click", 5): 0.96,  # 0.996 (0.742)
+    ("two seals on the paving", 1, "click", 4): 0.94,  # 0.970 (0.633)
 }
 
 
@@ -449,7 +455,7 @@ def test_targets_prompted_from_other_views_stay_above_their_floors(ec, lib):
     for (name, k, kind, yaw), floor in OTHER_VIEW_FLOORS.items():
         comp = built[name]
         (tv,) = [t for t in ec.prompt_views(comp, k, every=True) if t.yaw == yaw]
-        res = segment(comp.scene, tv.camera, tv.prompt(kind), SegmentConfig(planner="none"), prepared=prepare_scene(comp.scene))
+        res = segment(comp.scene, tv.camera, tv.prompt(kind), SegmentConfig(), prepared=prepare_scene(comp.scene))
         iou = ReferenceViews(comp.scene, comp.reference(k), tv.views).score(res.selected)[0]
         assert iou >= floor, f"{name} {comp.parts[k]} {kind} from yaw {yaw}: {iou:.3f} < {floor}"
 

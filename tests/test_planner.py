@@ -234,6 +234,24 @@ def test_a_3d_segmenter_gets_the_callers_states_and_checks_every_drone_view(demo
     assert [c[0] for c in seg.calls] == ["prepare", "segment"] and seg.calls[0][1] is synth.scene
 
 
+def test_with_a_3d_region_the_drones_circle_its_centre_from_the_first_view(demo):
+    """The region is the object: its centre, not the centre of the surface the prompt view shows (nearer
+    the camera by half the object's depth), is what the drones look at from their first view, so that the
+    one opposite the prompt view frames the object's back and foot too."""
+    synth, target = demo
+    seg = Labels3D(synth.labels, target.object_id)
+    res = segment(synth.scene, target.prompt_camera, Prompt.click(*target.click), _config(synth), segmenter=seg)
+    centre = synth.scene.means[res.steps[0].candidates].mean(0)
+    first = [s for s in res.steps if s.drone != "prompt"][:2]
+    for s in first:
+        uv, _ = s.camera.project(centre[None])
+        assert np.allclose(uv[0], [s.camera.cx, s.camera.cy], atol=0.5)
+    # The prompt view's surface centre is nearer its camera: the orbit's radius is the distance to the
+    # region's centre.
+    prompt_cam = target.prompt_camera
+    assert np.linalg.norm(first[0].camera.position - centre) == pytest.approx(np.linalg.norm(prompt_cam.position - centre), rel=1e-3)
+
+
 def test_prepared_and_correction_states_are_refused_for_a_2d_segmenter(demo):
     synth, target = demo
     with pytest.raises(ValueError, match="3D segmenter"):

@@ -77,7 +77,9 @@ class SegmentConfig:
             the view's mask than inside (large background splats whose centre sits in the mask's band;
             default True).
         center_update: "mean" of the candidates' centres from step 2 on (the paper, the default), or
-            "median".
+            "median". Before that the drones circle the centre of m_0's back-projected pixels (the
+            paper), or with ``start_from_region`` the same statistic of the region's candidates (not the
+            paper's: the region is the object, whose centre lies half its depth behind the surface shown).
         up: world up axis, or None to estimate it (ground plane and prompt camera; default None).
     """
 

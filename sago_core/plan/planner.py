@@ -6,7 +6,8 @@ spherical frame, the segmenter's memory, coverage. The two drones share the cand
 so an occluder one drone prunes is gone for the other's next view.
 
 After SAGO (Segment Any Gaussians Online, ECCV 2026); where this departs from the paper (the coverage
-check, occlusion-aware pruning, the drones' confirmation, candidates from a 3D segmenter's region):
+check, occlusion-aware pruning, the drones' confirmation, candidates from a 3D segmenter's region and
+the orbit round its centre):
 ``SegmentConfig``.
 """
 
@@ -305,8 +306,14 @@ class Planner:
         self.core_means = scene.means[core_gaussians(r0, m0, cfg.expand)]
         self.click_point = self._click_point(cam, r0, pv.prompt)
         c0 = mask_center(cam, r0, m0)
-        if c0 is None:  # no masked pixel has depth: fall back on the candidates
-            c0 = scene.means[a0].mean(0) if len(a0) else camera.position + camera.forward
+        if (start is not None or c0 is None) and len(a0):
+            # A 3D segmenter's region is the object: the drones circle its centre, not the centre of the
+            # surface the prompt view shows (half the object's depth nearer, so that the drone opposite
+            # would sit against the object's back with its foot out of frame). So do they when no masked
+            # pixel has depth.
+            c0 = self._center_of(a0)
+        elif c0 is None:
+            c0 = camera.position + camera.forward
         self.frame, radius, pitch0 = OrbitFrame.from_camera(camera, c0, self.up)
         lo, hi = cfg.pitch_range_deg
         self.theta0 = float(np.clip(math.degrees(pitch0), lo, hi))
@@ -367,7 +374,10 @@ class Planner:
     def _center(self, drone: DroneState) -> np.ndarray:
         if drone.t < 2 or not len(self.A):
             return self.c0
-        pts = self.means_of(self.A)
+        return self._center_of(self.A)
+
+    def _center_of(self, ids: np.ndarray) -> np.ndarray:
+        pts = self.means_of(ids)
         return np.median(pts, 0) if self.cfg.center_update == "median" else pts.mean(0).astype(np.float64)
 
     def _pitches(self) -> list[float]:
