@@ -207,7 +207,7 @@ def build_graph(scene: GaussianScene, config: GraphConfig | None = None) -> Scen
 
 MAX_SAMPLES = 20_000  # normals or points that a direction or a plane is estimated from
 # The fewest that a direction, a plane, a spread or a face is read from: 4 x 4 (a face covers at least
-# this many cells, wider than a thin object).
+# this many cells, wider than a thin object, and so does the object above it).
 MIN_SAMPLES = 16
 # The nodes around the seeds whose spacing sizes the support's cells: a patch 32 splats across, a few
 # percent of a captured object, so that clicks anywhere on one object agree. A piece smaller than that is
@@ -629,7 +629,8 @@ def find_support(graph: SceneGraph, region: np.ndarray, seeds: np.ndarray, up: n
     The region is swept from the top down, slab by slab; a slab's cross-section is its splats connected
     to the seeds through what lies above (so objects beside this one do not count). Going down from the
     seed, a face is the first cross-section covering at least ``contrast`` x the median cells of those
-    above it and ``MIN_SAMPLES``, ``most`` of them holding a flat splat facing up.
+    above it and ``MIN_SAMPLES``, ``most`` of them holding a flat splat facing up, under an object that
+    covers ``MIN_SAMPLES`` cells above it.
     A rough ``up`` (a camera's) smears a face over several slabs, so the search runs with slabs twice as
     thick along ``up`` refined to the region's upward normals; the plane fitted to the face it finds is
     refitted to the region's upward splats within ``cell`` of it, both within twice the object's reach
