@@ -5,6 +5,7 @@ mean over its six views of the IoU of the alpha > 0.5 masks), or clicked by the 
 
 from __future__ import annotations
 
+import itertools
 import statistics
 import time
 from collections.abc import Callable, Sequence
@@ -68,7 +69,7 @@ def evaluate_composite(comp: Composite, prompts: Sequence[str] = ("click", "box"
                 if progress:
                     progress(rows[-1])
             continue
-        for tv, kind in [(tv, kind) for tv in tvs for kind in prompts]:
+        for tv, kind in itertools.product(tvs, prompts):
             row = CompositeResult(comp.name, label, k, kind, n_reference=len(ref), kind=comp.kind, view=tv.yaw)
             try:
                 t0 = time.perf_counter()

@@ -92,7 +92,7 @@ def prompt_views(comp: Composite, k: int, yaw0: float = 0.0, *, every: bool = Fa
     best = int(np.argmax(counts))  # the first of equals
     if counts[best] == 0:
         raise SagoError(f"composite {comp.name!r}: the {comp.parts[k]} is hidden from every prompt view")
-    others = [i for i, n in enumerate(counts) if every and i != best and 2 * n >= counts[best]]
+    others = [i for i, n in enumerate(counts) if i != best and 2 * n >= counts[best]] if every else []
     out = []
     for i in [best] + others:
         cam, shown = shown_in[i]
