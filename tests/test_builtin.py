@@ -1277,3 +1277,82 @@ def test_color_share_counts_the_sample_within_the_radius_of_each_colour():
     assert abs(centre / (4 / 3 * np.pi * 0.2**3) - 1) < 0.1
     with pytest.raises(ValueError, match="query"):
         graph3d.color_share(sample, query[:, :2], 0.2)
+
+
+def _column(rng, x, y, r, h, step, z0=0.0):
+    """An upright cylinder's side and top (radius ``r``, ``h`` high, its foot at height ``z0``), sampled
+    ``step`` apart: points and outward normals ``[M, 3]``."""
+    side, side_n = _tube(rng, [x, y, z0], [x, y, z0 + h], r, step)
+    cap = rng.uniform(-r, r, (int(4 * r * r / step**2), 2))
+    cap = cap[np.linalg.norm(cap, axis=1) < r]
+    top = np.column_stack([cap + [x, y], np.full(len(cap), z0 + h)])
+    return np.concatenate([side, top]), np.concatenate([side_n, np.tile([0.0, 0, 1], (len(cap), 1))])
+
+
+def _column_behind(back, front, table=None):
+    """A red column ``back`` ``(x, y, r, h)`` on a grey floor (z = 0, z up) and a blue one ``front``
+    nearer the camera (``look_at`` from -y), standing on the floor or on a round table top of radius
+    ``table`` at 0.12 above it (no legs: its own support). ``(scene, camera, the back column's box: its
+    silhouette alone plus 3 px, [N] labels 0 floor, 1 back, 2 front)``."""
+    from sago_core.cameras import look_at
+
+    rng = np.random.default_rng(3)
+    step = 0.012
+    floor = np.column_stack([rng.uniform(-1, 1, (int(4 / step**2), 2)), np.zeros(int(4 / step**2))])
+    z0 = 0.0 if table is None else 0.12
+    parts = [(floor, np.tile([0.0, 0, 1], (len(floor), 1))), _column(rng, *back, step), _column(rng, *front, step, z0)]
+    if table is not None:
+        disc = rng.uniform(-table, table, (int(4 * table**2 / step**2), 2))
+        disc = disc[np.linalg.norm(disc, axis=1) < table] + front[:2]
+        parts.append((np.column_stack([disc, np.full(len(disc), z0)]), np.tile([0.0, 0, 1], (len(disc), 1))))
+    lab = np.concatenate([np.full(len(p), min(i, 2)) for i, (p, _) in enumerate(parts)])
+    cols = np.array([[0.45, 0.45, 0.45], [0.8, 0.3, 0.3], [0.3, 0.4, 0.8]])[lab]
+    scene = _splats(np.concatenate([p for p, _ in parts]), np.concatenate([n for _, n in parts]), cols, step)
+    cam = look_at(np.array([0.0, -1.7, 0.3 if table is not None else 0.55]), np.array([0.05, 0.25, 0.3]),
+                  np.array([0.0, 0.0, 1.0]), width=256, height=256)
+    px, _ = cam.project(scene.means[lab == 1])
+    return scene, cam, np.concatenate([px.min(0) - 3, px.max(0) + 3]), lab
+
+
+def _box_answer(scene, cam, box):
+    r = render(scene, cam, want_index=True)
+    view = SegmenterView(r.rgb, cam, r.alpha, r.depth, r.index, scene=scene, up=np.array([0.0, 0.0, 1.0]))
+    seg = BuiltinSegmenter()
+    return seg, view, seg.segment(seg.prepare(scene), view, box=box)
+
+
+def test_a_box_around_a_column_mostly_hidden_fits_its_silhouette_not_the_column_in_front():
+    """A box drawn around all of an object, through what hides most of it (a biker behind a guitar, feet
+    in the grass), fits its silhouette alone: what the view shows of it is a strip (0.29 of the box) and
+    the column in front spans more. Read on the shown pixels alone, the column in front was taken."""
+    scene, cam, box, lab = _column_behind((0.0, 0.5, 0.12, 0.6), (0.21, 0.0, 0.25, 0.9))
+    seg, view, answer = _box_answer(scene, cam, box)
+    back = np.flatnonzero(lab == 1)
+    assert _iou(answer.regions[0], back) > 0.95
+    shown = (view.index >= 0) & (lab[np.maximum(view.index, 0)] == 1)  # where the back column is the dominant splat
+    assert seg._box_fits(view, back, shown, box)[0] < 0.4
+    assert seg._box_fits(view, back, shown, box)[1] > 0.95
+
+
+def test_a_box_reaches_the_object_behind_when_many_grid_points_lie_on_the_one_in_front():
+    """A box around a column with a smaller one in front, inside the box on a table of its own: most of
+    the box's grid points lie on the front column and are skipped once it is found. Counted against
+    ``max_seed_sets``, they used it up before a grid point on the column behind (a bust before a seal)."""
+    scene, cam, box, lab = _column_behind((0.0, 0.5, 0.22, 0.7), (0.0, 0.0, 0.12, 0.35), table=0.2)
+    _, _, answer = _box_answer(scene, cam, box)
+    assert _iou(answer.regions[0], np.flatnonzero(lab == 1)) > 0.95
+
+
+def test_a_region_is_framed_by_a_box_whatever_a_stray_speck_outside():
+    """``_inside_box`` reads a region's extent as ``_box_score`` does: a speck of a large splat's edge far
+    outside the box (a bust's shoulder) does not unframe it, and a body reaching out does."""
+    m = np.zeros((300, 300), bool)
+    m[100:200, 50:150] = True
+    box = np.array([50.0, 100.0, 150.0, 200.0])
+    assert BuiltinSegmenter._inside_box(m, box)
+    speck = m.copy()
+    speck[150:152, 5:7] = True
+    assert BuiltinSegmenter._inside_box(speck, box)
+    out = m.copy()
+    out[100:200, 150:185] = True
+    assert not BuiltinSegmenter._inside_box(out, box)

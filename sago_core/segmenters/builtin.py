@@ -54,13 +54,15 @@ class BuiltinConfig:
         domain_factor: a region stays within a ball around the seeds of this x the view's half-diagonal at
             their depth (default 1.5: an object the user points at shows whole in the view, and 1.5 leaves
             room for a click off its centre). Keeps big scenes cheap.
-        max_seed_sets: most grid points of a box examined, nearest first, not counting those on a
-            neighbour already found (default 8 of the 5 x 5 grid: bounds a box's cost).
-        box_fit: a grid point's region (the object, or it with its support or a peer) whose bounding box
-            fits the box this well (IoU) ends the search (default 0.85: the box's object; the other grid
-            points would find it again. Lower, a piece of the object ends it; higher, the grid points on
-            the object are searched on; docs/eval.md), unless a region the split parted around the object
-            fits as well. When none does, the best region's most interior pixel is read as one more click.
+        max_seed_sets: most grid points of a box examined, nearest first, not counting those on an
+            object already found, which are skipped (default 8 of the 5 x 5 grid: bounds a box's cost;
+            the grid points on a near object do not use it up before one on the boxed object behind).
+        box_fit: a grid point's region (the object, or it with its support or a peer) whose shown pixels'
+            bounding box fits the box this well (IoU) ends the search (default 0.85: the box's object; the
+            other grid points would find it again. Lower, a piece of the object ends it; higher, the grid
+            points on the object are searched on; docs/eval.md), unless a region the split parted around
+            the object fits as well. When no region fits this well, read either way (``_box_fits``), the
+            best one's most interior pixel is read as one more click.
         side_vote: the nodes nearest the click that say which side of a split is the click's, and whether a
             box's grid point lies on the ground (default 256: a patch 16 splats across, wider than a detail
             the click may land on).
@@ -215,13 +217,14 @@ class BuiltinSegmenter:
         # A box bounds what the view shows of the object: what it hides may lie outside (an occluded mug).
         excluded = None if box is None else self._outside_box(v, graph, np.asarray(box, dtype=np.float64)) & shown
         regions: list[np.ndarray] = []  # node masks, in the order of preference for a click
-        scores: list[float] = []  # with a box: how well each region's bounding box fits it
+        fits: list[tuple[float, float]] = []  # with a box: how well each region fits it, read two ways (``_box_fits``)
+        scores: list[float] = []  # with a box: the better of the two
         origin: list[int] = []  # with a box: the seed set each region came from
         nested: list[bool] = []  # with a box: whether a region is nested in or around its seed set's object (below)
         found_by: list[tuple[np.ndarray, graph3d.Support | None]] = []  # per seed set: its seeds, its support
         framed: list[bool] = []  # per seed set: whether its object lies inside the box
         split_inside: list[bool] = []  # per seed set: whether the split's cut may run inside the boxed object (below)
-        objects: list[tuple[np.ndarray, bool]] = []  # regions found, and whether each is a box's neighbour
+        objects: list[np.ndarray] = []  # regions found: a grid point on one is skipped
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
         def take(ids: np.ndarray, seeds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
             # One seed set's regions, and with a box their visible pixels, each region's fit, seed set and
@@ -239,8 +242,9 @@ class BuiltinSegmenter:
             found_by.append((seeds, support))
             visible = [_visible(v, graph.nodes[r]) for r in found]
             framed.append(self._inside_box(visible[0], box))
-            scores.extend(self._box_score(m, box) for m in visible)
-            parted_fit = max([sc for sc, a in zip(scores[-len(found):], around) if a], default=0.0)
+            fits.extend(self._box_fits(v, graph.scene_ids(r), m, box) for r, m in zip(found, visible))
+            scores.extend(max(f) for f in fits[-len(found):])
+            parted_fit = max([f[0] for f, a in zip(fits[-len(found):], around) if a], default=0.0)
             split_inside.append(cut_inside or parted_fit >= self.cfg.box_fit)
             return found, visible
 
@@ -249,31 +253,32 @@ class BuiltinSegmenter:
             if examined == self.cfg.max_seed_sets:
                 break
             seeds = self._nodes_at(v, graph, ids, allowed)
-            # A box's grid point on an object already found finds it again: skipped. An object is one
+            # A box's grid point on an object already found finds it again: skipped, and not counted
+            # against ``max_seed_sets`` (the grid points on a bust in front used them all up before one
+            # on the seal it hides part of; in front of a thin clump, its neighbours'). An object is one
             # found inside the box, or a neighbour: one standing on a support, reaching out of the box (a
-            # region grown from the ground holds all that stands on it). A neighbour's grid points do not
-            # count against ``max_seed_sets``: in front of a thin object (a clump between two statues)
-            # they used them all up. "On" is read from the pixel's own Gaussians (the seeds add their
-            # nearest nodes, which on a thin object are mostly what lies around it).
+            # region grown from the ground holds all that stands on it). "On" is read from the pixel's
+            # own Gaussians (the seeds add their nearest nodes, which on a thin object are mostly what
+            # lies around it).
             own = graph.to_local(ids)
             own = own[allowed[own]]
-            on = [neighbour for o, neighbour in objects if o[own if len(own) else seeds].all()]
-            if not (on and all(on)):  # a grid point on neighbours alone is free
-                examined += 1
-            if not len(seeds) or on:
+            if not len(seeds) or any(o[own if len(own) else seeds].all() for o in objects):
                 continue
+            examined += 1
             found, visible = take(ids, seeds)
             if box is None:
-                objects.append((found[0], False))
+                objects.append(found[0])
             else:
                 if framed[-1] or found_by[-1][1] is not None:
-                    objects.append((found[0], not framed[-1]))
-                if max(scores[-len(found):]) >= self.cfg.box_fit and not split_inside[-1]:
-                    break  # a region that fills the box (the object, or it with its support or peer): the
-                    # other grid points would find it again. Unless a region the split parted around it
-                    # fills the box too, or a side the split cut off it shows only inside the box: the
-                    # split's cut may run inside the boxed object (between a clump's leaves), and a grid
-                    # point on the other side finds it whole.
+                    objects.append(found[0])
+                if max(f[0] for f in fits[-len(found):]) >= self.cfg.box_fit and not split_inside[-1]:
+                    break  # a region whose shown pixels fill the box (the object, or it with its support or
+                    # peer): the other grid points would find it again. Read alone, a silhouette may fit
+                    # with more than the object (a guitar with the stand before it, the legs reaching out
+                    # of the box): the search goes on, and the fits rank what it finds. Unless a region
+                    # the split parted around it fills the box too, or a side the split cut off it shows
+                    # only inside the box: the split's cut may run inside the boxed object (between a
+                    # clump's leaves), and a grid point on the other side finds it whole.
         if box is not None and regions and max(scores) < self.cfg.box_fit:
             # No region fills the box: the best one's most interior pixel, read as a click. Of the
             # object's own points it is the farthest from its edges and from what it stands on, where its
@@ -290,18 +295,19 @@ class BuiltinSegmenter:
             ground = [i for i in range(len(found_by)) if not framed[i] and self._on_ground(graph, found_by, i)]
             keep = [j for j in range(len(regions)) if origin[j] not in ground]
             if keep:
-                regions, scores, nested = [regions[j] for j in keep], [scores[j] for j in keep], [nested[j] for j in keep]
+                regions, fits, scores, nested = ([x[j] for j in keep] for x in (regions, fits, scores, nested))
         if not regions:
             return _empty(h, w)
         if box is not None:
             # A nested region (a grid point's finer colour part of its object, or a region the split
             # parted around it) leads only when it fits the box better than the object by more than the
-            # box's slack makes (``BOX_SLACK_PX`` on every side): a box frames the whole object, and a part
-            # that spans it as well is still a part; a region around it that fits as well adds a neighbour
-            # it hides (a statue behind a bust).
+            # box's slack makes (``BOX_SLACK_PX`` on every side), read either way: a box frames the whole
+            # object, and a part that spans it as well is still a part (a seal's upper body, whose
+            # silhouette alone reaches down into the grass that hides its belly); a region around it
+            # that fits as well adds a neighbour it hides (a statue behind a bust).
             x0, y0, x1, y1 = (float(b) for b in box)
             slack = 1.0 - (x1 - x0) * (y1 - y0) / ((x1 - x0 + 2 * BOX_SLACK_PX) * (y1 - y0 + 2 * BOX_SLACK_PX))
-            order = sorted(range(len(regions)), key=lambda i: -scores[i] + (slack if nested[i] else 0.0))
+            order = sorted(range(len(regions)), key=lambda i: -(min(fits[i]) - slack if nested[i] else scores[i]))
         else:
             order, scores = list(range(len(regions))), [1.0 - 0.1 * i for i in range(len(regions))]
         picked, keys = [], set()
@@ -359,13 +365,14 @@ class BuiltinSegmenter:
     @staticmethod
     def _inside_box(visible: np.ndarray, box: np.ndarray) -> bool:
         """Whether the pixels of ``visible`` (``[H, W]`` bool, a region's ``_visible``) lie within ``box``
-        grown by a tenth."""
-        ys, xs = np.nonzero(visible)
-        if not len(xs):
+        grown by a tenth, read as ``_box_score`` reads them (``_mask_box``: a stray speck of a large
+        splat's edge outside does not unframe the object)."""
+        m = _mask_box(visible)
+        if m is None:
             return False
         x0, y0, x1, y1 = box
         mx, my = 0.1 * (x1 - x0), 0.1 * (y1 - y0)
-        return xs.min() >= x0 - mx and xs.max() < x1 + mx and ys.min() >= y0 - my and ys.max() < y1 + my
+        return m[0] >= x0 - mx and m[2] <= x1 + mx and m[1] >= y0 - my and m[3] <= y1 + my
 
     @staticmethod
     def _allowed(v: SegmenterView, graph) -> np.ndarray:
@@ -568,38 +575,59 @@ class BuiltinSegmenter:
     def _silhouette(self, v: SegmenterView, region: np.ndarray, step: int = 1) -> np.ndarray:
         """``[H, W]`` bool: where the region's render (at 1/``step`` of view ``v``'s resolution) is
         opaque, plus where it is the dominant Gaussian."""
+        return self._opaque(v, region, step) | _visible(v, region)
+
+    def _opaque(self, v: SegmenterView, region: np.ndarray, step: int = 1) -> np.ndarray:
+        """``[H, W]`` bool: where the Gaussians ``region`` (scene ids) rendered alone (at 1/``step`` of
+        view ``v``'s resolution) are mostly opaque, as a scored object's mask is read."""
         from ..render import render
 
         h, w = v.index.shape
         cam = v.camera if step == 1 else v.camera.resized(max(1, w // step), max(1, h // step))
         r = render(v.scene, cam, subset=region, backend=self.backend)
-        return resize_mask(r.alpha > self.graph_cfg.most, w, h) | _visible(v, region)
+        return resize_mask(r.alpha > self.graph_cfg.most, w, h)
+
+    def _box_fits(self, v: SegmenterView, region: np.ndarray, visible: np.ndarray, box: np.ndarray) -> tuple[float, float]:
+        """How well the Gaussians ``region`` (scene ids; ``visible`` ``[H, W]`` bool, where they are the
+        dominant ones) answer ``box``, read two ways: ``(shown, alone)``. A box is drawn around what the
+        view shows of the object, or around all of it: its opaque silhouette alone, through what hides
+        part of it (a guitar before a biker, feet in the grass), and without the faint rim where it is the
+        dominant splat over an empty background. ``_box_score`` of each, the silhouette at half
+        resolution (a pixel of it is within ``BOX_SLACK_PX``)."""
+        return self._box_score(visible, box), self._box_score(self._opaque(v, region, 2), box)
 
     @staticmethod
     def _box_score(mask: np.ndarray, box: np.ndarray) -> float:
         """How well a visible mask ``[H, W]`` answers a box, read as the object's bounding box (as SAM
-        reads it): the IoU of the mask's bounding box with the box, to a hundredth. The mask's box bounds
-        its pieces (pixels within ``BOX_SLACK_PX`` of each other are one: a thin neck shows speckled) of
-        at least a hundredth of its pixels, so that a few stray splats do not stretch it (trimming a
-        share of the pixels instead cut off a thin arm or a head); a side within ``BOX_SLACK_PX`` of the
-        box's is on it. On a tie the region found first (from the grid point nearest the box's centre)
-        stays first."""
-        import cv2
-
-        if not mask.any():
+        reads it): the IoU of the mask's bounding box (``_mask_box``) with the box, to a hundredth; a side
+        within ``BOX_SLACK_PX`` of the box's is on it. On a tie the region found first (from the grid
+        point nearest the box's centre) stays first."""
+        m = _mask_box(mask)
+        if m is None:
             return 0.0
-        k = 2 * BOX_SLACK_PX + 1
-        joined = cv2.dilate(mask.astype(np.uint8), np.ones((k, k), np.uint8))
-        n, label = cv2.connectedComponents(joined, connectivity=8)
-        size = np.bincount(label[mask], minlength=n)
-        ys, xs = np.nonzero(mask & (size >= min(0.01 * mask.sum(), size[1:].max()))[label])
         x0, y0, x1, y1 = (float(b) for b in box)
-        m = (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
         mx0, my0, mx1, my1 = (b if abs(a - b) <= BOX_SLACK_PX else float(a) for a, b in zip(m, (x0, y0, x1, y1)))
         iw = max(0.0, min(x1, mx1) - max(x0, mx0))
         ih = max(0.0, min(y1, my1) - max(y0, my0))
         inter = iw * ih
         return round(inter / ((x1 - x0) * (y1 - y0) + (mx1 - mx0) * (my1 - my0) - inter), 2)
+
+
+def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """``(x0, y0, x1, y1)``: the bounding box of a mask's pieces (``[H, W]`` bool; pixels within
+    ``BOX_SLACK_PX`` of each other are one: a thin neck shows speckled) of at least a hundredth of its
+    pixels, so that a few stray splats do not stretch it (trimming a share of the pixels instead cut off a
+    thin arm or a head); None for an empty mask."""
+    import cv2
+
+    if not mask.any():
+        return None
+    k = 2 * BOX_SLACK_PX + 1
+    joined = cv2.dilate(mask.astype(np.uint8), np.ones((k, k), np.uint8))
+    n, label = cv2.connectedComponents(joined, connectivity=8)
+    size = np.bincount(label[mask], minlength=n)
+    ys, xs = np.nonzero(mask & (size >= min(0.01 * mask.sum(), size[1:].max()))[label])
+    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
 
 
 def _checked(view: SegmenterView) -> SegmenterView:
