@@ -226,16 +226,16 @@ class BuiltinSegmenter:
         split_inside: list[bool] = []  # per seed set: whether the split's cut may run inside the boxed object (below)
         objects: list[np.ndarray] = []  # regions found: a grid point on one is skipped
         shared: dict = {}  # per region above a support: its links and least cuts (a box's grid points share them)
-        def take(ids: np.ndarray, seeds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-            # One seed set's regions, and with a box their visible pixels, each region's fit, seed set and
-            # whether it is nested: strictly inside the seed set's object (its finer part), or strictly
-            # between it and the region above the support (a region the split parted).
+        def take(ids: np.ndarray, seeds: np.ndarray) -> list[np.ndarray]:
+            # One seed set's regions, and with a box each region's fits, seed set and whether it is
+            # nested: strictly inside the seed set's object (its finer part), or strictly between it and
+            # the region above the support (a region the split parted).
             within = self._within(v, graph, ids, allowed)
             found, support, cut_inside = self._candidates(v, graph, seeds, within, up, shown, clicks or [seeds], negatives,
                                                           excluded, correction, shared)
             regions.extend(found)
             if box is None:
-                return found, []
+                return found
             origin.extend([len(found_by)] * len(found))
             around = [j > 0 and _inside(found[0], r) and _inside(r, found[1]) for j, r in enumerate(found)]
             nested.extend(a or (j > 0 and _inside(r, found[0])) for j, (a, r) in enumerate(zip(around, found)))
@@ -246,7 +246,7 @@ class BuiltinSegmenter:
             scores.extend(max(f) for f in fits[-len(found):])
             parted_fit = max([f[0] for f, a in zip(fits[-len(found):], around) if a], default=0.0)
             split_inside.append(cut_inside or parted_fit >= self.cfg.box_fit)
-            return found, visible
+            return found
 
         examined = 0
         for ids in seed_sets:
@@ -265,10 +265,8 @@ class BuiltinSegmenter:
             if not len(seeds) or any(o[own if len(own) else seeds].all() for o in objects):
                 continue
             examined += 1
-            found, visible = take(ids, seeds)
-            if box is None:
-                objects.append(found[0])
-            else:
+            found = take(ids, seeds)
+            if box is not None:  # a click has one seed set
                 if framed[-1] or found_by[-1][1] is not None:
                     objects.append(found[0])
                 if max(f[0] for f in fits[-len(found):]) >= self.cfg.box_fit and not split_inside[-1]:
